@@ -1,0 +1,44 @@
+# HandHull: `make test` and `make demo` work on a fresh clone (they build .venv first).
+SHELL := /bin/bash
+VENV := .venv
+PY := $(VENV)/bin/python
+PYTHON311 ?= $(shell command -v python3.11 2>/dev/null)
+STAMP := $(VENV)/.installed
+
+.DEFAULT_GOAL := help
+.PHONY: help venv test demo lint format bench clean
+
+help:  ## list the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
+
+$(PY):
+	@if [ -z "$(PYTHON311)" ]; then \
+	  echo "error: Python 3.11 not found (bpy 5.0.1 needs exactly 3.11). Install it, e.g. 'apt-get install python3.11 python3.11-venv' or 'pyenv install 3.11', or run 'make PYTHON311=/path/to/python3.11'." >&2; \
+	  exit 2; fi
+	$(PYTHON311) -m venv $(VENV)
+
+$(STAMP): requirements.txt | $(PY)
+	$(PY) -m pip install --disable-pip-version-check -q -r requirements.txt
+	@touch $(STAMP)
+
+venv: $(STAMP)  ## create .venv with the pinned packages
+
+test: $(STAMP)  ## install and run the whole test suite
+	$(PY) -m pytest
+
+demo: $(STAMP)  ## the main job on built-in data; writes out/demo/
+	$(PY) -m addon.demo --out out/demo
+
+lint: $(STAMP)  ## ruff check + format check
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+format: $(STAMP)  ## ruff format + fixes
+	$(VENV)/bin/ruff check --fix .
+	$(VENV)/bin/ruff format .
+
+bench: $(STAMP)  ## the benchmark tables
+	$(PY) -m engine bench simulate
+
+clean:  ## remove outputs (keeps .venv)
+	rm -rf out .pytest_cache

@@ -1,0 +1,3 @@
+"""HandHull as a Blender extension: this folder is the package; the add-on lives in addon/."""
+
+from .addon import register, unregister  # noqa: F401

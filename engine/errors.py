@@ -1,0 +1,25 @@
+"""Exceptions raised by the engine: every one says what is wrong and how to fix it.
+
+All derive from :class:`HandHullError` (a ``ValueError``), which the command line turns into one
+line on stderr and exit code 2, and the add-on into a UI error report.
+"""
+
+
+class HandHullError(ValueError):
+    """Bad input to the engine: the message names the field or file and the fix."""
+
+
+class RigError(HandHullError):
+    """A rig file (rigs/*.toml) is malformed."""
+
+
+class PoseError(HandHullError):
+    """A pose (file or mapping) names unknown DOFs or has values outside the limits."""
+
+
+class CameraError(HandHullError):
+    """A camera calibration or cameras.json is malformed."""
+
+
+class MaskError(HandHullError):
+    """Silhouette masks are missing, unreadable or do not match the cameras."""
