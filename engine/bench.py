@@ -1,0 +1,60 @@
+"""Benchmarks (``python -m engine bench ...``): print tables; never run as tests.
+
+Times are medians over repeats after a warm-up call (numba compiled and cached); this machine
+is shared and noisy, so compare rows of one run, not runs.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+def _median_ms(fn, repeats):
+    fn()  # warm-up: compile / fill caches
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return 1000.0 * float(np.median(ts))
+
+
+def print_table(rows, columns):
+    widths = [max(len(c), *(len(str(r[c])) for r in rows)) for c in columns]
+    print("  ".join(c.rjust(w) for c, w in zip(columns, widths)))
+    for r in rows:
+        print("  ".join(str(r[c]).rjust(w) for c, w in zip(columns, widths)))
+
+
+def bench_simulate(repeats=30):
+    """Silhouette simulator: views x resolution -> median ms for a bent hand."""
+    from .cameras import make_layout
+    from .kinematics import forward_nb
+    from .raster import rasterize
+    from .rig import load_rig
+    from .surface import build_surface, posed_vertices
+
+    rig = load_rig()
+    surf = build_surface(rig)
+    q = rig.pose_vector({"index.mp.flex": 30, "middle.pip.flex": 60, "thumb.cm.abd": 20,
+                         "global.rx": 20, "global.rz": -30})
+    rows = []
+    for views in (1, 4, 8):
+        for w, h in ((320, 240), (640, 480), (1280, 960)):
+            cams = make_layout("sphere", views, 500.0, w, h)
+
+            def run(cams=cams):
+                return rasterize(posed_vertices(surf, forward_nb(rig, q)), surf.faces, cams)
+
+            rows.append({"views": views, "resolution": f"{w}x{h}", "vertices": surf.n_vertices,
+                         "triangles": len(surf.faces), "median ms": f"{_median_ms(run, repeats):.2f}"})
+    print("bench simulate: pose -> forward kinematics -> posed surface -> masks (all views)")
+    print_table(rows, ["views", "resolution", "vertices", "triangles", "median ms"])
+    return rows
+
+
+def run(args):
+    if args.what == "simulate":
+        bench_simulate(args.repeats)
