@@ -1,0 +1,57 @@
+"""The demo end to end: files written, readable, and consistent with each other."""
+
+import json
+
+import bpy
+import cv2
+import numpy as np
+import pytest
+
+from addon import demo
+from addon.rigbuild import find_rigs, hand_mesh
+from engine.cameras import load_cameras
+from engine.masks import load_masks
+from engine.pose import load_pose
+from engine.rig import load_rig
+
+pytestmark = pytest.mark.blender
+
+
+def test_demo_writes_everything(tmp_path, capsys):
+    assert demo.main(["--out", str(tmp_path / "demo")]) == 0
+    out = tmp_path / "demo"
+    printed = capsys.readouterr().out
+    for name in ("hand.blend", "cameras.json", "pose.json", "contact_sheet.png"):
+        assert (out / name).is_file() and name in printed
+    cams = load_cameras(out / "cameras.json")
+    assert len(cams) == 8 and all((c.width, c.height) == (640, 480) for c in cams)
+    masks = load_masks(out / "masks", cams)
+    assert all(m.any() for m in masks)
+    rig = load_rig()
+    assert np.abs(load_pose(out / "pose.json", rig) - load_pose(demo.DEMO_POSE, rig)).max() < 1e-4
+    assert (
+        json.loads((out / "pose.json").read_text())["name"] == json.loads(demo.DEMO_POSE.read_text())["name"]
+    )
+    sheet = cv2.imread(str(out / "contact_sheet.png"))
+    assert sheet.shape[1] == 4 * 320 and sheet.shape[0] > 2 * 240
+    bpy.ops.wm.open_mainfile(filepath=str(out / "hand.blend"))
+    (arm,) = find_rigs(bpy.context.scene)
+    assert hand_mesh(arm) is not None
+    assert len([o for o in bpy.context.scene.objects if o.type == "CAMERA"]) == 8
+
+
+def test_demo_reports_bad_pose_file(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"rig": "hand31", "dofs": {"index.pip.flex": 500}}))
+    assert demo.main(["--out", str(tmp_path / "o"), "--pose", str(bad)]) == 2
+    assert "outside its range" in capsys.readouterr().err
+    assert demo.main(["--out", str(tmp_path / "o"), "--pose", str(tmp_path / "missing.json")]) == 2
+    assert "not found" in capsys.readouterr().err
+
+
+def test_contact_sheet_labels_and_layout():
+    masks = [np.zeros((48, 64), np.uint8) for _ in range(5)]
+    masks[0][10:20, 10:30] = 255
+    sheet = demo.contact_sheet(masks, [f"c{i}" for i in range(5)], "title", scale=1.0, columns=3)
+    assert sheet.shape == (44 + 2 * 48, 3 * 64, 3)
+    assert demo.iou(masks[0], masks[0]) == 1.0 and demo.iou(masks[0], masks[1]) == 0.0
