@@ -1,0 +1,338 @@
+"""Numba kernels of octree carving: the per-view node test, level classification, split, expand.
+
+Owns no policy: :mod:`engine.carve` validates, prepares the per-camera arrays and documents the
+rules (read its module doc first). Frames: world mm -> camera frame (OpenCV) -> normalised
+coordinates (x/z, y/z) -> pixels with integer centres; summed-area tables as in :mod:`engine.sat`.
+
+Per-camera arrays (c cameras): base (c, 3) camera-frame position of the root min corner;
+E (c, 3, 3) with E[c, a] the camera-frame vector of one node edge along world axis a at the
+level being tested; intr (c, 4) fx, fy, cx, cy; dist (c, 5) k1, k2, p1, p2, k3; dinfo (c, 6)
+has_dist, undistorted image box x0, x1, y0, y1 (normalised), r_max^2; sizes (c, 2) int64
+(h, w); sats (c, H + 1, W + 1) int32. Arrays are indexed, never sliced, inside the loops (a
+slice costs two reference-count updates). Views still to test are bits of an int64.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+EMPTY, FULL, PARTIAL = 0, 1, 2  # as engine.hull (kept literal here: numba globals are frozen)
+
+
+@njit(cache=True, inline="always")
+def _decide(xmin, xmax, ymin, ymax, r2max, umin, umax, vmin, vmax, c, intr, dist, dinfo, sizes, sats,
+            pad, pad_full):
+    """State in view c of a node whose corners (all in front) have the normalised box
+    [xmin, xmax] x [ymin, ymax], largest squared radius r2max and, for a distorted camera, the
+    distorted pixel box [umin, umax] x [vmin, vmax] (ignored without distortion)."""
+    h = sizes[c, 0]
+    w = sizes[c, 1]
+    fx = intr[c, 0]
+    fy = intr[c, 1]
+    if dinfo[c, 0] != 0.0:
+        if xmax < dinfo[c, 1] or xmin > dinfo[c, 2] or ymax < dinfo[c, 3] or ymin > dinfo[c, 4]:
+            return EMPTY  # misses the undistorted image region
+        if r2max > dinfo[c, 5]:
+            return PARTIAL  # distortion not one-to-one out there: no bound
+        k1 = abs(dist[c, 0])
+        k2 = abs(dist[c, 1])
+        k3 = abs(dist[c, 4])
+        rho = math.sqrt(r2max)
+        g1 = k1 + 2.0 * k2 * r2max + 3.0 * k3 * r2max * r2max
+        g2 = 2.0 * k2 + 6.0 * k3 * r2max
+        second = 6.0 * rho * g1 + 4.0 * rho * r2max * g2 + 6.0 * max(abs(dist[c, 2]), abs(dist[c, 3]))
+        span2 = (xmax - xmin) ** 2 + (ymax - ymin) ** 2
+        padt = pad + max(fx, fy) * 0.3535533905932738 * span2 * second  # sqrt(2) / 4
+    else:
+        umin = fx * xmin + intr[c, 2]
+        umax = fx * xmax + intr[c, 2]
+        vmin = fy * ymin + intr[c, 3]
+        vmax = fy * ymax + intr[c, 3]
+        padt = pad
+    # full test: the lattice rectangle (pixel centres enclosing the box), inside the image
+    lo_x = umin - padt - (pad_full - pad)
+    hi_x = umax + padt + (pad_full - pad)
+    lo_y = vmin - padt - (pad_full - pad)
+    hi_y = vmax + padt + (pad_full - pad)
+    if lo_x > -1.0 and lo_y > -1.0 and hi_x < w and hi_y < h:
+        c0 = math.ceil(lo_x)
+        c1 = math.floor(hi_x)
+        r0 = math.ceil(lo_y)
+        r1 = math.floor(hi_y)
+        count = sats[c, r1 + 1, c1 + 1] - sats[c, r0, c1 + 1] - sats[c, r1 + 1, c0] + sats[c, r0, c0]
+        if count == (c1 - c0 + 1) * (r1 - r0 + 1):
+            return FULL
+        if count == 0:
+            return EMPTY  # the cell rectangle lies inside the lattice rectangle
+    # empty test: the cell rectangle; pixel centres outside the image are background
+    lo_x = umin - padt
+    hi_x = umax + padt
+    lo_y = vmin - padt
+    hi_y = vmax + padt
+    if hi_x < 0.0 or lo_x > w - 1.0 or hi_y < 0.0 or lo_y > h - 1.0:
+        return EMPTY
+    c0 = max(math.ceil(max(lo_x, -1.0)), 0)
+    c1 = min(math.floor(min(hi_x, float(w))), w - 1)
+    r0 = max(math.ceil(max(lo_y, -1.0)), 0)
+    r1 = min(math.floor(min(hi_y, float(h))), h - 1)
+    if c1 < c0 or r1 < r0:
+        return EMPTY
+    count = sats[c, r1 + 1, c1 + 1] - sats[c, r0, c1 + 1] - sats[c, r1 + 1, c0] + sats[c, r0, c0]
+    if count == 0:
+        return EMPTY
+    return PARTIAL
+
+
+@njit(cache=True, inline="always")
+def _distort_px(xn, yn, c, intr, dist):
+    """Pixel (u, v) of a normalised point through camera c's distortion."""
+    k1 = dist[c, 0]
+    k2 = dist[c, 1]
+    p1 = dist[c, 2]
+    p2 = dist[c, 3]
+    k3 = dist[c, 4]
+    r2 = xn * xn + yn * yn
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    u = intr[c, 0] * (xn * radial + 2.0 * p1 * xn * yn + p2 * (r2 + 2.0 * xn * xn)) + intr[c, 2]
+    v = intr[c, 1] * (yn * radial + p1 * (r2 + 2.0 * yn * yn) + 2.0 * p2 * xn * yn) + intr[c, 3]
+    return u, v
+
+
+@njit(cache=True)
+def _classify_root(base, E, intr, dist, dinfo, sizes, sats, pad, pad_full, z_eps, state, views_out, ntests):
+    """Classify the root node (level 0, ijk 0) in every view: one-slot outputs."""
+    s = FULL
+    left = np.int64(0)
+    t = 0
+    for c in range(base.shape[0]):
+        t += 1
+        xmin = np.inf
+        xmax = -np.inf
+        ymin = np.inf
+        ymax = -np.inf
+        umin = np.inf
+        umax = -np.inf
+        vmin = np.inf
+        vmax = -np.inf
+        r2max = 0.0
+        behind = 0
+        for corner in range(8):
+            a = float(corner & 1)
+            b = float((corner >> 1) & 1)
+            d = float((corner >> 2) & 1)
+            z = base[c, 2] + a * E[c, 0, 2] + b * E[c, 1, 2] + d * E[c, 2, 2]
+            if z <= z_eps:
+                behind += 1
+                continue
+            xn = (base[c, 0] + a * E[c, 0, 0] + b * E[c, 1, 0] + d * E[c, 2, 0]) / z
+            yn = (base[c, 1] + a * E[c, 0, 1] + b * E[c, 1, 1] + d * E[c, 2, 1]) / z
+            xmin = min(xmin, xn)
+            xmax = max(xmax, xn)
+            ymin = min(ymin, yn)
+            ymax = max(ymax, yn)
+            r2max = max(r2max, xn * xn + yn * yn)
+            u, v = _distort_px(xn, yn, c, intr, dist)
+            umin = min(umin, u)
+            umax = max(umax, u)
+            vmin = min(vmin, v)
+            vmax = max(vmax, v)
+        if behind == 8:
+            r = EMPTY
+        elif behind > 0:
+            r = PARTIAL
+        else:
+            r = _decide(xmin, xmax, ymin, ymax, r2max, umin, umax, vmin, vmax, c, intr, dist, dinfo, sizes,
+                        sats, pad, pad_full)
+        if r == EMPTY:
+            s = EMPTY
+            left = np.int64(0)
+            break
+        if r == PARTIAL:
+            s = PARTIAL
+            left |= np.int64(1) << c
+    state[0] = s
+    views_out[0] = left
+    ntests[0] = t
+
+
+@njit(parallel=True, cache=True)
+def _classify_children(pijk, pviews, base, E, intr, dist, dinfo, sizes, sats, pad, pad_full, z_eps, chunk,
+                       state, views_out, ntests):
+    """Classify the 8 children of every partial parent.
+
+    pijk : (p, 3) int32 parents at level l - 1; pviews : (p,) int64 their views still partial
+    (all 8 children inherit them); E : edge vectors at the children's level l. Children of
+    parent p are ``8 p + k``, k = a + 2 b + 4 c at ``2 pijk + (a, b, c)``; outputs state (8 p,)
+    int8, views_out (8 p,) int64 (views still partial), ntests (8 p,) int32 (views tested).
+
+    Per parent and view, the 27 points of the children's 3 x 3 x 3 corner lattice are projected
+    once. Parents are cut into fixed chunks of ``chunk`` (scratch per chunk), so the result does
+    not depend on the thread count.
+    """
+    npar = pijk.shape[0]
+    nchunk = (npar + chunk - 1) // chunk
+    for ch in prange(nchunk):
+        xs = np.empty(27)
+        ys = np.empty(27)
+        zs = np.empty(27)
+        us = np.empty(27)
+        vs = np.empty(27)
+        st = np.empty(8, np.int8)
+        left = np.empty(8, np.int64)
+        nt = np.empty(8, np.int32)
+        for p in range(ch * chunk, min(npar, (ch + 1) * chunk)):
+            fi = 2.0 * pijk[p, 0]
+            fj = 2.0 * pijk[p, 1]
+            fk = 2.0 * pijk[p, 2]
+            for k in range(8):
+                st[k] = FULL
+                left[k] = 0
+                nt[k] = 0
+            alive = 8
+            m = pviews[p]
+            for c in range(base.shape[0]):
+                if alive == 0:
+                    break
+                if ((m >> c) & 1) == 0:
+                    continue
+                e00 = E[c, 0, 0]
+                e01 = E[c, 0, 1]
+                e02 = E[c, 0, 2]
+                e10 = E[c, 1, 0]
+                e11 = E[c, 1, 1]
+                e12 = E[c, 1, 2]
+                e20 = E[c, 2, 0]
+                e21 = E[c, 2, 1]
+                e22 = E[c, 2, 2]
+                x0 = base[c, 0] + fi * e00 + fj * e10 + fk * e20
+                y0 = base[c, 1] + fi * e01 + fj * e11 + fk * e21
+                z0 = base[c, 2] + fi * e02 + fj * e12 + fk * e22
+                has_dist = dinfo[c, 0] != 0.0
+                for lz in range(3):
+                    for ly in range(3):
+                        for lx in range(3):
+                            n = lx + 3 * ly + 9 * lz
+                            z = z0 + lx * e02 + ly * e12 + lz * e22
+                            zs[n] = z
+                            if z > z_eps:
+                                iz = 1.0 / z
+                                xn = (x0 + lx * e00 + ly * e10 + lz * e20) * iz
+                                yn = (y0 + lx * e01 + ly * e11 + lz * e21) * iz
+                                xs[n] = xn
+                                ys[n] = yn
+                                if has_dist:
+                                    u, v = _distort_px(xn, yn, c, intr, dist)
+                                    us[n] = u
+                                    vs[n] = v
+                for k in range(8):
+                    if st[k] == EMPTY:
+                        continue
+                    nt[k] += 1
+                    n0 = (k & 1) + 3 * ((k >> 1) & 1) + 9 * ((k >> 2) & 1)
+                    xmin = np.inf
+                    xmax = -np.inf
+                    ymin = np.inf
+                    ymax = -np.inf
+                    umin = np.inf
+                    umax = -np.inf
+                    vmin = np.inf
+                    vmax = -np.inf
+                    r2max = 0.0
+                    behind = 0
+                    for corner in range(8):
+                        n = n0 + (corner & 1) + 3 * ((corner >> 1) & 1) + 9 * ((corner >> 2) & 1)
+                        if zs[n] <= z_eps:
+                            behind += 1
+                            continue
+                        xn = xs[n]
+                        yn = ys[n]
+                        xmin = min(xmin, xn)
+                        xmax = max(xmax, xn)
+                        ymin = min(ymin, yn)
+                        ymax = max(ymax, yn)
+                        if has_dist:
+                            r2max = max(r2max, xn * xn + yn * yn)
+                            umin = min(umin, us[n])
+                            umax = max(umax, us[n])
+                            vmin = min(vmin, vs[n])
+                            vmax = max(vmax, vs[n])
+                    if behind == 8:
+                        r = EMPTY
+                    elif behind > 0:
+                        r = PARTIAL
+                    else:
+                        r = _decide(xmin, xmax, ymin, ymax, r2max, umin, umax, vmin, vmax, c, intr, dist,
+                                    dinfo, sizes, sats, pad, pad_full)
+                    if r == EMPTY:
+                        st[k] = EMPTY
+                        left[k] = 0
+                        alive -= 1
+                    elif r == PARTIAL:
+                        st[k] = PARTIAL
+                        left[k] |= np.int64(1) << c
+            for k in range(8):
+                state[8 * p + k] = st[k]
+                views_out[8 * p + k] = left[k]
+                ntests[8 * p + k] = nt[k]
+
+
+@njit(cache=True)
+def _partial_parents(ijk, state, views, first, child):
+    """Partial nodes of a level, in node order: their ijk (p, 3) int32 and views (p,) int64.
+
+    child (n,) int32 receives ``first + 8 * rank`` for a partial node (global index of its first
+    child), -1 otherwise.
+    """
+    n = ijk.shape[0]
+    npart = 0
+    for q in range(n):
+        if state[q] == PARTIAL:
+            npart += 1
+    out = np.empty((npart, 3), np.int32)
+    out_views = np.empty(npart, np.int64)
+    m = 0
+    for q in range(n):
+        if state[q] != PARTIAL:
+            child[q] = -1
+            continue
+        child[q] = first + 8 * m
+        out[m, 0] = ijk[q, 0]
+        out[m, 1] = ijk[q, 1]
+        out[m, 2] = ijk[q, 2]
+        out_views[m] = views[q]
+        m += 1
+    return out, out_views
+
+
+@njit(cache=True)
+def _children_ijk(pijk):
+    """(8 p, 3) int32: child k = a + 2 b + 4 c of parent p at ``8 p + k`` is ``2 pijk[p] + (a, b, c)``."""
+    out = np.empty((8 * pijk.shape[0], 3), np.int32)
+    for p in range(pijk.shape[0]):
+        for k in range(8):
+            out[8 * p + k, 0] = 2 * pijk[p, 0] + (k & 1)
+            out[8 * p + k, 1] = 2 * pijk[p, 1] + ((k >> 1) & 1)
+            out[8 * p + k, 2] = 2 * pijk[p, 2] + ((k >> 2) & 1)
+    return out
+
+
+@njit(parallel=True, cache=True)
+def _expand(ijk, shift, starts, out):
+    """Finest-level voxels of kept nodes: node q (ijk[q], 2^shift[q] voxels a side) fills
+    ``out[starts[q]:starts[q + 1]]``."""
+    for q in prange(ijk.shape[0]):
+        s = 1 << shift[q]
+        i0 = ijk[q, 0] * s
+        j0 = ijk[q, 1] * s
+        k0 = ijk[q, 2] * s
+        o = starts[q]
+        for a in range(s):
+            for b in range(s):
+                for c in range(s):
+                    out[o, 0] = i0 + a
+                    out[o, 1] = j0 + b
+                    out[o, 2] = k0 + c
+                    o += 1
