@@ -25,6 +25,13 @@ _LAZY = {
     "save_pose": ".pose",
     "rasterize": ".raster",
     "simulate": ".raster",
+    "carve": ".carve",
+    "carve_files": ".carve",
+    "Hull": ".hull",
+    "load_hull": ".hull",
+    "fit": ".fitting",
+    "make_fit": ".fitting",
+    "FitResult": ".fitting",
 }
 
 __all__ = ["CameraError", "HandHullError", "MaskError", "PoseError", "RigError", *_LAZY]

@@ -58,3 +58,11 @@ def bench_simulate(repeats=30):
 def run(args):
     if args.what == "simulate":
         bench_simulate(args.repeats)
+    elif args.what == "carve":
+        from .bench_carve import print_table as print_carve, run_bench_carve
+
+        print_carve(run_bench_carve())
+    elif args.what == "policy":
+        from .bench_carve import print_policy_table, run_policy_table
+
+        print_policy_table(run_policy_table())

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 from .errors import HandHullError
@@ -116,6 +117,58 @@ def cmd_surface(args):
     print(f"wrote {len(v)} vertices, {len(surf.faces)} triangles to {args.out}")
 
 
+def cmd_fit(args):
+    from .cameras import load_cameras
+    from .carve import carve
+    from .fitting import fit
+    from .masks import load_masks
+    from .pose import load_pose, save_pose
+
+    rig = _load_rig(args)
+    cams = load_cameras(args.cameras)
+    masks = load_masks(args.masks, cams)
+    init = None if args.init is None else load_pose(args.init, rig)
+    t0 = time.perf_counter()
+    hull = carve(masks, cams, level=args.level, partial=args.partial)
+    t_carve = time.perf_counter() - t0
+    options = {"max_iter": args.max_iter, "step_deg": args.step}
+    if args.adaptive:
+        options["adaptive"] = True
+    res = fit(hull, rig, init=init, solver=args.solver, **options)
+    stats = res.stats()
+    stats.update(level=args.level, voxels=int(len(hull.ijk)), carve_ms=round(1000 * t_carve, 3))
+    _mkparent(args.out)
+    save_pose(args.out, rig, res.pose, stats=stats)
+    print(f"level {args.level}: {len(hull.ijk)} voxels in {1000 * t_carve:.1f} ms; {args.solver} fit "
+          f"{res.iterations} iterations in {1000 * res.time_s:.1f} ms, "
+          f"{100 * res.outside_fraction:.2f}% of the surface outside; wrote {args.out}")
+
+
+def cmd_table1(args):
+    from . import table1
+
+    rig, rows = table1.run_table1(cameras=args.cameras, adaptive=args.adaptive)
+    rows3 = None
+    if args.cameras == 4 and not args.json:
+        _, rows3 = table1.run_table1(cameras=3, adaptive=args.adaptive)
+    if args.json:
+        print(json.dumps(table1.table_json(rows, args.cameras)))
+    else:
+        print(table1.format_table(rows, args.cameras))
+        if rows3 is not None:
+            print()
+            print(table1.format_table(rows3, 3))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        paths = table1.write_figures(rig, rows, out)
+        if rows3 is not None:
+            paths += table1.write_figures(rig, rows3, out, suffix="_3cams")
+        (out / "table1.json").write_text(json.dumps(table1.table_json(rows, args.cameras), indent=1))
+        if not args.json:
+            print("wrote " + ", ".join(str(p) for p in paths))
+
+
 def cmd_bench(args):
     from . import bench
 
@@ -166,8 +219,34 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="OBJ file to write")
     s.set_defaults(func=cmd_surface)
 
+    from .carve import add_carve_command
+
+    add_carve_command(sub)
+
+    s = sub.add_parser("fit", help="carve the voxel model from masks and fit the hand to it")
+    _add_rig_args(s)
+    s.add_argument("--cameras", required=True, help="cameras.json")
+    s.add_argument("--masks", required=True, help="folder of <camera name>.png masks")
+    s.add_argument("--level", type=int, default=8, help="octree level, 1-10 (default 8: 2 mm voxels)")
+    s.add_argument("--partial", choices=("keep", "drop"), default="keep",
+                   help="partial leaves at the finest level (default keep: conservative)")
+    s.add_argument("--init", default=None, help="start pose file (default: the flat hand at the origin)")
+    s.add_argument("--solver", choices=("torque",), default="torque", help="fitting method")
+    s.add_argument("--max-iter", type=int, default=400, help="iteration cap")
+    s.add_argument("--step", type=float, default=1.0, metavar="DEG", help="torque step delta alpha (deg)")
+    s.add_argument("--adaptive", action="store_true", help="halve a joint's step when it oscillates")
+    s.add_argument("--out", required=True, help="estimated pose file (JSON, with fit statistics)")
+    s.set_defaults(func=cmd_fit)
+
+    s = sub.add_parser("table1", help="the paper's Table 1 experiment (index MP flexion 50 deg)")
+    s.add_argument("--cameras", type=int, choices=(3, 4), default=4, help="cameras of the paper layout")
+    s.add_argument("--adaptive", action="store_true", help="halving steps instead of the paper's fixed step")
+    s.add_argument("--json", action="store_true", help="print the table as JSON")
+    s.add_argument("--out", default=None, metavar="DIR", help="write Figures 8 and 9 (PNG) here")
+    s.set_defaults(func=cmd_table1)
+
     s = sub.add_parser("bench", help="benchmarks that print tables (not tests)")
-    s.add_argument("what", choices=("simulate",), help="which benchmark")
+    s.add_argument("what", choices=("simulate", "carve", "policy"), help="which benchmark")
     s.add_argument("--repeats", type=int, default=30, help="timed repeats per row")
     s.set_defaults(func=cmd_bench)
     return p

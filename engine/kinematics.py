@@ -198,3 +198,115 @@ def forward_nb(rig: Rig, q, base=None) -> np.ndarray:
     out = np.empty((rig.n_links, 4, 4))
     _forward_kernel(*kernel_args(rig), q, b, out)
     return out
+
+
+def dof_axes(rig: Rig, q, frames, base=None):
+    """World axis and pivot of every DOF at pose ``q`` (frames from :func:`forward`).
+
+    A rotation DOF turns the link about ``axes[k]`` through ``pivots[k]`` (the link's head):
+    for Euler order (A, B, C), ``R = R_C R_B R_A``, so the axis of A is the posed frame's own
+    axis, that of C the unrotated one. A location DOF moves along ``axes[k]``. Both include
+    ``dof_sign``, so d(point)/d(q_k) = axes[k] x (point - pivots[k]) per radian for rotations.
+
+    Returns
+    -------
+    axes : (d, 3) float64 unit vectors ; pivots : (d, 3) float64 mm
+    """
+    euler, _ = link_basis(rig, q)
+    b = np.eye(4) if base is None else np.asarray(base, dtype=np.float64)
+    axes = np.empty((rig.n_dofs, 3))
+    pivots = np.empty((rig.n_dofs, 3))
+    for k in range(rig.n_dofs):
+        i = int(rig.dof_link[k])
+        ax = int(rig.dof_axis[k])
+        p = rig.parents[i]
+        pre = (b if p < 0 else frames[p]) @ rig.rest_rel[i]
+        pivots[k] = frames[i, :3, 3]
+        if rig.dof_kind[k] == KIND_LOCATION:
+            axes[k] = pre[:3, ax] * rig.dof_sign[k]
+            continue
+        order = list(rig.euler_order[i])
+        r = pre[:3, :3].copy()
+        for later in reversed(order[order.index(ax) + 1:]):
+            r = r @ axis_rotation(later, euler[i, later])
+        axes[k] = r[:, ax] * rig.dof_sign[k]
+    return axes, pivots
+
+
+@njit(cache=True)
+def _dof_axes_kernel(parents, rest_rel, euler_order, dof_link, dof_kind, dof_axis, dof_sign, q, base,
+                     frames, axes, pivots):
+    n = parents.shape[0]
+    euler = np.zeros((n, 3))
+    for k in range(q.shape[0]):
+        if dof_kind[k] != 1:
+            euler[dof_link[k], dof_axis[k]] += dof_sign[k] * q[k] * (np.pi / 180.0)
+    pre = np.empty((3, 3))
+    r = np.empty((3, 3))
+    tmp = np.empty((3, 3))
+    for k in range(q.shape[0]):
+        i = dof_link[k]
+        ax = dof_axis[k]
+        p = parents[i]
+        for a in range(3):
+            for b in range(3):
+                acc = 0.0
+                for m in range(3):
+                    acc += (base[a, m] if p < 0 else frames[p, a, m]) * rest_rel[i, m, b]
+                pre[a, b] = acc
+            pivots[k, a] = frames[i, a, 3]
+        if dof_kind[k] == 1:
+            for a in range(3):
+                axes[k, a] = pre[a, ax] * dof_sign[k]
+            continue
+        for a in range(3):
+            for b in range(3):
+                r[a, b] = pre[a, b]
+        pos = 0
+        for m in range(3):
+            if euler_order[i, m] == ax:
+                pos = m
+        # r = pre @ R_(last) @ ... @ R_(pos+1): apply the later rotations outermost first
+        for m in range(2, pos, -1):
+            later = euler_order[i, m]
+            c = np.cos(euler[i, later])
+            s = np.sin(euler[i, later])
+            ii = (later + 1) % 3
+            jj = (later + 2) % 3
+            for a in range(3):
+                for b in range(3):
+                    tmp[a, b] = r[a, b]
+            for a in range(3):
+                r[a, ii] = c * tmp[a, ii] + s * tmp[a, jj]
+                r[a, jj] = -s * tmp[a, ii] + c * tmp[a, jj]
+        for a in range(3):
+            axes[k, a] = r[a, ax] * dof_sign[k]
+
+
+def dof_axes_nb(rig: Rig, q, frames, base=None):
+    """Numba twin of :func:`dof_axes` (same result to float rounding)."""
+    q = np.ascontiguousarray(q, dtype=np.float64)
+    b = np.eye(4) if base is None else np.ascontiguousarray(base, dtype=np.float64)
+    axes = np.empty((rig.n_dofs, 3))
+    pivots = np.empty((rig.n_dofs, 3))
+    _dof_axes_kernel(*kernel_args(rig), q, b, np.ascontiguousarray(frames), axes, pivots)
+    return axes, pivots
+
+
+@njit(cache=True)
+def _pose_points_kernel(frames, local, link, out):
+    for v in range(local.shape[0]):
+        f = frames[link[v]]
+        x = local[v, 0]
+        y = local[v, 1]
+        z = local[v, 2]
+        for a in range(3):
+            out[v, a] = f[a, 0] * x + f[a, 1] * y + f[a, 2] * z + f[a, 3]
+
+
+def pose_points_nb(frames, local, link) -> np.ndarray:
+    """Numba twin of :func:`engine.surface.pose_points`."""
+    out = np.empty((local.shape[0], 3))
+    _pose_points_kernel(np.ascontiguousarray(frames), np.ascontiguousarray(local, np.float64),
+                        np.ascontiguousarray(link, np.int64), out)
+    return out

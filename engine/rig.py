@@ -30,7 +30,7 @@ UNITS = {KIND_ROTATION: "deg", KIND_LOCATION: "mm"}
 _RIG_KEYS = {"name", "side", "hand_length_mm", "reference_length_mm"}
 _SURFACE_KEYS = {"segments", "cap_rings", "ring_spacing_mm"}
 _LINK_KEYS = {"name", "parent", "head", "direction", "z_hint", "length", "radius", "span",
-              "dofs", "rotation_mode"}
+              "dofs", "rotation_mode", "palm"}
 _DOF_KEYS = {"name", "kind", "axis", "min", "max"}
 _TOP_KEYS = {"rig", "surface", "link"}
 
@@ -63,6 +63,8 @@ class Rig:
         Capsule half-width (X_b) and half-thickness (Z_b).
     span : (n, 2) float64, mm
         Straight part of the capsule along Y_b, from the head.
+    palm : (n,) bool
+        Links whose surface is the palm (``palm = true`` in the file).
     dof_names : tuple of str
         Stable DOF names (``"index.mp.flex"``) in vector order.
     dof_link, dof_kind, dof_axis : (d,) int64
@@ -89,6 +91,7 @@ class Rig:
     rotation_modes: tuple
     radius: np.ndarray
     span: np.ndarray
+    palm: np.ndarray
     dof_names: tuple
     dof_link: np.ndarray
     dof_kind: np.ndarray
@@ -384,6 +387,8 @@ def parse_rig(data: dict, side="R", hand_length_mm=None, source="<dict>") -> Rig
                 raise RigError(f"{where}.span: end {span[i, 1]:g} is before start {span[i, 0]:g}")
         else:
             span[i] = (0.0, lengths[i])
+        if not isinstance(lk.get("palm", False), bool):
+            raise RigError(f"{where}.palm: expected true or false")
         mode = lk.get("rotation_mode", "XYZ")
         if mode not in EULER_MODES:
             raise RigError(f"{where}.rotation_mode: {mode!r} is not one of {', '.join(EULER_MODES)}")
@@ -443,7 +448,8 @@ def parse_rig(data: dict, side="R", hand_length_mm=None, source="<dict>") -> Rig
 
     arrays = dict(
         parents=parents, rest=rest, rest_rel=rest_rel, lengths=lengths, euler_order=euler_order,
-        radius=radius, span=span, dof_link=np.array([r[1] for r in dof_rows], np.int64),
+        radius=radius, span=span, palm=np.array([bool(lk.get("palm", False)) for lk in links]),
+        dof_link=np.array([r[1] for r in dof_rows], np.int64),
         dof_kind=dof_kind, dof_axis=dof_axis, dof_sign=dof_sign,
         dof_min=np.array([r[5] for r in dof_rows]), dof_max=np.array([r[6] for r in dof_rows]),
     )
