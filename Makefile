@@ -6,7 +6,7 @@ PYTHON311 ?= $(shell command -v python3.11 2>/dev/null)
 STAMP := $(VENV)/.installed
 
 .DEFAULT_GOAL := help
-.PHONY: help venv test demo lint format bench clean
+.PHONY: help venv test demo lint format bench clean extension
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -39,6 +39,9 @@ format: $(STAMP)  ## ruff format + fixes
 
 bench: $(STAMP)  ## the benchmark tables
 	$(PY) -m engine bench simulate
+
+extension: $(STAMP)  ## build the per-platform extension zips into dist/ (wheels cached in build/wheels/)
+	$(PY) tools/build_extension.py
 
 clean:  ## remove outputs (keeps .venv)
 	rm -rf out .pytest_cache

@@ -1,12 +1,40 @@
 """HandHull add-on: the Blender side (panel, operators, rig building, rendering, keyframes).
 
 Only converts Blender state to engine inputs and back; the work is done by the engine.
+Registering imports no engine module (and so not numba): engine modules load on first use
+through :mod:`addon.engine_link`.
 """
+
+_registered: list = []
+
+
+def _classes():
+    from . import operators, panels, prefs, properties
+
+    return (*properties.CLASSES, prefs.HandHullPreferences, *operators.CLASSES, *panels.CLASSES)
 
 
 def register():
-    pass
+    import bpy
+
+    from .properties import register_properties
+
+    if _registered:
+        unregister()
+    for cls in _classes():
+        bpy.utils.register_class(cls)
+        _registered.append(cls)
+    register_properties()
 
 
 def unregister():
-    pass
+    import bpy
+
+    from .properties import unregister_properties
+
+    if not _registered:
+        return
+    unregister_properties()
+    for cls in reversed(_registered):
+        bpy.utils.unregister_class(cls)
+    _registered.clear()

@@ -1,0 +1,93 @@
+"""Estimate a frame range in the background: open a scene, key the rig, save.
+
+From the repository root with the PyPI ``bpy``::
+
+    python -m addon.batch --blend scene.blend --masks DIR --frames 1-100 [--level 8] --out result.blend
+
+With a Blender binary and the extension installed (id ``handhull``), the same job::
+
+    blender -b scene.blend --python-expr "import bpy; s = bpy.context.scene.handhull; \\
+        s.masks_dir = '/path/to/masks'; s.frame_start, s.frame_end = 1, 100; s.level = 8; \\
+        bpy.ops.handhull.estimate_range(); bpy.ops.wm.save_as_mainfile(filepath='result.blend')"
+
+The scene's cameras (all of them, or the panel's camera collection) and its HandHull rig (the
+panel's rig, else the only one; ``--rig NAME`` to choose) are used; masks are
+``DIR/<camera>/<frame:06d>.png``. Progress goes to stderr (frame n of N, fps). Exit code 0 when
+every frame was estimated, 2 on bad input or when a frame failed (the frames done are saved).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def parse_frames(text: str) -> tuple:
+    """``"1-100"`` or ``"7"`` -> (start, end)."""
+    try:
+        a, _, b = text.partition("-")
+        start, end = int(a), int(b) if b else int(a)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"frames must look like 1-100 or 7, got {text!r}") from None
+    if end < start:
+        raise argparse.ArgumentTypeError(f"frame range {text!r} is empty (end before start)")
+    return start, end
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m addon.batch", description=__doc__.splitlines()[0])
+    ap.add_argument("--blend", required=True, help="scene with cameras and a HandHull rig")
+    ap.add_argument("--masks", required=True, help="masks folder: <camera>/<frame:06d>.png")
+    ap.add_argument("--frames", required=True, type=parse_frames, help="frame range, e.g. 1-100")
+    ap.add_argument("--out", required=True, help="where to save the keyed scene (.blend)")
+    ap.add_argument("--level", type=int, default=None, help="octree level (default: the scene's setting)")
+    ap.add_argument("--max-iter", type=int, default=None, help="iteration cap per frame")
+    ap.add_argument("--step", type=float, default=None, help="angle step, degrees")
+    ap.add_argument("--rig", default=None, help="armature object name (default: the scene's rig)")
+    args = ap.parse_args(argv)
+
+    blend = Path(args.blend)
+    if not blend.is_file():
+        print(f"error: scene {blend} not found", file=sys.stderr)
+        return 2
+    import bpy
+
+    from . import register
+
+    register()
+    bpy.ops.wm.open_mainfile(filepath=str(blend.resolve()))
+    scene = bpy.context.scene
+    s = scene.handhull
+    s.masks_dir = str(Path(args.masks).resolve())
+    s.frame_start, s.frame_end = args.frames
+    for attr, value in (("level", args.level), ("max_iter", args.max_iter), ("step_deg", args.step)):
+        if value is not None:
+            setattr(s, attr, value)
+    if args.rig is not None:
+        obj = scene.objects.get(args.rig)
+        if obj is None or "handhull_rig" not in obj:
+            print(f"error: scene has no HandHull rig named {args.rig!r}", file=sys.stderr)
+            return 2
+        s.rig = obj
+    if not bpy.ops.handhull.estimate_range.poll():
+        from .inputs import why_no_cameras, why_no_rig
+
+        print(f"error: {why_no_rig(bpy.context) or why_no_cameras(bpy.context)}", file=sys.stderr)
+        return 2
+    code = 0
+    try:
+        result = bpy.ops.handhull.estimate_range()
+    except RuntimeError as e:  # the operator's error report
+        print(f"error: {str(e).strip()}", file=sys.stderr)
+        result, code = {"CANCELLED"}, 2
+    if "FINISHED" in result:
+        out = Path(args.out).resolve()
+        out.parent.mkdir(parents=True, exist_ok=True)
+        bpy.ops.wm.save_as_mainfile(filepath=str(out), check_existing=False)
+        print(f"wrote {out}", file=sys.stderr)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
