@@ -219,9 +219,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="OBJ file to write")
     s.set_defaults(func=cmd_surface)
 
+    # Subcommands owned by other modules: each registers its parser(s) here with one call.
     from .carve import add_carve_command
 
     add_carve_command(sub)
+    # (more add_<name>_command(sub) calls go here)
 
     s = sub.add_parser("fit", help="carve the voxel model from masks and fit the hand to it")
     _add_rig_args(s)
