@@ -11,8 +11,10 @@ import time
 import numpy as np
 
 
-def _median_ms(fn, repeats):
-    fn()  # warm-up: compile / fill caches
+def median_ms(fn, repeats, warmup=True):
+    """Median wall time of ``fn()`` in ms over ``repeats`` calls (after one warm-up call)."""
+    if warmup:
+        fn()  # compile / fill caches
     ts = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -49,7 +51,7 @@ def bench_simulate(repeats=30):
                 return rasterize(posed_vertices(surf, forward_nb(rig, q)), surf.faces, cams)
 
             rows.append({"views": views, "resolution": f"{w}x{h}", "vertices": surf.n_vertices,
-                         "triangles": len(surf.faces), "median ms": f"{_median_ms(run, repeats):.2f}"})
+                         "triangles": len(surf.faces), "median ms": f"{median_ms(run, repeats):.2f}"})
     print("bench simulate: pose -> forward kinematics -> posed surface -> masks (all views)")
     print_table(rows, ["views", "resolution", "vertices", "triangles", "median ms"])
     return rows
@@ -59,7 +61,8 @@ def run(args):
     if args.what == "simulate":
         bench_simulate(args.repeats)
     elif args.what == "carve":
-        from .bench_carve import print_table as print_carve, run_bench_carve
+        from .bench_carve import print_table as print_carve
+        from .bench_carve import run_bench_carve
 
         print_carve(run_bench_carve())
     elif args.what == "policy":

@@ -13,8 +13,7 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
+from .bench import median_ms
 from .carve import carve, warmup
 from .sat import summed_area_tables
 
@@ -36,15 +35,6 @@ def hand_scene(count: int = 8, size=(640, 480)):
     surface = build_surface(rig)
     masks = simulate(rig, q, cams, surface=surface)
     return cams, masks, posed_vertices(surface, forward_nb(rig, q))
-
-
-def _median_ms(fn, repeats):
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return 1e3 * float(np.median(times))
 
 
 def _peak_mb(fn):
@@ -76,13 +66,13 @@ def run_bench_carve(levels=(6, 7, 8, 9, 10), counts=(4, 8), size=(640, 480), rep
     rows = []
     for count in counts:
         cams, masks, _ = hand_scene(count, size)
-        floor = _median_ms(lambda m=masks: summed_area_tables(m), 5 * repeats)
+        floor = median_ms(lambda m=masks: summed_area_tables(m), 5 * repeats)
         for level in levels:
             def run(lv=level, m=masks, c=cams):
                 return carve(m, c, level=lv)
 
             run()
-            ms = _median_ms(run, repeats)
+            ms = median_ms(run, repeats, warmup=False)
             hull, peak = _peak_mb(run)
             t = time.perf_counter()
             _, edt_mb = _peak_mb(lambda h=hull: h.distance(h.centers()[:1]))

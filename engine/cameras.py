@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CameraError
+from .jsonio import read_json
 
 #: Centre of the default hand (hand31, 189 mm) at rest, mm: where layouts aim by default.
 DEFAULT_TARGET_MM = (0.0, 95.0, 0.0)
@@ -141,16 +142,7 @@ def make_camera(name, width, height, K, R, t, dist=None) -> Camera:
 
 def load_cameras(path) -> list:
     """Read ``cameras.json`` -> list of :class:`Camera` (validated)."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CameraError(f"cameras file {path} not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise CameraError(f"cannot read cameras file {path}: {e}") from None
-    except json.JSONDecodeError as e:
-        raise CameraError(f"{path}: not valid JSON ({e})") from None
-    return cameras_from_dict(data, str(path))
+    return cameras_from_dict(read_json(path, CameraError, "cameras file"), str(path))
 
 
 def cameras_from_dict(data, where="cameras") -> list:

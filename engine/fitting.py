@@ -126,7 +126,8 @@ def check_frame_overlap(hull, vertices, what="the initial hand"):
         raise HandHullError(
             f"{what} (bounds {np.round(vlo).tolist()}..{np.round(vhi).tolist()} mm) is far from the voxel "
             f"model ({np.round(lo).tolist()}..{np.round(hi).tolist()} mm): the rig and the cameras are not "
-            "in the same world frame; pass an init pose near the hand (global.tx/ty/tz) or fix the calibration")
+            "in the same world frame; pass an init pose near the hand (global.tx/ty/tz) or fix the "
+            "calibration")
 
 
 def _bounds(hull):

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import PoseError
+from .jsonio import read_json
 from .rig import Rig
 
 _KEYS = {"rig", "side", "dofs", "hand_length_mm", "name", "stats"}
@@ -37,16 +38,7 @@ def pose_from_dict(data, rig: Rig, where="pose") -> np.ndarray:
 
 def load_pose(path, rig: Rig) -> np.ndarray:
     """Read a pose file -> (d,) vector for ``rig``."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise PoseError(f"pose file {path} not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise PoseError(f"cannot read pose file {path}: {e}") from None
-    except json.JSONDecodeError as e:
-        raise PoseError(f"{path}: not valid JSON ({e})") from None
-    return pose_from_dict(data, rig, str(path))
+    return pose_from_dict(read_json(path, PoseError, "pose file"), rig, str(path))
 
 
 def pose_to_dict(rig: Rig, q, name=None, stats=None) -> dict:

@@ -57,11 +57,11 @@ def paper_layout(count=4, width=640, height=480, radius_mm=500.0):
 def run_table1(levels=(6, 7, 8, 9), cameras=4, **fit_options):
     """Carve + fit at each level; returns {level: {"MP-1", "MP-2", "PIP", "ms", "result", "hull"}}."""
     from .carve import carve
+    from .fitting import run_to_end
     from .raster import simulate
     from .rig import load_rig
-    from .torque import TorqueFit
-    from .fitting import run_to_end
     from .surface import build_surface
+    from .torque import TorqueFit
 
     rig = load_rig()
     surf = build_surface(rig)
@@ -112,35 +112,32 @@ def write_figures(rig, rows, out_dir, suffix=""):
     import matplotlib.pyplot as plt
 
     k = rig.dof_index("index.mp.flex")
-    paths = []
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for level, r in rows.items():
-        h = r["result"].history
-        ax.plot(np.abs(h["angles"][:, k] - TARGET["index.mp.flex"]), label=f"level {level}")
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("|estimated - true| index MP flexion (deg)")
-    ax.set_title("Estimation error of MP-2 (cf. the paper's Figure 8)")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    p = out_dir / f"fig8_error_per_iteration{suffix}.png"
-    fig.tight_layout()
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(p)
 
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for level, r in rows.items():
-        res = r["result"]
-        j = res.joint_names.index("index.mp")
-        ax.plot(100 * res.history["ratio"][:, j], label=f"level {level}")
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("convergence ratio of index MP (%)")
-    ax.set_title("Convergence ratio (cf. the paper's Figure 9)")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    p = out_dir / f"fig9_convergence_ratio{suffix}.png"
-    fig.tight_layout()
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(p)
+    def mp2_error(res):
+        return np.abs(res.history["angles"][:, k] - TARGET["index.mp.flex"])
+
+    def mp_ratio(res):
+        return 100 * res.history["ratio"][:, res.joint_names.index("index.mp")]
+
+    figures = (
+        ("fig8_error_per_iteration", mp2_error, "|estimated - true| index MP flexion (deg)",
+         "Estimation error of MP-2 (cf. the paper's Figure 8)"),
+        ("fig9_convergence_ratio", mp_ratio, "convergence ratio of index MP (%)",
+         "Convergence ratio (cf. the paper's Figure 9)"),
+    )
+    paths = []
+    for stem, series, ylabel, title in figures:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for level, r in rows.items():
+            ax.plot(series(r["result"]), label=f"level {level}")
+        ax.set_xlabel("iteration")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        ax.legend()
+        p = out_dir / f"{stem}{suffix}.png"
+        fig.tight_layout()
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
     return paths

@@ -185,7 +185,8 @@ class TorqueFit:
         if not isinstance(max_iter, int) or max_iter < 1:
             raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
         if rig.rotation_modes[0] != "XYZ":
-            raise ValueError("the torque fit writes the global rotation as XYZ Euler angles: root mode must be XYZ")
+            raise ValueError("the torque fit writes the global rotation as XYZ Euler angles: "
+                             "the root's rotation mode must be XYZ")
         self.hull, self.rig = hull, rig
         self.q = check_fit_inputs(hull, rig, init)
         self.surface = build_surface(rig) if surface is None else surface
@@ -237,7 +238,8 @@ class TorqueFit:
         # convergence ratio bookkeeping: which links each joint's related vertices lie on
         self._joint_links = self.sets.descendant[self.sets.link].astype(np.int64)
         self._joint_links[0] = 1
-        self._joint_totals = np.maximum(self._joint_links @ np.bincount(self._vlink, minlength=rig.n_links), 1)
+        per_link = np.bincount(self._vlink, minlength=rig.n_links)
+        self._joint_totals = np.maximum(self._joint_links @ per_link, 1)
         frames, verts, inside = self._evaluate()
         check_frame_overlap(hull, verts)
         self._cache = (frames, verts, inside)
