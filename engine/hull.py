@@ -159,6 +159,19 @@ class Hull:
             self._cache["grid"] = g
         return g
 
+    def occupancy_grid(self):
+        """The dense grid behind :meth:`contains`, for kernels that query it themselves.
+
+        Returns
+        -------
+        g0 : (3,) float64, mm
+            World position of cell (0, 0, 0)'s min corner.
+        occ : (nx, ny, nz) uint8
+            1 where a voxel is occupied; cell size ``voxel_size_mm``; a margin of empty cells.
+        """
+        g = self._grid()
+        return g["g0"], g["occ"]
+
     def _field(self):
         g = self._grid()
         if "ax" not in g:

@@ -58,26 +58,26 @@ _REASONS = {RUNNING: "running", AT_LIMIT: "limit", OSCILLATION: "oscillation"}
 
 
 @njit(cache=True)
-def _inside(x0, x1, x2, g0, h, occ):
-    gx = np.floor((x0 - g0[0]) / h)
-    gy = np.floor((x1 - g0[1]) / h)
-    gz = np.floor((x2 - g0[2]) / h)
+def _inside(x0, x1, x2, g0, inv_h, occ):
+    gx = np.floor((x0 - g0[0]) * inv_h)
+    gy = np.floor((x1 - g0[1]) * inv_h)
+    gz = np.floor((x2 - g0[2]) * inv_h)
     if 0.0 <= gx < occ.shape[0] and 0.0 <= gy < occ.shape[1] and 0.0 <= gz < occ.shape[2]:
         return occ[int(gx), int(gy), int(gz)] != 0
     return False
 
 
 @njit(cache=True)
-def _contains_serial(points, g0, h, occ, out):
+def _contains_serial(points, g0, inv_h, occ, out):
     """Hull membership of (n, 3) points: serial, since a fit asks for a few thousand at a time
     and a thread pool's start-up costs more than that (badly so on a busy machine)."""
     for i in range(points.shape[0]):
-        out[i] = _inside(points[i, 0], points[i, 1], points[i, 2], g0, h, occ)
+        out[i] = _inside(points[i, 0], points[i, 1], points[i, 2], g0, inv_h, occ)
 
 
 @njit(cache=True)
-def _joint_torques(verts, vlink, outside, dof_link, axes, pivots, active, descendant, up_rad, down_rad,
-                   probe_rad, g0, h, occ, out):
+def _joint_torques(verts, vlink, outside_idx, dof_link, axes, pivots, active, descendant, up_rad, down_rad,
+                   probe_rad, g0, inv_h, occ, out):
     """Per DOF: sum over related outside vertices of (v - p) x f . a, with f the unit force
     perpendicular to the joint axis, tangent to the vertex's circle about the axis, pointing the
     way along that circle in which the vertex reaches the voxel model first (searched in steps
@@ -95,8 +95,8 @@ def _joint_torques(verts, vlink, outside, dof_link, axes, pivots, active, descen
         n_down = int(down_rad[k] / probe_rad)
         n = max(n_up, n_down)
         s = 0.0
-        for v in range(verts.shape[0]):
-            if not outside[v] or not descendant[L, vlink[v]]:
+        for v in outside_idx:
+            if not descendant[L, vlink[v]]:
                 continue
             r0 = verts[v, 0] - pivots[k, 0]
             r1 = verts[v, 1] - pivots[k, 1]
@@ -118,11 +118,11 @@ def _joint_torques(verts, vlink, outside, dof_link, axes, pivots, active, descen
                 cs = math.cos(m * probe_rad)
                 sn = math.sin(m * probe_rad)
                 if m <= n_up and _inside(c0 + cs * u0 + sn * w0, c1 + cs * u1 + sn * w1,
-                                         c2 + cs * u2 + sn * w2, g0, h, occ):
+                                         c2 + cs * u2 + sn * w2, g0, inv_h, occ):
                     s += rho
                     break
                 if m <= n_down and _inside(c0 + cs * u0 - sn * w0, c1 + cs * u1 - sn * w1,
-                                           c2 + cs * u2 - sn * w2, g0, h, occ):
+                                           c2 + cs * u2 - sn * w2, g0, inv_h, occ):
                     s -= rho
                     break
         out[k] = s
@@ -235,6 +235,8 @@ class TorqueFit:
         self._vlink = np.ascontiguousarray(self.surface.link, np.int64)
         self._dof_link = np.ascontiguousarray(rig.dof_link, np.int64)
         self._desc = np.ascontiguousarray(self.sets.descendant)
+        g0, occ = hull.occupancy_grid()
+        self._grid = (g0, 1.0 / float(hull.voxel_size_mm), occ)
         # convergence ratio bookkeeping: which links each joint's related vertices lie on
         self._joint_links = self.sets.descendant[self.sets.link].astype(np.int64)
         self._joint_links[0] = 1
@@ -249,8 +251,7 @@ class TorqueFit:
         frames = forward_nb(self.rig, self.q, self.base)
         verts = pose_points_nb(frames, self.surface.local, self._vlink)
         inside = np.empty(len(verts), np.bool_)
-        g = self.hull._grid()
-        _contains_serial(verts, g["g0"], float(self.hull.voxel_size_mm), g["occ"], inside)
+        _contains_serial(verts, *self._grid, inside)
         return frames, verts, inside
 
     def _record(self, inside):
@@ -304,10 +305,9 @@ class TorqueFit:
         reach = np.radians(self.search_deg)
         up = np.minimum(np.radians(rig.dof_max - self.q), reach)
         down = np.minimum(np.radians(self.q - rig.dof_min), reach)
-        g = self.hull._grid()
-        _joint_torques(verts, self._vlink, outside, self._dof_link, axes, pivots, active, self._desc,
-                       up, down, math.radians(self.probe_deg), g["g0"], float(self.hull.voxel_size_mm),
-                       g["occ"], torque)
+        g0, inv_h, occ = self._grid
+        _joint_torques(verts, self._vlink, np.flatnonzero(outside), self._dof_link, axes, pivots, active,
+                       self._desc, up, down, math.radians(self.probe_deg), g0, inv_h, occ, torque)
         return torque
 
     def _apply_steps(self, active, torque) -> bool:
