@@ -147,7 +147,8 @@ def run_to_end(job, callback=None):
     return job.result()
 
 
-def fit(hull, rig: Rig, init=None, solver: str = "torque", surface=None, base=None, **options) -> FitResult:
+def fit(hull, rig: Rig, init=None, solver: str = "lm", surface=None, base=None, masks=None, cameras=None,
+        **options) -> FitResult:
     """Fit the rig to a voxel hull.
 
     Parameters
@@ -156,22 +157,36 @@ def fit(hull, rig: Rig, init=None, solver: str = "torque", surface=None, base=No
     rig : Rig
     init : (d,) float64, optional
         Start pose (default: the rest pose, a flat hand at the origin).
-    solver : {"torque"}
+    solver : {"lm", "torque"}
+        ``"lm"`` (default): the two-sided Levenberg-Marquardt fit of all DOFs (engine/lm.py);
         ``"torque"``: the paper's method (engine/torque.py).
     surface : Surface, optional
     base : (4, 4), optional
         Rig frame in the world (mm).
+    masks, cameras : list, optional
+        The silhouettes the hull was carved from and their cameras. The lm solver then fits the
+        silhouettes themselves (no phantom volume); without them it falls back to a weaker
+        hull-only objective. The torque solver fits the hull only and ignores them.
     **options
         Passed to the solver (e.g. ``step_deg``, ``max_iter``, ``adaptive``).
     """
-    job = make_fit(hull, rig, init=init, solver=solver, surface=surface, base=base, **options)
+    job = make_fit(hull, rig, init=init, solver=solver, surface=surface, base=base, masks=masks,
+                   cameras=cameras, **options)
     return run_to_end(job)
 
 
-def make_fit(hull, rig: Rig, init=None, solver: str = "torque", surface=None, base=None, **options):
+def make_fit(hull, rig: Rig, init=None, solver: str = "lm", surface=None, base=None, masks=None,
+             cameras=None, **options):
     """The steppable fit object (``step()``, ``progress``, ``result()``) behind :func:`fit`."""
+    if (masks is None) != (cameras is None):
+        raise HandHullError("give the fit both masks and cameras, or neither")
+    if solver == "lm":
+        from .lm import LMFit
+
+        return LMFit(hull, rig, init=init, surface=surface, base=base, masks=masks, cameras=cameras,
+                     **options)
     if solver == "torque":
         from .torque import TorqueFit
 
         return TorqueFit(hull, rig, init=init, surface=surface, base=base, **options)
-    raise HandHullError(f"unknown solver {solver!r}; available: torque")
+    raise HandHullError(f"unknown solver {solver!r}; available: lm, torque")

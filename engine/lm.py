@@ -1,0 +1,1043 @@
+"""The two-sided Levenberg-Marquardt fit (solver ``"lm"``): all DOFs jointly, analytic Jacobians.
+
+Owns :class:`LMFit` (a steppable job like :class:`engine.torque.TorqueFit`), the data it fits
+(silhouette pyramids or the hull's surface) and its initialisation. Units: mm, degrees; world =
+the cameras' frame; images in the OpenCV convention (see :mod:`engine.cameras`).
+
+Why this formulation. The paper only asks the model to lie inside the hull, so every pose that
+fits inside is a fixed point: a finger may stop short or fold into phantom volume. Here the
+objective is two-sided, a sum of squared residuals in millimetres:
+
+* **push** (the model inside the observations, the paper's force as a continuous residual): for
+  every model vertex and camera, its distance outside that camera's silhouette (the distance
+  transform of the mask's background, bilinear, in px scaled to mm at the hand's depth); with
+  only a hull, its distance outside the hull (the hull's exact distance field, gradient along
+  ``v - nearest``). Zero inside, so the push alone is the paper's inclusion objective;
+* **pull** (the observations explained by the model): every observed silhouette contour point
+  (sampled) to the nearest projected model *outline* vertex (a vertex whose normal is
+  perpendicular to the view ray), measured along the contour's normal (point-to-line, so the
+  8 mm ring spacing of the mesh does not quantise it); with only a hull, every hull surface
+  voxel to the nearest model vertex along that vertex's normal (point-to-plane). A pull row uses
+  the Cauchy kernel, since the hull's phantom volume and mask noise produce outlines the model
+  must not explain.
+
+Silhouette terms are preferred whenever masks and cameras are given: the visual hull's phantom
+volume and its voxel quantisation are not in them, and being inside every silhouette *is* being
+inside the visual hull, continuously. The octree is then used for the initialisation only; the
+hull-only objective (what ``fit(hull, rig)`` without masks gets) is the fallback.
+
+The solver: Levenberg-Marquardt with Marquardt's diagonal scaling over all 31 DOFs at once
+(optionally 32 with the hand scale), the root rotation parametrised by world-frame increments
+(no gimbal lock; written back as the rig's XYZ Euler angles), joint limits as bounds (projected
+steps with an active set: a DOF on a bound whose gradient points outwards is held), IRLS for the
+Cauchy kernel, coarse-to-fine over an image pyramid (1/4, 1/2, full resolution: wide basin first,
+precision last, with the Cauchy scale shrinking from level to level). Optional priors: DIP close to
+2/3 of PIP (``dip_prior``) and the previous frame (``prior_pose``, ``prior_weight``).
+
+Initialisation. From the rest pose (``init`` None or all zeros, ``search="auto"``) the global pose
+is searched: for three finger starts (the init's fingers, a half-curled hand, a fist), the hull's
+principal axes against the model's (8 proper sign/axis choices) and a fixed quasi-uniform set of
+144 rotations (24 long-axis directions x 6 rolls), each centred on the hull's centroid, are
+scored by the objective on a vertex subset at the coarsest level; the best few that differ by at
+least 45 deg (silhouettes make near-duplicates score alike) run a short coarse LM (global DOFs
+first, then all), and the lowest objective is refined. With an init pose (tracking) no search is
+made. The search is the weak point: a hand flipped palm-for-back has nearly the same outline, and
+from a flat or half-curled start the fingers of a fist or a pointing hand can settle in the
+wrong silhouette; the benchmark reports how often (``failed_gt20mm``).
+
+Hand size (``estimate_scale=True``): one extra parameter scales every bone length, position and
+radius about the wrist, which is exactly the rig loaded with ``hand_length_mm = scale *
+rig.hand_length_mm`` when the root link's head is the rig origin (it is for hand31); its column
+is ``d v / d s = (v - wrist) / s``. The result carries ``hand_length_mm``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import lm_kernels as K
+from .errors import HandHullError
+from .fitting import FitResult, check_fit_inputs, check_frame_overlap, joint_sets
+from .kinematics import dof_axes_nb, forward_nb, pose_points_nb
+from .rig import KIND_LOCATION, Rig
+from .surface import build_surface
+
+# ---------------------------------------------------------------------------------------------
+# defaults, each with its reason
+
+#: Pyramid factors of the silhouette mode, coarse to fine (1/4 resolution widens the basin of the
+#: pull term four times; full resolution gives the precision).
+PYRAMID = (4, 2, 1)
+#: Cauchy scale of the pull rows per pyramid factor, mm: wide at the coarse level so that a wrong
+#: finger is still pulled from afar, narrow at the end so that noise and phantom outlines do not bias.
+CAUCHY_MM = {4: 12.0, 2: 6.0, 1: 3.0}
+#: Iterations per pyramid factor from rest and when tracking (the LM usually stops earlier).
+ITERS_REST = {4: 14, 2: 8, 1: 10}
+ITERS_TRACK = {4: 0, 2: 3, 1: 5}
+#: Contour points per camera per pyramid factor (the pull rows): about one per 3-6 outline pixels.
+CONTOUR_POINTS = {4: 80, 2: 160, 1: 240}
+#: Push rows use every k-th vertex at each pyramid factor (the mesh has 4820; coarse needs fewer).
+VERTEX_STRIDE = {4: 4, 2: 2, 1: 2}
+#: A vertex lies on the model's outline in a view when |cos(normal, view ray)| is below this:
+#: sin(18 deg) is the capsules' angular spacing (20 segments), so every ring has outline vertices.
+OUTLINE_COS = 0.35
+#: Observed contours shorter than this (level px) are speckle, not hand outline.
+MIN_CONTOUR_PX = 8
+#: Margin of the distance-transform crop around the mask, level px (beyond it: clamp + distance).
+CROP_MARGIN_PX = 12
+#: Weight of the pull rows relative to the push rows (squares): push rows are per vertex and
+#: only exist where the model sticks out; pull rows are a fixed sample of the outline.
+W_PULL = 1.0
+#: Global-pose search: iterations per candidate with the fingers held; the best SEARCH_KEEP of
+#: them then run SEARCH_ALL_ITERS iterations with everything free, and the best of those is refined.
+SEARCH_GLOBAL_ITERS, SEARCH_KEEP, SEARCH_ALL_ITERS = 2, 4, 8
+#: Kept candidates differ by at least this rotation (silhouettes make near-duplicates score alike).
+SEARCH_SEPARATION_DEG = 45.0
+#: The fixed rotation set of the search: long-axis directions (Fibonacci sphere) x rolls about it
+#: (about 40 deg apart), scored on every SEARCH_VERTEX_STRIDE-th vertex (7: coprime with the
+#: 20 vertices of a ring, so the subset covers every side of every capsule).
+SEARCH_DIRECTIONS, SEARCH_ROLLS, SEARCH_VERTEX_STRIDE = 24, 6, 7
+#: Finger starts of the search: the init's fingers, a half-curled hand and a fist.
+CURLED = {
+    "mp.flex": 45.0,
+    "pip.flex": 50.0,
+    "dip.flex": 30.0,
+    "thumb.cm.flex": 20.0,
+    "thumb.mp.flex": 20.0,
+    "thumb.ip.flex": 20.0,
+}
+FIST = {"mp.flex": 80.0, "pip.flex": 95.0, "dip.flex": 55.0, "thumb.cm.flex": 35.0, "thumb.cm.abd": 20.0,
+        "thumb.mp.flex": 40.0, "thumb.ip.flex": 30.0}
+#: Hull mode: hull surface points used by the pull, and its Cauchy scale in voxels.
+HULL_POINTS = 1500
+#: The kept partial voxels put the hull's surface voxel centres about half a voxel outside the
+#: true surface; the pull's zero is moved there so that it does not inflate the hand.
+HULL_OFFSET_VOXELS = 0.5
+HULL_CAUCHY_VOXELS = (3.0, 1.5)
+#: Scale bounds: hand lengths 0.75..1.3 of the rig's (142..246 mm for the 189 mm hand).
+SCALE_BOUNDS = (0.75, 1.3)
+#: Stop a stage when an accepted step lowers the cost by less than this fraction and no DOF
+#: moved more than STOP_STEP (deg / mm).
+STOP_REL, STOP_STEP = 1e-4, 0.02
+MAX_LAMBDA = 1e7
+
+
+@dataclass
+class LMResult(FitResult):
+    """:class:`engine.fitting.FitResult` plus the hand size and the final objective.
+
+    Attributes
+    ----------
+    hand_length_mm : float
+        Estimated hand length (the rig's when the scale is not estimated).
+    cost : float
+        Final objective (mm^2, robust), at full resolution.
+    """
+
+    hand_length_mm: float = float("nan")
+    cost: float = float("nan")
+
+    def stats(self) -> dict:
+        s = super().stats()
+        s.update(hand_length_mm=round(self.hand_length_mm, 3), cost=round(self.cost, 6))
+        return s
+
+
+# ---------------------------------------------------------------------------------------------
+# model bookkeeping
+
+
+def vertex_normals(surface) -> np.ndarray:
+    """Unit outward normals (v, 3) of the surface in link-local frames (area-weighted faces)."""
+    v = surface.local
+    f = surface.faces
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    n = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(n, f[:, k], fn)
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+
+
+def chains(rig: Rig, surface, with_scale: bool):
+    """Parameter columns of every link: (n, 12) int64 padded with -1, and their counts (n,)."""
+    desc = joint_sets(rig, surface).descendant
+    root = [k for k in range(rig.n_dofs) if rig.dof_link[k] == 0]
+    out = np.full((rig.n_links, 12), -1, np.int64)
+    counts = np.zeros(rig.n_links, np.int64)
+    for L in range(rig.n_links):
+        cols = list(root) + [
+            k for k in range(rig.n_dofs) if rig.dof_link[k] != 0 and desc[rig.dof_link[k], L]
+        ]
+        if with_scale:
+            cols.append(rig.n_dofs)
+        if len(cols) > 12:
+            raise HandHullError(
+                f"link {rig.link_names[L]!r} depends on {len(cols)} parameters; the LM "
+                "kernels take at most 12 per link"
+            )
+        out[L, : len(cols)] = cols
+        counts[L] = len(cols)
+    return out, counts
+
+
+_MODEL_CACHE = weakref.WeakKeyDictionary()
+
+
+def _model_arrays(rig: Rig, surface, with_scale: bool):
+    """Local normals and parameter chains of (rig, surface), cached per surface object."""
+    per = _MODEL_CACHE.setdefault(surface, {})
+    key = (id(rig), with_scale)
+    if key not in per:
+        chain, nchain = chains(rig, surface, with_scale)
+        per[key] = (np.ascontiguousarray(vertex_normals(surface)), chain, nchain)
+    return per[key]
+
+
+def euler_xyz_from_matrix(r: np.ndarray) -> np.ndarray:
+    """Inverse of XYZ Euler (``R = Rz Ry Rx``): (3, 3) -> angles (3,) rad."""
+    b = math.asin(max(-1.0, min(1.0, -r[2, 0])))
+    if abs(r[2, 0]) < 1 - 1e-12:
+        a = math.atan2(r[2, 1], r[2, 2])
+        c = math.atan2(r[1, 0], r[0, 0])
+    else:
+        a = math.atan2(-r[1, 2], r[1, 1])
+        c = 0.0
+    return np.array([a, b, c])
+
+
+def rotation_vector(w) -> np.ndarray:
+    """Rodrigues: rotation vector (3,) rad -> (3, 3)."""
+    th = float(np.linalg.norm(w))
+    if th < 1e-15:
+        return np.eye(3)
+    x, y, z = np.asarray(w) / th
+    k = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0.0]])
+    return np.eye(3) + math.sin(th) * k + (1 - math.cos(th)) * (k @ k)
+
+
+def set_root(rig: Rig, q: np.ndarray, base: np.ndarray, root_world: np.ndarray) -> np.ndarray:
+    """Pose vector with the global DOFs of a world root frame (4, 4), clamped to their limits."""
+    q = q.copy()
+    local = np.linalg.inv(base @ rig.rest_rel[0]) @ root_world
+    angles = np.degrees(euler_xyz_from_matrix(local[:3, :3]))
+    for k in np.flatnonzero(rig.dof_link == 0):
+        ax = rig.dof_axis[k]
+        val = (local[ax, 3] if rig.dof_kind[k] == KIND_LOCATION else angles[ax]) * rig.dof_sign[k]
+        q[k] = min(max(val, rig.dof_min[k]), rig.dof_max[k])
+    return q
+
+
+# ---------------------------------------------------------------------------------------------
+# data: silhouette pyramids and the hull's surface
+
+
+def prepare_silhouettes(masks, cameras, centre_mm, factors=PYRAMID):
+    """Per pyramid factor the arrays of :func:`engine.lm_kernels.silhouette_rows`.
+
+    Parameters
+    ----------
+    masks : list of (h, w) bool
+    cameras : list of Camera
+    centre_mm : (3,) float64
+        A point at the hand (the hull's centroid): sets each camera's mm per pixel.
+    """
+    import cv2
+
+    levels = {}
+    for f in factors:
+        fields, offs, sizes, orgs, pts, nrms, coff, mmpp, isz = [], [], [], [], [], [], [0], [], []
+        total = 0
+        for m, cam in zip(masks, cameras):
+            m8 = np.ascontiguousarray(m, dtype=np.uint8) * 255
+            if f > 1:
+                hh, ww = (cam.height // f) * f, (cam.width // f) * f
+                m8 = cv2.resize(m8[:hh, :ww], (ww // f, hh // f), interpolation=cv2.INTER_AREA)
+            fg = m8 >= 128
+            rows = np.flatnonzero(fg.any(axis=1))
+            cols = np.flatnonzero(fg.any(axis=0))
+            if rows.size == 0:
+                raise HandHullError(
+                    f"camera {cam.name!r}: its mask shows no hand at 1/{f} resolution; "
+                    "every camera must see the hand"
+                )
+            y0 = max(int(rows[0]) - CROP_MARGIN_PX, 0)
+            y1 = min(int(rows[-1]) + CROP_MARGIN_PX + 1, fg.shape[0])
+            x0 = max(int(cols[0]) - CROP_MARGIN_PX, 0)
+            x1 = min(int(cols[-1]) + CROP_MARGIN_PX + 1, fg.shape[1])
+            crop = np.ascontiguousarray(fg[y0:y1, x0:x1]).astype(np.uint8)
+            dt = cv2.distanceTransform(1 - crop, cv2.DIST_L2, cv2.DIST_MASK_5).astype(np.float32)
+            fields.append(dt.ravel())
+            offs.append(total)
+            total += dt.size
+            sizes.append(dt.shape)
+            orgs.append((x0, y0))
+            contours, _ = cv2.findContours(crop, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+            cs = [c.reshape(-1, 2) for c in contours if len(c) >= MIN_CONTOUR_PX]
+            if cs:
+                p = np.concatenate(cs).astype(np.float64)
+                # the image border cuts the silhouette there: not an outline of the hand
+                gxp, gyp = p[:, 0] + x0, p[:, 1] + y0
+                p = p[(gxp > 0) & (gyp > 0) & (gxp < fg.shape[1] - 1) & (gyp < fg.shape[0] - 1)]
+            if cs and len(p):
+                keep = np.unique(np.linspace(0, len(p) - 1, min(CONTOUR_POINTS[f], len(p))).astype(np.int64))
+                p = p[keep]
+                sm = cv2.GaussianBlur(crop.astype(np.float32), (0, 0), 1.0)
+                gx = cv2.Sobel(sm, cv2.CV_32F, 1, 0, ksize=3)
+                gy = cv2.Sobel(sm, cv2.CV_32F, 0, 1, ksize=3)
+                ix, iy = p[:, 0].astype(np.int64), p[:, 1].astype(np.int64)
+                n = -np.column_stack([gx[iy, ix], gy[iy, ix]]).astype(np.float64)
+                nn = np.linalg.norm(n, axis=1)
+                good = nn > 1e-6
+                p, n = p[good], n[good] / nn[good, None]
+                p = p + 0.5 * n + np.array([x0, y0], np.float64)  # onto the fg/bg boundary
+            else:
+                p, n = np.zeros((0, 2)), np.zeros((0, 2))
+            pts.append(p)
+            nrms.append(n)
+            coff.append(coff[-1] + len(p))
+            isz.append(fg.shape)
+            z = float(cam.to_camera(np.asarray(centre_mm)[None])[0, 2])
+            mmpp.append(max(z, 1.0) * f / cam.K[0, 0])
+        levels[f] = {
+            "fields": np.ascontiguousarray(np.concatenate(fields), np.float32),
+            "f_off": np.array(offs, np.int64),
+            "f_size": np.array(sizes, np.int64),
+            "f_org": np.array(orgs, np.float64),
+            "cpts": np.ascontiguousarray(np.concatenate(pts), np.float64),
+            "cnrm": np.ascontiguousarray(np.concatenate(nrms), np.float64),
+            "c_off": np.array(coff, np.int64),
+            "mm_per_px": np.array(mmpp, np.float64),
+            "inv_f": 1.0 / f,
+            "img_size": np.array(isz, np.int64),
+        }
+    return levels
+
+
+def hull_surface_points(hull, max_points=HULL_POINTS) -> np.ndarray:
+    """Centres (k, 3) mm of the hull's surface voxels (an empty 6-neighbour), evenly subsampled."""
+    g = hull._grid()
+    occ = g["occ"].astype(bool)
+    inner = occ.copy()
+    inner[1:] &= occ[:-1]
+    inner[:-1] &= occ[1:]
+    inner[:, 1:] &= occ[:, :-1]
+    inner[:, :-1] &= occ[:, 1:]
+    inner[:, :, 1:] &= occ[:, :, :-1]
+    inner[:, :, :-1] &= occ[:, :, 1:]
+    ijk = np.argwhere(occ & ~inner)
+    if len(ijk) > max_points:
+        ijk = ijk[np.linspace(0, len(ijk) - 1, max_points).astype(np.int64)]
+    return np.ascontiguousarray(g["g0"] + (ijk + 0.5) * hull.voxel_size_mm)
+
+
+# ---------------------------------------------------------------------------------------------
+# the job
+
+
+class LMFit:
+    """Steppable two-sided LM fit: ``while fit.step(): ...`` then ``fit.result()``.
+
+    Parameters
+    ----------
+    hull : Hull
+        The carved voxel model (initialisation; the objective too when no masks are given).
+    rig : Rig
+    init : (d,) float64, optional
+        Start pose (degrees / mm). None or the rest pose with ``search="auto"``: global search.
+    surface : Surface, optional
+    base : (4, 4) float64, optional
+        The rig frame in the world, mm.
+    masks : list of (h, w) arrays, optional
+        Silhouettes, one per camera (with ``cameras``): the silhouette objective.
+    cameras : list of Camera, optional
+    search : {"auto", "always", "never"}
+        Global-pose search from the hull (module doc); "auto" searches from the rest pose only.
+    estimate_scale : bool
+        Also estimate the hand size (one global scale of the rig).
+    dip_prior : float
+        Weight (mm^2 per deg^2) of ``dip - 2/3 pip`` per finger; 0 disables it.
+    prior_pose : (d,) float64, optional ; prior_weight : float
+        Tracking prior: ``prior_weight * (q - prior_pose)^2`` (mm^2 per deg^2 or per mm^2) on every
+        DOF but the root rotation.
+    max_iter : int
+        Cap on LM iterations in all (search and stages together).
+    step_deg, adaptive
+        The torque solver's options; accepted (so the command line and the add-on can pass them)
+        and ignored.
+    """
+
+    solver = "lm"
+
+    def __init__(
+        self,
+        hull,
+        rig: Rig,
+        init=None,
+        surface=None,
+        base=None,
+        masks=None,
+        cameras=None,
+        search="auto",
+        estimate_scale=False,
+        dip_prior=0.0,
+        prior_pose=None,
+        prior_weight=0.0,
+        max_iter=400,
+        step_deg=None,
+        adaptive=None,
+        pyramid=PYRAMID,
+        tracking_iters=None,
+        rest_iters=None,
+    ):
+        t_init = time.perf_counter()  # data preparation counts towards the time per frame
+        if search not in ("auto", "always", "never"):
+            raise HandHullError(f"search must be 'auto', 'always' or 'never', not {search!r}")
+        if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
+            raise HandHullError(f"max_iter must be a positive integer, got {max_iter!r}")
+        for name, v in (("dip_prior", dip_prior), ("prior_weight", prior_weight)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise HandHullError(f"{name} must be a number >= 0, got {v!r}")
+        if rig.rotation_modes[0] != "XYZ":
+            raise HandHullError(
+                "the LM fit writes the global rotation as XYZ Euler angles: root mode must be XYZ"
+            )
+        self.hull, self.rig = hull, rig
+        q0 = check_fit_inputs(hull, rig, init)
+        self.surface = build_surface(rig) if surface is None else surface
+        self.base = np.eye(4) if base is None else np.asarray(base, dtype=np.float64)
+        self.max_iter = int(max_iter)
+        self.estimate_scale = bool(estimate_scale)
+        self.dip_prior, self.prior_weight = float(dip_prior), float(prior_weight)
+        self.prior_pose = None
+        if prior_pose is not None:
+            self.prior_pose = np.asarray(prior_pose, dtype=np.float64)
+            if self.prior_pose.shape != (rig.n_dofs,) or not np.isfinite(self.prior_pose).all():
+                raise HandHullError(f"prior_pose must be {rig.n_dofs} finite numbers")
+        self.P = rig.n_dofs + (1 if self.estimate_scale else 0)
+        self._vlink = np.ascontiguousarray(self.surface.link, np.int64)
+        self._nloc, self._chain, self._nchain = _model_arrays(rig, self.surface, self.estimate_scale)
+        self._root_rot = np.array(
+            [k for k in range(rig.n_dofs) if rig.dof_link[k] == 0 and rig.dof_kind[k] != KIND_LOCATION],
+            np.int64,
+        )
+        self._bounded = np.array(
+            [rig.dof_link[k] != 0 for k in range(rig.n_dofs)] + [True] * (self.P - rig.n_dofs)
+        )
+        lo = list(rig.dof_min) + ([SCALE_BOUNDS[0]] if self.estimate_scale else [])
+        hi = list(rig.dof_max) + ([SCALE_BOUNDS[1]] if self.estimate_scale else [])
+        self._lo, self._hi = np.array(lo), np.array(hi)
+        self._dip_pairs = []
+        for k, name in enumerate(rig.dof_names):
+            if name.endswith(".dip.flex"):
+                pip = name.replace(".dip.", ".pip.")
+                if pip in rig.dof_names:
+                    self._dip_pairs.append((k, rig.dof_names.index(pip)))
+
+        # the data
+        self.mode = "hull"
+        centre = hull.centers().mean(axis=0)
+        if masks is not None or cameras is not None:
+            from .cameras import Camera
+            from .masks import check_masks
+
+            if masks is None or cameras is None:
+                raise HandHullError("give both masks and cameras (the silhouette objective) or neither")
+            if (
+                not isinstance(cameras, (list, tuple))
+                or not cameras
+                or not all(isinstance(c, Camera) for c in cameras)
+            ):
+                raise HandHullError("cameras must be a non-empty list of engine.cameras.Camera")
+            if not isinstance(masks, (list, tuple)):
+                raise HandHullError("masks must be a list of (height, width) arrays, one per camera")
+            masks = check_masks(masks, cameras)
+            self.mode = "silhouette"
+            factors = tuple(int(f) for f in pyramid)
+            if not factors or any(f not in (1, 2, 4, 8) for f in factors) or factors[-1] != 1:
+                raise HandHullError(f"pyramid must be factors from (8, 4, 2, 1) ending in 1, got {pyramid!r}")
+            self._factors_all = factors
+            self._cams = {
+                "Rc": np.ascontiguousarray([c.R for c in cameras], np.float64),
+                "tc": np.ascontiguousarray([c.t for c in cameras], np.float64),
+                "intr": np.ascontiguousarray([[c.K[0, 0], c.K[1, 1], c.K[0, 2], c.K[1, 2]] for c in cameras]),
+                "dist": np.ascontiguousarray([c.dist for c in cameras], np.float64),
+                "centre": np.ascontiguousarray([c.center for c in cameras], np.float64),
+            }
+            self.cameras = list(cameras)
+            nslot = len(cameras)
+            maxc = max(CONTOUR_POINTS.get(f, 320) for f in factors)
+        else:
+            factors = (1,)
+            g = hull._field()
+            self._hull_g = g
+            self._bpts = hull_surface_points(hull)
+            nslot, maxc = 1, len(self._bpts)
+        nv = self.surface.n_vertices
+        self._rows = {
+            "r": np.zeros((nslot, nv + maxc)),
+            "k": np.zeros((nslot, nv + maxc), np.int8),
+            "cols": np.zeros((nslot, nv + maxc, 12), np.int64),
+            "J": np.zeros((nslot, nv + maxc, 12)),
+            "id": np.zeros((nslot, nv + maxc), np.int64),
+            "n": np.zeros(nslot, np.int64),
+        }
+        self._ne = (np.zeros((nslot, self.P, self.P)), np.zeros((nslot, self.P)), np.zeros(nslot))
+
+        # the schedule: (factor, iterations, cauchy mm, vertex stride) per stage
+        q_is_rest = init is None or not np.any(q0)
+        self.searching = search == "always" or (search == "auto" and q_is_rest)
+        tr = dict(ITERS_TRACK if tracking_iters is None else tracking_iters)
+        rs = dict(ITERS_REST if rest_iters is None else rest_iters)
+        iters = rs if self.searching else tr
+        if self.mode == "silhouette":
+            self.stages = [
+                (f, int(iters.get(f, 6)), CAUCHY_MM.get(f, 3.0), VERTEX_STRIDE.get(f, 1))
+                for f in factors
+                if int(iters.get(f, 6)) > 0
+            ]
+            self._search_stage = (
+                factors[0],
+                0,
+                CAUCHY_MM.get(factors[0], 12.0),
+                VERTEX_STRIDE.get(factors[0], 4),
+            )
+            used = {st[0] for st in self.stages} | ({factors[0]} if self.searching else set())
+            self._levels = prepare_silhouettes(masks, cameras, centre, tuple(f for f in factors if f in used))
+        else:
+            h = hull.voxel_size_mm
+            n_it = (10, 10) if self.searching else (4, 6)
+            self.stages = [
+                (1, n_it[0], max(HULL_CAUCHY_VOXELS[0] * h, 4.0), 2),
+                (1, n_it[1], max(HULL_CAUCHY_VOXELS[1] * h, 2.0), 1),
+            ]
+            self._search_stage = (1, 0, max(HULL_CAUCHY_VOXELS[0] * h, 4.0), 4)
+        self.iteration = 0
+        self.elapsed = 0.0
+        self.done = False
+        self.converged = False
+        self._hist_q = []
+        if self.searching:
+            self._candidates = self._search_candidates(q0, centre)
+            self._begin_track(self._candidates[0], 1.0)
+        else:
+            frames = forward_nb(rig, q0, self.base)
+            check_frame_overlap(hull, pose_points_nb(frames, self.surface.local, self._vlink))
+            self._begin_track(q0, 1.0)
+        self._gen = self._run()
+        try:
+            next(self._gen)  # to the first iteration
+        except StopIteration:
+            self.done = True
+        self.elapsed += time.perf_counter() - t_init
+
+    # -- evaluation ----------------------------------------------------------------------------
+    def _geometry(self, q, s):
+        """Posed vertices, normals (v, 3) and the parameter columns at (q, s)."""
+        rig = self.rig
+        frames = forward_nb(rig, q, self.base)
+        verts = pose_points_nb(frames, self.surface.local, self._vlink)
+        rot = frames.copy()
+        rot[:, :3, 3] = 0.0
+        normals = pose_points_nb(rot, self._nloc, self._vlink)
+        axes, pivots = dof_axes_nb(rig, q, frames, self.base)
+        root = frames[0, :3, 3].copy()
+        if self.estimate_scale:
+            verts = root + s * (verts - root)
+            pivots = root + s * (pivots - root)
+        kind = np.where(rig.dof_kind == KIND_LOCATION, K.LOC, K.ROT).astype(np.int64)
+        for k in self._root_rot:  # world-frame rotation increments about the wrist
+            axes[k] = np.eye(3)[rig.dof_axis[k]]
+            pivots[k] = root
+        if self.estimate_scale:
+            kind = np.append(kind, K.SCALE)
+            axes = np.vstack([axes, [1.0 / s, 0.0, 0.0]])
+            pivots = np.vstack([pivots, root])
+        return (
+            frames,
+            np.ascontiguousarray(verts),
+            np.ascontiguousarray(normals),
+            (np.ascontiguousarray(kind), np.ascontiguousarray(axes), np.ascontiguousarray(pivots)),
+        )
+
+    def _rows_at(self, q, s, stage):
+        """Fill the residual rows at (q, s) for a stage; returns (frames, verts)."""
+        f, _, _, stride = stage
+        frames, verts, normals, cols = self._geometry(q, s)
+        R = self._rows
+        if self.mode == "silhouette":
+            lv = self._levels[f]
+            c = self._cams
+            K.silhouette_rows(
+                verts,
+                normals,
+                self._vlink,
+                int(stride),
+                self._chain,
+                self._nchain,
+                *cols,
+                c["Rc"],
+                c["tc"],
+                c["intr"],
+                c["dist"],
+                c["centre"],
+                lv["inv_f"],
+                lv["mm_per_px"],
+                lv["img_size"],
+                lv["fields"],
+                lv["f_off"],
+                lv["f_size"],
+                lv["f_org"],
+                lv["cpts"],
+                lv["cnrm"],
+                lv["c_off"],
+                OUTLINE_COS,
+                R["r"],
+                R["k"],
+                R["cols"],
+                R["J"],
+                R["id"],
+                R["n"],
+            )
+        else:
+            from .edt import _nearest
+
+            g = self._hull_g
+            dist = np.empty(len(verts))
+            near = np.empty_like(verts)
+            _nearest(
+                verts,
+                g["g0"],
+                float(self.hull.voxel_size_mm),
+                g["occ"],
+                g["ax"],
+                g["ay"],
+                g["az"],
+                dist,
+                near,
+            )
+            bsub = np.arange(0, len(verts), max(1, int(stride)), dtype=np.int64)
+            K.hull_rows(
+                verts,
+                normals,
+                self._vlink,
+                int(stride),
+                dist,
+                near,
+                self._bpts,
+                bsub,
+                HULL_OFFSET_VOXELS * float(self.hull.voxel_size_mm),
+                self._chain,
+                self._nchain,
+                *cols,
+                R["r"],
+                R["k"],
+                R["cols"],
+                R["J"],
+                R["id"],
+                R["n"],
+            )
+        return frames, verts
+
+    def _prior_terms(self, q):
+        """Prior residuals as (r (m,), J (m, P)) dense (a few dozen rows)."""
+        rows, jac = [], []
+        if self.dip_prior > 0:
+            w = math.sqrt(self.dip_prior)
+            for dip, pip in self._dip_pairs:
+                j = np.zeros(self.P)
+                j[dip], j[pip] = w, -w * 2.0 / 3.0
+                rows.append(w * (q[dip] - 2.0 / 3.0 * q[pip]))
+                jac.append(j)
+        if self.prior_pose is not None and self.prior_weight > 0:
+            w = math.sqrt(self.prior_weight)
+            for k in range(self.rig.n_dofs):
+                if k in self._root_rot:
+                    continue
+                j = np.zeros(self.P)
+                j[k] = w
+                rows.append(w * (q[k] - self.prior_pose[k]))
+                jac.append(j)
+        if not rows:
+            return np.zeros(0), np.zeros((0, self.P))
+        return np.array(rows), np.array(jac)
+
+    def _normal_equations(self, q, s, stage):
+        """(cost, JtJ (P, P), g (P,)) at (q, s) for a stage."""
+        self._rows_at(q, s, stage)
+        R = self._rows
+        JtJ, g, cost = self._ne
+        K.normal_equations(
+            R["r"], R["k"], R["cols"], R["J"], R["n"], 1.0, W_PULL, float(stage[2]), JtJ, g, cost
+        )
+        A, b, c = JtJ.sum(axis=0), g.sum(axis=0), float(cost.sum())
+        pr, pj = self._prior_terms(q)
+        if len(pr):
+            A = A + pj.T @ pj
+            b = b + pj.T @ pr
+            c += 0.5 * float(pr @ pr)
+        return c, A, b
+
+    def residuals(self, q, s=1.0, factor=1, stride=1, cauchy_mm=3.0):
+        """Dense residual rows and Jacobian at (q, s) (tests and diagnostics).
+
+        Returns
+        -------
+        r : (m,) float64, mm ; kind : (m,) int8 (0 push, 1 pull) ; J : (m, P) float64
+            Columns per parameter (module doc of :mod:`engine.lm_kernels`: rotation columns per
+            degree, the root's rotation columns as world-frame increments).
+        ids : (m, 2) int64
+            (camera slot, what the row measures; see ``silhouette_rows``): rows of two
+            evaluations with equal ids measure the same thing (finite-difference tests).
+        """
+        self._rows_at(np.asarray(q, np.float64), float(s), (factor, 0, cauchy_mm, stride))
+        R = self._rows
+        r, kind, J, ids = [], [], [], []
+        for c in range(len(R["n"])):
+            n = int(R["n"][c])
+            r.append(R["r"][c, :n].copy())
+            kind.append(R["k"][c, :n].copy())
+            ids.append(np.column_stack([np.full(n, c), R["id"][c, :n]]))
+            Jd = np.zeros((n, self.P + 1))
+            cols = np.where(R["cols"][c, :n] < 0, self.P, R["cols"][c, :n])  # padding -> a spare column
+            np.add.at(Jd, (np.repeat(np.arange(n), 12), cols.ravel()), R["J"][c, :n].ravel())
+            J.append(Jd[:, : self.P])
+        return np.concatenate(r), np.concatenate(kind), np.vstack(J), np.vstack(ids)
+
+    def apply_step(self, q, s, delta):
+        """The pose after a parameter step ``delta`` (P,): root rotation increments applied in the
+        world, everything clamped to its limits. Returns (q, s)."""
+        rig = self.rig
+        q = q.copy()
+        finger = rig.dof_link != 0
+        q[finger] = np.clip(q[finger] + delta[: rig.n_dofs][finger], rig.dof_min[finger], rig.dof_max[finger])
+        frames = forward_nb(rig, q, self.base)
+        axes, _ = dof_axes_nb(rig, q, frames, self.base)
+        M = frames[0].copy()
+        for k in np.flatnonzero((rig.dof_link == 0) & (rig.dof_kind == KIND_LOCATION)):
+            M[:3, 3] += delta[k] * axes[k]
+        w = np.zeros(3)
+        for k in self._root_rot:
+            w[rig.dof_axis[k]] += math.radians(delta[k])
+        M[:3, :3] = rotation_vector(w) @ M[:3, :3]
+        q = set_root(rig, q, self.base, M)
+        if self.estimate_scale:
+            s = float(np.clip(s + delta[-1], *SCALE_BOUNDS))
+        return q, s
+
+    # -- the LM track ------------------------------------------------------------------------------
+    def _begin_track(self, q, s, free=None):
+        self._q, self._s = q.copy(), float(s)
+        self._lam = 1e-3
+        self._free = np.ones(self.P, bool) if free is None else free
+        self._cur = None  # (cost, A, b) at the current point for the current stage
+
+    def _lm_iteration(self, stage) -> bool:
+        """One LM iteration on the current track; False when the stage has converged."""
+        if self._cur is None:
+            self._cur = self._normal_equations(self._q, self._s, stage)
+        cost, A, b = self._cur
+        x = np.append(self._q, self._s) if self.estimate_scale else self._q
+        free = self._free.copy()
+        at_lo = self._bounded & (x <= self._lo + 1e-9) & (b > 0)
+        at_hi = self._bounded & (x >= self._hi - 1e-9) & (b < 0)
+        free &= ~(at_lo | at_hi)
+        idx = np.flatnonzero(free)
+        if idx.size == 0:
+            return False
+        Af = A[np.ix_(idx, idx)]
+        d = np.diag(Af).copy()
+        floor = 1e-9 * max(float(d.max()), 1e-12)
+        while True:
+            M = np.ascontiguousarray(Af + np.diag(self._lam * (d + floor) + floor))
+            step = np.zeros(len(idx))
+            if not K.solve_spd(M, np.ascontiguousarray(-b[idx]), step):
+                self._lam *= 10
+                if self._lam > MAX_LAMBDA:
+                    return False
+                continue
+            delta = np.zeros(self.P)
+            delta[idx] = step
+            q2, s2 = self.apply_step(self._q, self._s, delta)
+            new = self._normal_equations(q2, s2, stage)
+            self.iteration += 1
+            if new[0] <= cost:
+                moved = float(np.abs(np.append(q2 - self._q, 100 * (s2 - self._s))).max())
+                self._q, self._s, self._cur = q2, s2, new
+                self._lam = max(self._lam / 3.0, 1e-7)
+                return not ((cost - new[0]) <= STOP_REL * max(cost, 1e-12) and moved < STOP_STEP)
+            self._lam *= 4.0
+            if self._lam > MAX_LAMBDA:
+                return False
+            return True  # rejected: try again with more damping on the next step
+
+    # -- search ------------------------------------------------------------------------------------
+    def _search_candidates(self, q0, centre):
+        """Global start poses (module doc): for each finger start, the hull's principal axes
+        against the model's (8) and a fixed quasi-uniform set of rotations (SEARCH_DIRECTIONS x
+        SEARCH_ROLLS), each centred on the hull; ranked by the objective on a vertex subset at the
+        coarsest level. Returns the SEARCH_KEEP best poses."""
+        rig = self.rig
+        c = self.hull.centers()
+        if len(c) > 20000:
+            c = c[np.linspace(0, len(c) - 1, 20000).astype(np.int64)]
+        Eh = np.linalg.eigh(np.cov((c - centre).T))[1][:, ::-1]
+        starts = [q0.copy()]
+        curled = q0.copy()
+        for k, name in enumerate(rig.dof_names):
+            key = name if name.startswith("thumb.") else name.split(".", 1)[-1]
+            if key in CURLED:
+                curled[k] = CURLED[key]
+        starts.append(rig.clamp(curled))
+        fist = q0.copy()
+        for k, name in enumerate(rig.dof_names):
+            key = name if name.startswith("thumb.") else name.split(".", 1)[-1]
+            if key in FIST:
+                fist[k] = FIST[key]
+        starts.append(rig.clamp(fist))
+        rots = []
+        n = SEARCH_DIRECTIONS
+        for i in range(n):  # Fibonacci directions for the hand's long axis, rolls about it
+            z = 1 - 2 * (i + 0.5) / n
+            phi = i * math.pi * (3 - math.sqrt(5))
+            d = np.array([math.sqrt(1 - z * z) * math.cos(phi), math.sqrt(1 - z * z) * math.sin(phi), z])
+            axis = np.cross([0.0, 1.0, 0.0], d)
+            ang = math.acos(max(-1.0, min(1.0, d[1])))
+            align = (
+                rotation_vector(axis / np.linalg.norm(axis) * ang)
+                if np.linalg.norm(axis) > 1e-9
+                else (np.eye(3) if d[1] > 0 else np.diag([1.0, -1.0, -1.0]))
+            )
+            for j in range(SEARCH_ROLLS):
+                rots.append(align @ rotation_vector([0.0, 2 * math.pi * j / SEARCH_ROLLS, 0.0]))
+        sub = np.arange(0, self.surface.n_vertices, SEARCH_VERTEX_STRIDE)
+        scored = []
+        for qz in starts:
+            qz = qz.copy()
+            qz[rig.dof_link == 0] = 0.0
+            frames = forward_nb(rig, qz, self.base)
+            v = pose_points_nb(frames, self.surface.local, self._vlink)
+            cm = v.mean(axis=0)
+            Em = np.linalg.eigh(np.cov((v - cm).T))[1][:, ::-1]
+            cands = []
+            for perm in ((0, 1, 2), (1, 0, 2)):
+                Ep = Eh[:, list(perm)]
+                for s1, s2 in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+                    S = np.diag([s1, s2, 1.0])
+                    A = Ep @ S @ Em.T
+                    if np.linalg.det(A) < 0:
+                        S[2, 2] = -1.0
+                        A = Ep @ S @ Em.T
+                    cands.append(A)
+            R0 = frames[0, :3, :3]
+            cands += [Rw @ R0.T for Rw in rots]  # absolute orientations of the hand
+            _, _, nrm, _ = self._geometry(qz, 1.0)
+            vs, ns, ls = v[sub], nrm[sub], self._vlink[sub]
+            for A in cands:
+                cost = self._subset_cost(
+                    np.ascontiguousarray((vs - cm) @ A.T + centre), np.ascontiguousarray(ns @ A.T), ls
+                )
+                M = frames[0].copy()
+                M[:3, :3] = A @ M[:3, :3]
+                M[:3, 3] = A @ (M[:3, 3] - cm) + centre
+                scored.append((cost, len(scored), set_root(rig, qz, self.base, M)))
+        scored.sort(key=lambda t: (t[0], t[1]))
+        kept, rots_kept = [], []
+        for _, _, qc in scored:  # the best, skipping any within SEARCH_SEPARATION_DEG of a better one
+            Rq = forward_nb(rig, qc, self.base)[0, :3, :3]
+            if any(
+                np.degrees(math.acos(max(-1.0, min(1.0, (np.trace(Rk.T @ Rq) - 1) / 2))))
+                < SEARCH_SEPARATION_DEG
+                for Rk in rots_kept
+            ):
+                continue
+            kept.append(qc)
+            rots_kept.append(Rq)
+            if len(kept) == SEARCH_KEEP:
+                break
+        return kept
+
+    def _subset_cost(self, verts, normals, vlink):
+        """Objective of posed vertices alone (no Jacobian needed; columns are dummies)."""
+        stage = self._search_stage
+        R = self._rows
+        chain = np.zeros((self.rig.n_links, 12), np.int64) - 1
+        nchain = np.zeros(self.rig.n_links, np.int64)
+        dummy = (np.zeros(1, np.int64), np.zeros((1, 3)), np.zeros((1, 3)))
+        if self.mode == "silhouette":
+            lv = self._levels[stage[0]]
+            c = self._cams
+            K.silhouette_rows(
+                verts,
+                normals,
+                vlink,
+                1,
+                chain,
+                nchain,
+                *dummy,
+                c["Rc"],
+                c["tc"],
+                c["intr"],
+                c["dist"],
+                c["centre"],
+                lv["inv_f"],
+                lv["mm_per_px"],
+                lv["img_size"],
+                lv["fields"],
+                lv["f_off"],
+                lv["f_size"],
+                lv["f_org"],
+                lv["cpts"],
+                lv["cnrm"],
+                lv["c_off"],
+                OUTLINE_COS,
+                R["r"],
+                R["k"],
+                R["cols"],
+                R["J"],
+                R["id"],
+                R["n"],
+            )
+        else:
+            from .edt import _nearest
+
+            g = self._hull_g
+            dist = np.empty(len(verts))
+            near = np.empty_like(verts)
+            _nearest(
+                verts,
+                g["g0"],
+                float(self.hull.voxel_size_mm),
+                g["occ"],
+                g["ax"],
+                g["ay"],
+                g["az"],
+                dist,
+                near,
+            )
+            K.hull_rows(
+                verts,
+                normals,
+                vlink,
+                1,
+                dist,
+                near,
+                self._bpts[::5].copy(),
+                np.arange(len(verts), dtype=np.int64),
+                0.0,
+                chain,
+                nchain,
+                *dummy,
+                R["r"],
+                R["k"],
+                R["cols"],
+                R["J"],
+                R["id"],
+                R["n"],
+            )
+        JtJ, g, cost = self._ne
+        K.normal_equations(
+            R["r"], R["k"], R["cols"], R["J"], R["n"], 1.0, W_PULL, float(stage[2]), JtJ, g, cost
+        )
+        return float(cost.sum())
+
+    def _run(self):
+        """The whole fit as a generator: one LM iteration per ``next()`` (see :meth:`step`)."""
+        rig = self.rig
+        if self.searching:
+            stage = self._search_stage
+            held = np.zeros(self.P, bool)
+            held[rig.dof_link == 0] = True
+            finals = []
+            for i, qc in enumerate(self._candidates):  # the best few: global first, then everything
+                self._begin_track(qc, 1.0, held)
+                for it in range(SEARCH_GLOBAL_ITERS + SEARCH_ALL_ITERS):
+                    if it == SEARCH_GLOBAL_ITERS:
+                        self._free = np.ones(self.P, bool)
+                        self._cur = None
+                    yield
+                    if not self._lm_iteration(stage) and it >= SEARCH_GLOBAL_ITERS:
+                        break
+                if self._cur is None:
+                    self._cur = self._normal_equations(self._q, self._s, stage)
+                finals.append((self._cur[0], i, self._q.copy()))
+            best = min(finals, key=lambda t: (t[0], t[1]))
+            self.searching = False
+            self._begin_track(best[2], 1.0)
+        for k, stage in enumerate(self.stages):
+            self._cur = None
+            self._lam = 1e-3
+            going = True
+            for _ in range(stage[1]):
+                yield
+                going = self._lm_iteration(stage)
+                if not going:
+                    break
+            if k == len(self.stages) - 1:
+                self.converged = not going
+
+    # -- steppable interface -------------------------------------------------------------------
+    @property
+    def progress(self) -> float:
+        """0..1 for a progress bar."""
+        return 1.0 if self.done else min(1.0, self.iteration / self.max_iter)
+
+    @property
+    def pose(self) -> np.ndarray:
+        return self._q.copy()
+
+    def step(self) -> bool:
+        """One LM iteration; returns False once the fit has finished."""
+        if self.done:
+            return False
+        t0 = time.perf_counter()
+        self._hist_q.append(self._q.copy())
+        try:
+            next(self._gen)
+        except StopIteration:
+            self.done = True
+        if self.iteration >= self.max_iter:
+            self.done = True
+        self.elapsed += time.perf_counter() - t0
+        return not self.done
+
+    def result(self) -> LMResult:
+        q, s = self._q, self._s
+        stage = self.stages[-1] if self.stages else (1, 0, 3.0, 1)
+        cost = self._normal_equations(q, s, stage)[0]
+        hist_q = np.array(self._hist_q + [q.copy()])
+        sets = joint_sets(self.rig, self.surface)
+        vl = self._vlink
+        jl = sets.descendant[sets.link].astype(np.int64)
+        jl[0] = 1
+        tot = np.maximum(jl @ np.bincount(vl, minlength=self.rig.n_links), 1)
+        outside, ratio = [], []
+        g = self.hull._grid()
+        for qh in hist_q:  # the paper's bookkeeping of every recorded state, for comparison plots
+            inside = np.empty(self.surface.n_vertices, np.bool_)
+            K.contains_serial(
+                self._geometry(qh, s)[1], g["g0"], float(self.hull.voxel_size_mm), g["occ"], inside
+            )
+            outside.append(int((~inside).sum()))
+            ratio.append((jl @ np.bincount(vl[inside], minlength=self.rig.n_links)) / tot)
+        return LMResult(
+            pose=q.copy(),
+            iterations=self.iteration,
+            time_s=self.elapsed,
+            converged=self.converged,
+            outside_fraction=float((~inside).mean()),
+            history={"angles": hist_q, "outside": np.array(outside), "ratio": np.array(ratio)},
+            joint_names=sets.names,
+            solver=self.solver,
+            stop_reasons={
+                n: ("converged" if self.converged else "iterations")
+                for n in self.rig.dof_names
+                if not n.startswith("global.")
+            },
+            hand_length_mm=float(self.rig.hand_length_mm * s),
+            cost=float(cost),
+        )

@@ -1,0 +1,561 @@
+"""Numba kernels of the Levenberg-Marquardt fit (engine/lm.py): residual rows and normal equations.
+
+Owns the analytic Jacobian through the kinematic chain and through the camera projection. Units:
+world mm, image pixels of one pyramid level (pixel centres at integers, OpenCV convention),
+parameters in degrees (rotations), mm (translations) or a unitless hand scale.
+
+The parameter columns. Column ``k < d`` is DOF ``k`` of the rig, except that the root's three
+rotation columns are world-frame rotation increments (degrees about the world x, y, z axes through
+the wrist), which avoids the gimbal lock of the root's Euler angles; an optional last column is the
+hand scale. Every column has a kind (``ROT`` per degree, ``LOC`` per mm, ``SCALE``), a world axis
+and a pivot, so for a point ``v`` on a link the column's derivative is
+
+* ``ROT``: ``(pi / 180) * axis x (v - pivot)``;
+* ``LOC``: ``axis``;
+* ``SCALE``: ``(v - pivot) * axis[0]`` (pivot = the wrist, ``axis[0] = 1 / scale``).
+
+A vertex depends only on the columns of its link's chain (``chain[link, :nchain[link]]``: the
+global columns, the DOFs of its ancestors-or-self, the scale): at most 12 of them, so every
+residual row is stored sparse as (value, columns, derivatives) and the normal equations are
+accumulated from those rows.
+
+Rows are written per camera slot (``out[c]``) and reduced per slot; the caller sums the slots in
+order, so the result does not depend on the number of threads.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+ROT, LOC, SCALE = 0, 1, 2
+#: Row kinds: PUSH rows are plain least squares, PULL rows use the Cauchy kernel.
+PUSH, PULL = 0, 1
+DEG = math.pi / 180.0
+
+
+@njit(cache=True)
+def _vertex_jac(vx, vy, vz, link, chain, nchain, col_kind, col_axis, col_piv, J3):
+    """d(vertex)/d(column) for the columns of the vertex's chain -> J3 (3, m)."""
+    for j in range(nchain[link]):
+        c = chain[link, j]
+        kd = col_kind[c]
+        if kd == 0:
+            dx = vx - col_piv[c, 0]
+            dy = vy - col_piv[c, 1]
+            dz = vz - col_piv[c, 2]
+            a0 = col_axis[c, 0]
+            a1 = col_axis[c, 1]
+            a2 = col_axis[c, 2]
+            J3[0, j] = DEG * (a1 * dz - a2 * dy)
+            J3[1, j] = DEG * (a2 * dx - a0 * dz)
+            J3[2, j] = DEG * (a0 * dy - a1 * dx)
+        elif kd == 1:
+            J3[0, j] = col_axis[c, 0]
+            J3[1, j] = col_axis[c, 1]
+            J3[2, j] = col_axis[c, 2]
+        else:
+            J3[0, j] = (vx - col_piv[c, 0]) * col_axis[c, 0]
+            J3[1, j] = (vy - col_piv[c, 1]) * col_axis[c, 0]
+            J3[2, j] = (vz - col_piv[c, 2]) * col_axis[c, 0]
+
+
+@njit(cache=True)
+def _project_jac(R, t, intr, dist, inv_f, vx, vy, vz, uv, P):
+    """Project a world point to level pixels ``uv`` (2,) and d(uv)/d(world) -> P (2, 3).
+
+    Returns False when the point is at or behind the camera plane."""
+    x = R[0, 0] * vx + R[0, 1] * vy + R[0, 2] * vz + t[0]
+    y = R[1, 0] * vx + R[1, 1] * vy + R[1, 2] * vz + t[1]
+    z = R[2, 0] * vx + R[2, 1] * vy + R[2, 2] * vz + t[2]
+    if z <= 1.0:
+        return False
+    xn = x / z
+    yn = y / z
+    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
+    r2 = xn * xn + yn * yn
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    drad = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+    xd = xn * radial + 2.0 * p1 * xn * yn + p2 * (r2 + 2.0 * xn * xn)
+    yd = yn * radial + p1 * (r2 + 2.0 * yn * yn) + 2.0 * p2 * xn * yn
+    dxx = radial + 2.0 * xn * xn * drad + 2.0 * p1 * yn + 6.0 * p2 * xn
+    dxy = 2.0 * xn * yn * drad + 2.0 * p1 * xn + 2.0 * p2 * yn
+    dyx = 2.0 * xn * yn * drad + 2.0 * p1 * xn + 2.0 * p2 * yn
+    dyy = radial + 2.0 * yn * yn * drad + 6.0 * p1 * yn + 2.0 * p2 * xn
+    fx = intr[0] * inv_f
+    fy = intr[1] * inv_f
+    # full-resolution pixel u -> level pixel (u + 0.5) / f - 0.5
+    uv[0] = (intr[0] * xd + intr[2] + 0.5) * inv_f - 0.5
+    uv[1] = (intr[1] * yd + intr[3] + 0.5) * inv_f - 0.5
+    iz = 1.0 / z
+    # d(xn, yn)/d(x, y, z) = [[1/z, 0, -x/z^2], [0, 1/z, -y/z^2]]
+    for a in range(3):
+        P[0, a] = 0.0
+        P[1, a] = 0.0
+    # chain through x_cam = R v + t: d(x_cam[b])/d(v[a]) = R[b, a]
+    for b in range(3):
+        dxn = (iz if b == 0 else 0.0) - (xn * iz if b == 2 else 0.0)
+        dyn = (iz if b == 1 else 0.0) - (yn * iz if b == 2 else 0.0)
+        du = fx * (dxx * dxn + dxy * dyn)
+        dv = fy * (dyx * dxn + dyy * dyn)
+        for a in range(3):
+            P[0, a] += du * R[b, a]
+            P[1, a] += dv * R[b, a]
+    return True
+
+
+@njit(cache=True)
+def _project_uv(R, t, intr, dist, inv_f, vx, vy, vz, uv):
+    """Level pixel of a world point (no Jacobian); False at or behind the camera plane."""
+    x = R[0, 0] * vx + R[0, 1] * vy + R[0, 2] * vz + t[0]
+    y = R[1, 0] * vx + R[1, 1] * vy + R[1, 2] * vz + t[1]
+    z = R[2, 0] * vx + R[2, 1] * vy + R[2, 2] * vz + t[2]
+    if z <= 1.0:
+        return False
+    xn = x / z
+    yn = y / z
+    r2 = xn * xn + yn * yn
+    radial = 1.0 + r2 * (dist[0] + r2 * (dist[1] + r2 * dist[4]))
+    xd = xn * radial + 2.0 * dist[2] * xn * yn + dist[3] * (r2 + 2.0 * xn * xn)
+    yd = yn * radial + dist[2] * (r2 + 2.0 * yn * yn) + 2.0 * dist[3] * xn * yn
+    uv[0] = (intr[0] * xd + intr[2] + 0.5) * inv_f - 0.5
+    uv[1] = (intr[1] * yd + intr[3] + 0.5) * inv_f - 0.5
+    return True
+
+
+@njit(cache=True)
+def _sample_field(field, off, h, w, x, y, grad):
+    """Bilinear sample of a (h, w) float32 field stored flat at ``off``; outside the field the
+    point is clamped and its distance to the clamp added (the field is a distance in px)."""
+    cx = min(max(x, 0.0), w - 1.0)
+    cy = min(max(y, 0.0), h - 1.0)
+    ex = x - cx
+    ey = y - cy
+    extra = math.sqrt(ex * ex + ey * ey)
+    x0 = min(int(cx), w - 2) if w > 1 else 0
+    y0 = min(int(cy), h - 2) if h > 1 else 0
+    ax = cx - x0
+    ay = cy - y0
+    x1 = min(x0 + 1, w - 1)
+    y1 = min(y0 + 1, h - 1)
+    f00 = field[off + y0 * w + x0]
+    f01 = field[off + y0 * w + x1]
+    f10 = field[off + y1 * w + x0]
+    f11 = field[off + y1 * w + x1]
+    val = (1 - ax) * (1 - ay) * f00 + ax * (1 - ay) * f01 + (1 - ax) * ay * f10 + ax * ay * f11
+    if extra > 0.0:
+        grad[0] = ex / extra
+        grad[1] = ey / extra
+    else:
+        grad[0] = (1 - ay) * (f01 - f00) + ay * (f11 - f10)
+        grad[1] = (1 - ax) * (f10 - f00) + ax * (f11 - f01)
+    return val + extra
+
+
+#: Bucket size of the outline-vertex grid, level px.
+CELL = 6.0
+
+
+@njit(cache=True)
+def _nearest_in_grid(px, py, puv, oidx, head, nxt, gx0, gy0, gw, gh):
+    """Nearest bucketed outline vertex to (px, py): rings of cells outwards until the ring is
+    farther than the best found (exact nearest); -1 when there is none."""
+    cx = min(max(int((px - gx0) / CELL), 0), gw - 1)
+    cy = min(max(int((py - gy0) / CELL), 0), gh - 1)
+    best = np.inf
+    bv = -1
+    bm = -1
+    rmax = max(gw, gh)
+    for ring in range(rmax + 1):
+        if bv >= 0:
+            reach = (ring - 1) * CELL
+            if reach > 0 and reach * reach > best:
+                break
+        for iy in range(cy - ring, cy + ring + 1):
+            if iy < 0 or iy >= gh:
+                continue
+            edge_row = iy == cy - ring or iy == cy + ring
+            for ix in range(cx - ring, cx + ring + 1):
+                if ix < 0 or ix >= gw:
+                    continue
+                if not edge_row and ix != cx - ring and ix != cx + ring:
+                    continue
+                m = head[iy * gw + ix]
+                while m >= 0:
+                    v = oidx[m]
+                    dx = puv[v, 0] - px
+                    dy = puv[v, 1] - py
+                    d2 = dx * dx + dy * dy
+                    if d2 < best or (d2 == best and m < bm):
+                        best = d2
+                        bv = v
+                        bm = m
+                    m = nxt[m]
+    return bv
+
+
+@njit(cache=True)
+def silhouette_rows(
+    verts,
+    normals,
+    vlink,
+    vstride,
+    chain,
+    nchain,
+    col_kind,
+    col_axis,
+    col_piv,
+    Rc,
+    tc,
+    intr,
+    dist,
+    centre,
+    inv_f,
+    mm_per_px,
+    img_size,
+    fields,
+    f_off,
+    f_size,
+    f_org,
+    cpts,
+    cnrm,
+    c_off,
+    outline_cos,
+    r_out,
+    k_out,
+    cols_out,
+    J_out,
+    id_out,
+    n_out,
+):
+    """Residual rows of every camera (camera c writes only ``*_out[c]``).
+
+    Parameters
+    ----------
+    verts, normals : (v, 3) float64
+        Posed vertices (mm) and unit outward normals, world frame.
+    vlink : (v,) int64 ; vstride : int
+        Link of every vertex; push rows use every ``vstride``-th vertex.
+    chain, nchain, col_kind, col_axis, col_piv
+        Parameter columns (module doc).
+    Rc (c, 3, 3), tc (c, 3), intr (c, 4) [fx, fy, cx, cy], dist (c, 5), centre (c, 3)
+        Cameras (full-resolution intrinsics) and their centres, mm.
+    inv_f : float
+        1 / pyramid factor (1, 1/2, 1/4).
+    mm_per_px : (c,) float64
+        Residual scale per camera: mm per level pixel at the hand's depth.
+    img_size : (c, 2) int64
+        Level image [height, width]: a vertex projecting outside the image is not seen by that
+        camera and gets no push row (the image border is not the hand's outline).
+    fields : (sum h w,) float32 ; f_off (c,) int64 ; f_size (c, 2) int64 [h, w] ; f_org (c, 2) [x0, y0]
+        Per camera the distance outside its mask (level px) on a crop at ``f_org``.
+    cpts, cnrm : (k, 2) float64 ; c_off : (c + 1,) int64
+        Observed contour points (level px, on the boundary) and their outward unit normals.
+    outline_cos : float
+        A vertex is on the model's outline in a view when |n . view| < outline_cos.
+
+    Returns rows in r_out (c, m), k_out (c, m) int8 (PUSH/PULL), cols_out (c, m, 12) int64,
+    J_out (c, m, 12), id_out (c, m) int64 (what the row measures: the vertex ``v`` of a push row,
+    ``nv * (1 + i) + v`` for contour point ``i`` matched to vertex ``v``), n_out (c,) int64.
+    """
+    nc = Rc.shape[0]
+    nv = verts.shape[0]
+    mcol = cols_out.shape[2]
+    J3 = np.zeros((3, mcol))
+    P = np.zeros((2, 3))
+    uv = np.zeros(2)
+    grad = np.zeros(2)
+    puv = np.empty((nv, 2))
+    ok = np.zeros(nv, np.bool_)
+    oidx = np.empty(nv, np.int64)
+    oc2 = outline_cos * outline_cos
+    for c in range(nc):
+        s = mm_per_px[c]
+        h = f_size[c, 0]
+        w = f_size[c, 1]
+        Rcc = Rc[c]
+        tcc = tc[c]
+        icc = intr[c]
+        dcc = dist[c]
+        e0 = centre[c, 0]
+        e1 = centre[c, 1]
+        e2 = centre[c, 2]
+        n = 0
+        # project the push vertices (every vstride-th) and the outline vertices
+        no = 0
+        for v in range(nv):
+            ok[v] = False
+            ex = verts[v, 0] - e0
+            ey = verts[v, 1] - e1
+            ez = verts[v, 2] - e2
+            d = normals[v, 0] * ex + normals[v, 1] * ey + normals[v, 2] * ez
+            outline = d * d < oc2 * (ex * ex + ey * ey + ez * ez)
+            if not outline and v % vstride != 0:
+                continue
+            if _project_uv(Rcc, tcc, icc, dcc, inv_f, verts[v, 0], verts[v, 1], verts[v, 2], uv):
+                ok[v] = True
+                puv[v, 0] = uv[0]
+                puv[v, 1] = uv[1]
+                if outline:
+                    oidx[no] = v
+                    no += 1
+        # bucket the outline vertices on a grid of CELL px over the field's crop (+ a border)
+        gx0 = f_org[c, 0] - 4.0 * CELL
+        gy0 = f_org[c, 1] - 4.0 * CELL
+        gw = int((w + 8.0 * CELL) / CELL) + 1
+        gh = int((h + 8.0 * CELL) / CELL) + 1
+        head = np.full(gw * gh, -1, np.int64)
+        nxt = np.full(max(no, 1), -1, np.int64)
+        for m in range(no - 1, -1, -1):
+            v = oidx[m]
+            ix = min(max(int((puv[v, 0] - gx0) / CELL), 0), gw - 1)
+            iy = min(max(int((puv[v, 1] - gy0) / CELL), 0), gh - 1)
+            nxt[m] = head[iy * gw + ix]
+            head[iy * gw + ix] = m
+        # push: distance of each vertex outside the mask
+        wi = img_size[c, 1] - 0.5
+        hi = img_size[c, 0] - 0.5
+        for v in range(0, nv, vstride):
+            if not ok[v] or puv[v, 0] < -0.5 or puv[v, 1] < -0.5 or puv[v, 0] > wi or puv[v, 1] > hi:
+                continue
+            val = _sample_field(
+                fields, f_off[c], h, w, puv[v, 0] - f_org[c, 0], puv[v, 1] - f_org[c, 1], grad
+            )
+            if val <= 0.5:
+                continue
+            L = vlink[v]
+            _project_jac(Rcc, tcc, icc, dcc, inv_f, verts[v, 0], verts[v, 1], verts[v, 2], uv, P)
+            _vertex_jac(
+                verts[v, 0], verts[v, 1], verts[v, 2], L, chain, nchain, col_kind, col_axis, col_piv, J3
+            )
+            r_out[c, n] = s * (val - 0.5)
+            k_out[c, n] = 0
+            id_out[c, n] = v
+            g0 = s * (grad[0] * P[0, 0] + grad[1] * P[1, 0])
+            g1 = s * (grad[0] * P[0, 1] + grad[1] * P[1, 1])
+            g2 = s * (grad[0] * P[0, 2] + grad[1] * P[1, 2])
+            for j in range(mcol):
+                if j < nchain[L]:
+                    cols_out[c, n, j] = chain[L, j]
+                    J_out[c, n, j] = g0 * J3[0, j] + g1 * J3[1, j] + g2 * J3[2, j]
+                else:
+                    cols_out[c, n, j] = -1
+                    J_out[c, n, j] = 0.0
+            n += 1
+        # pull: every observed contour point to the nearest model outline vertex, point-to-line
+        for i in range(c_off[c], c_off[c + 1]):
+            px = cpts[i, 0]
+            py = cpts[i, 1]
+            bv = _nearest_in_grid(px, py, puv, oidx, head, nxt, gx0, gy0, gw, gh)
+            if bv < 0:
+                continue
+            L = vlink[bv]
+            _project_jac(Rcc, tcc, icc, dcc, inv_f, verts[bv, 0], verts[bv, 1], verts[bv, 2], uv, P)
+            _vertex_jac(
+                verts[bv, 0], verts[bv, 1], verts[bv, 2], L, chain, nchain, col_kind, col_axis, col_piv, J3
+            )
+            nx = cnrm[i, 0]
+            ny = cnrm[i, 1]
+            r_out[c, n] = s * (nx * (uv[0] - px) + ny * (uv[1] - py))
+            k_out[c, n] = 1
+            id_out[c, n] = nv * (1 + i - c_off[c]) + bv
+            g0 = s * (nx * P[0, 0] + ny * P[1, 0])
+            g1 = s * (nx * P[0, 1] + ny * P[1, 1])
+            g2 = s * (nx * P[0, 2] + ny * P[1, 2])
+            for j in range(mcol):
+                if j < nchain[L]:
+                    cols_out[c, n, j] = chain[L, j]
+                    J_out[c, n, j] = g0 * J3[0, j] + g1 * J3[1, j] + g2 * J3[2, j]
+                else:
+                    cols_out[c, n, j] = -1
+                    J_out[c, n, j] = 0.0
+            n += 1
+        n_out[c] = n
+
+
+@njit(cache=True)
+def hull_rows(
+    verts,
+    normals,
+    vlink,
+    vstride,
+    dist,
+    near,
+    bpts,
+    bsub,
+    offset,
+    chain,
+    nchain,
+    col_kind,
+    col_axis,
+    col_piv,
+    r_out,
+    k_out,
+    cols_out,
+    J_out,
+    id_out,
+    n_out,
+):
+    """Residual rows against a voxel hull (one slot, ``*_out[0]``).
+
+    Push: for every ``vstride``-th vertex outside the hull, its distance to the hull ``dist[v]``
+    (mm, from the hull's exact distance field) with gradient along ``v - near[v]``. Pull: every
+    hull surface point ``bpts`` (k, 3) to the nearest model vertex among ``bsub`` (indices),
+    point-to-plane along that vertex's normal, offset by ``offset`` mm (the hull's dilation):
+    ``r = n . (v - p) + offset``; its derivative includes the normal's rotation.
+    """
+    mcol = cols_out.shape[2]
+    J3 = np.zeros((3, mcol))
+    n = 0
+    for v in range(0, verts.shape[0], vstride):
+        d = dist[v]
+        if d <= 0.0:
+            continue
+        L = vlink[v]
+        _vertex_jac(verts[v, 0], verts[v, 1], verts[v, 2], L, chain, nchain, col_kind, col_axis, col_piv, J3)
+        g0 = (verts[v, 0] - near[v, 0]) / d
+        g1 = (verts[v, 1] - near[v, 1]) / d
+        g2 = (verts[v, 2] - near[v, 2]) / d
+        r_out[0, n] = d
+        k_out[0, n] = 0
+        id_out[0, n] = v
+        for j in range(mcol):
+            if j < nchain[L]:
+                cols_out[0, n, j] = chain[L, j]
+                J_out[0, n, j] = g0 * J3[0, j] + g1 * J3[1, j] + g2 * J3[2, j]
+            else:
+                cols_out[0, n, j] = -1
+                J_out[0, n, j] = 0.0
+        n += 1
+    for i in range(bpts.shape[0]):
+        best = np.inf
+        bv = -1
+        for m in range(bsub.shape[0]):
+            v = bsub[m]
+            dx = verts[v, 0] - bpts[i, 0]
+            dy = verts[v, 1] - bpts[i, 1]
+            dz = verts[v, 2] - bpts[i, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 < best:
+                best = d2
+                bv = v
+        if bv < 0:
+            continue
+        L = vlink[bv]
+        _vertex_jac(
+            verts[bv, 0], verts[bv, 1], verts[bv, 2], L, chain, nchain, col_kind, col_axis, col_piv, J3
+        )
+        ex = verts[bv, 0] - bpts[i, 0]
+        ey = verts[bv, 1] - bpts[i, 1]
+        ez = verts[bv, 2] - bpts[i, 2]
+        n0 = normals[bv, 0]
+        n1 = normals[bv, 1]
+        n2 = normals[bv, 2]
+        r_out[0, n] = n0 * ex + n1 * ey + n2 * ez + offset
+        k_out[0, n] = 1
+        id_out[0, n] = verts.shape[0] * (1 + i) + bv
+        for j in range(mcol):
+            if j < nchain[L]:
+                c = chain[L, j]
+                cols_out[0, n, j] = c
+                dn = 0.0
+                if col_kind[c] == 0:  # the normal turns with the link: d n = (pi/180) a x n
+                    a0 = col_axis[c, 0]
+                    a1 = col_axis[c, 1]
+                    a2 = col_axis[c, 2]
+                    dn = DEG * (
+                        (a1 * n2 - a2 * n1) * ex + (a2 * n0 - a0 * n2) * ey + (a0 * n1 - a1 * n0) * ez
+                    )
+                J_out[0, n, j] = dn + n0 * J3[0, j] + n1 * J3[1, j] + n2 * J3[2, j]
+            else:
+                cols_out[0, n, j] = -1
+                J_out[0, n, j] = 0.0
+        n += 1
+    n_out[0] = n
+
+
+@njit(cache=True)
+def normal_equations(r_out, k_out, cols_out, J_out, n_out, w_push, w_pull, c_pull, JtJ, g, cost):
+    """Per slot: ``JtJ[c] = sum w J^T J``, ``g[c] = sum w J^T r``, ``cost[c] = sum rho(r)`` with the
+    Cauchy kernel ``rho = c^2 / 2 log(1 + r^2 / c^2)`` on PULL rows (IRLS weight 1 / (1 + r^2 / c^2))
+    and ``r^2 / 2`` on PUSH rows; rows scaled by ``w_push`` / ``w_pull`` (weights of the squares)."""
+    nslot = r_out.shape[0]
+    mcol = cols_out.shape[2]
+    P = JtJ.shape[1]
+    c2 = c_pull * c_pull
+    for c in range(nslot):
+        for a in range(P):
+            g[c, a] = 0.0
+            for b in range(P):
+                JtJ[c, a, b] = 0.0
+        acc = 0.0
+        for i in range(n_out[c]):
+            r = r_out[c, i]
+            if k_out[c, i] == 0:
+                w = w_push
+                acc += 0.5 * w_push * r * r
+            else:
+                u = r * r / c2
+                w = w_pull / (1.0 + u)
+                acc += 0.5 * w_pull * c2 * math.log1p(u)
+            for j in range(mcol):
+                a = cols_out[c, i, j]
+                if a < 0:
+                    break
+                ja = J_out[c, i, j] * w
+                g[c, a] += ja * r
+                for k in range(mcol):
+                    b = cols_out[c, i, k]
+                    if b < 0:
+                        break
+                    JtJ[c, a, b] += ja * J_out[c, i, k]
+        cost[c] = acc
+
+
+@njit(cache=True)
+def solve_spd(A, b, out):
+    """Solve ``A x = b`` for a symmetric positive definite (n, n) A by Cholesky (serial, no BLAS
+    threads: at n = 32 a thread pool costs more than the work). Returns False if A is not SPD."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            acc = A[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            if i == j:
+                if acc <= 0.0:
+                    return False
+                L[i, i] = math.sqrt(acc)
+            else:
+                L[i, j] = acc / L[j, j]
+    y = np.zeros(n)
+    for i in range(n):
+        acc = b[i]
+        for k in range(i):
+            acc -= L[i, k] * y[k]
+        y[i] = acc / L[i, i]
+    for i in range(n - 1, -1, -1):
+        acc = y[i]
+        for k in range(i + 1, n):
+            acc -= L[k, i] * out[k]
+        out[i] = acc / L[i, i]
+    return True
+
+
+@njit(cache=True)
+def contains_serial(points, g0, h, occ, out):
+    """Hull membership of (n, 3) points on the hull's dense grid (serial; a few thousand points
+    per call, where a thread pool costs more than the work)."""
+    for i in range(points.shape[0]):
+        gx = math.floor((points[i, 0] - g0[0]) / h)
+        gy = math.floor((points[i, 1] - g0[1]) / h)
+        gz = math.floor((points[i, 2] - g0[2]) / h)
+        out[i] = (
+            0 <= gx < occ.shape[0]
+            and 0 <= gy < occ.shape[1]
+            and 0 <= gz < occ.shape[2]
+            and occ[int(gx), int(gy), int(gz)] != 0
+        )
