@@ -2,7 +2,8 @@
 
 From the repository root with the PyPI ``bpy``::
 
-    python -m addon.batch --blend scene.blend --masks DIR --frames 1-100 [--level 8] --out result.blend
+    python -m addon.batch --blend scene.blend --masks DIR --frames 1-100 [--level 8] --out result.blend \\
+        [--bvh out.bvh] [--fbx out.fbx] [--retarget ARMATURE [--bonemap mixamo]]
 
 With a Blender binary and the extension installed (id ``handhull``), the same job::
 
@@ -12,8 +13,11 @@ With a Blender binary and the extension installed (id ``handhull``), the same jo
 
 The scene's cameras (all of them, or the panel's camera collection) and its HandHull rig (the
 panel's rig, else the only one; ``--rig NAME`` to choose) are used; masks are
-``DIR/<camera>/<frame:06d>.png``. Progress goes to stderr (frame n of N, fps). Exit code 0 when
-every frame was estimated, 2 on bad input or when a frame failed (the frames done are saved).
+``DIR/<camera>/<frame:06d>.png``. ``--retarget`` bakes the estimate onto another armature of
+the scene (``addon/retarget.py``); ``--bvh`` / ``--fbx`` export the frame range of the rig, or of
+that armature when retargeting (``addon/export.py``). Progress goes to stderr (frame n of N,
+fps). Exit code 0 when every frame was estimated, 2 on bad input or when a frame failed (the
+frames done are saved).
 """
 
 from __future__ import annotations
@@ -45,6 +49,12 @@ def main(argv=None) -> int:
     ap.add_argument("--max-iter", type=int, default=None, help="iteration cap per frame")
     ap.add_argument("--step", type=float, default=None, help="angle step, degrees")
     ap.add_argument("--rig", default=None, help="armature object name (default: the scene's rig)")
+    ap.add_argument("--retarget", default=None, metavar="ARMATURE",
+                    help="also retarget the estimate onto this armature of the scene (baked on its action)")
+    ap.add_argument("--bonemap", default="rigify_metarig",
+                    help="bone map for --retarget: rigify_metarig (default), rigify, mixamo or a .json file")
+    ap.add_argument("--bvh", default=None, help="export the range as BVH (the --retarget target if given)")
+    ap.add_argument("--fbx", default=None, help="export the range as FBX (the --retarget target if given)")
     args = ap.parse_args(argv)
 
     blend = Path(args.blend)
@@ -81,12 +91,42 @@ def main(argv=None) -> int:
     except RuntimeError as e:  # the operator's error report
         print(f"error: {str(e).strip()}", file=sys.stderr)
         result, code = {"CANCELLED"}, 2
+    if "FINISHED" in result and code == 0 and (args.retarget or args.bvh or args.fbx):
+        code = _animation(args, bpy.context)
     if "FINISHED" in result:
         out = Path(args.out).resolve()
         out.parent.mkdir(parents=True, exist_ok=True)
         bpy.ops.wm.save_as_mainfile(filepath=str(out), check_existing=False)
         print(f"wrote {out}", file=sys.stderr)
     return code
+
+
+def _animation(args, context) -> int:
+    """Retarget and export after the estimate (``--retarget``, ``--bvh``, ``--fbx``); returns an exit code."""
+    from .engine_link import engine_module
+    from .export import export_bvh, export_fbx
+    from .inputs import rig_object
+    from .retarget import retarget
+
+    start, end = args.frames
+    obj = rig_object(context)
+    try:
+        if args.retarget:
+            target = context.scene.objects.get(args.retarget)
+            if target is None or target.type != "ARMATURE":
+                print(f"error: scene has no armature named {args.retarget!r}", file=sys.stderr)
+                return 2
+            out = retarget(obj, target, range(start, end + 1), args.bonemap, context)
+            print(f"retargeted {len(out['pairs'])} bones onto {target.name}", file=sys.stderr)
+            obj = target
+        for path, fn in ((args.bvh, export_bvh), (args.fbx, export_fbx)):
+            if path:
+                written = fn(obj, Path(path).resolve(), start, end, context)
+                print(f"wrote {written}", file=sys.stderr)
+    except engine_module("errors").HandHullError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ import argparse
 import json
 import math
 import sys
+import time
 from pathlib import Path
 
 import cv2
@@ -38,6 +39,9 @@ DEMO_POSE = Path(__file__).resolve().parent.parent / "rigs" / "poses" / "demo.js
 LAYOUT = ("sphere", 8, 500.0, 640, 480)
 TILE_SCALE = 0.5
 GRID_COLUMNS = 4
+#: Octree level of the demo fit (8: 2 mm voxels) and frames of the animated part.
+FIT_LEVEL = 8
+SEQUENCE_FRAMES = 60
 
 
 def iou(a, b) -> float:
@@ -88,8 +92,13 @@ def contact_sheet(masks, names, title, references=None, scale=TILE_SCALE, column
     return sheet
 
 
-def run(out_dir, pose_path=DEMO_POSE, method="gpu") -> dict:
-    """Run the demo; returns ``{"written": [paths], "iou": {camera: value}}``."""
+def run(
+    out_dir, pose_path=DEMO_POSE, method="gpu", sequence_frames=SEQUENCE_FRAMES, level=FIT_LEVEL, log=print
+) -> dict:
+    """Run the demo; returns ``{"written": [paths], "iou": {camera: value}, "fit": ..., "sequence": ...}``.
+
+    ``sequence_frames`` = 0 skips the animated part (``addon/demo_sequence.py``).
+    """
     import bpy
 
     from .cameras import camera_to_blender, export_cameras
@@ -139,11 +148,120 @@ def run(out_dir, pose_path=DEMO_POSE, method="gpu") -> dict:
     if not cv2.imwrite(str(sheet_path), sheet):
         raise engine_module("errors").MaskError(f"could not write {sheet_path}")
 
+    fit_out = estimate(out, scene, rig, surface, arm, cams, masks, q, pose_name, level)
+
     blend_path = out / "hand.blend"
     blend_path.unlink(missing_ok=True)  # no hand.blend1 backups from earlier runs
     bpy.ops.wm.save_as_mainfile(filepath=str(blend_path), check_existing=False)
-    written = [blend_path, *mask_paths, out / "cameras.json", out / "pose.json", sheet_path]
-    return {"written": written, "iou": ious}
+    written = [
+        blend_path,
+        *mask_paths,
+        out / "cameras.json",
+        out / "pose.json",
+        sheet_path,
+        *fit_out["written"],
+    ]
+    result = {"written": written, "iou": ious, "fit": fit_out}
+    if sequence_frames:
+        from .demo_sequence import run_sequence
+
+        seq = run_sequence(out / "sequence", cams, n_frames=sequence_frames, log=log)
+        result["written"] += seq["written"]
+        result["sequence"] = seq
+    return result
+
+
+def estimate(out, scene, rig, surface, arm, cams, masks, q_true, pose_name, level=FIT_LEVEL) -> dict:
+    """Carve the demo masks, fit the rig (``engine.fitting.fit``, its default solver) and show it.
+
+    Adds to the scene the estimated rig (``hand31.R.estimate``, orange, in the same world frame as
+    the ground truth, grey) and the voxel model (``addon/hull_display.py``, points); writes
+    ``fit.png`` (per-view engine silhouettes of truth against estimate, and the first camera's view
+    of the voxel model with both skeletons) and ``errors.md`` (per-DOF errors), and prints the table.
+    """
+    from . import demo_figures as fig
+    from .hull_display import show_hull
+    from .posing import apply_pose, armature_base_mm
+    from .rigbuild import build_rig, hand_mesh
+
+    carve, fitting = engine_module("carve"), engine_module("fitting")
+    surface_mod, kin, raster = engine_module("surface"), engine_module("kinematics"), engine_module("raster")
+    t0 = time.perf_counter()
+    hull = carve.carve(masks, cams, level=level)
+    t1 = time.perf_counter()
+    base = armature_base_mm(arm)
+    try:  # the silhouettes too, for a solver that takes them (the LM); else the hull alone
+        res = fitting.fit(hull, rig, surface=surface, base=base, masks=masks, cameras=cams)
+    except TypeError as e:
+        if "masks" not in str(e):
+            raise
+        res = fitting.fit(hull, rig, surface=surface, base=base)
+    t2 = time.perf_counter()
+    est_arm, est_mesh = build_rig(
+        rig, surface, location=tuple(arm.location), name=f"{rig.name}.{rig.side}.estimate"
+    )
+    apply_pose(est_arm, rig, res.pose)
+    _colour(hand_mesh(arm), "HandHull truth", (0.6, 0.6, 0.6, 1.0))
+    _colour(est_mesh, "HandHull estimate", (1.0, 0.45, 0.05, 1.0))
+    show_hull(hull, scene, "POINTS")
+    bpy_update(scene)
+
+    frames_t, frames_e = kin.forward(rig, q_true, base), kin.forward(rig, res.pose, base)
+    sim_t = raster.rasterize(surface_mod.posed_vertices(surface, frames_t), surface.faces, cams)
+    sim_e = raster.rasterize(surface_mod.posed_vertices(surface, frames_e), surface.faces, cams)
+    kp_t = surface_mod.posed_keypoints(surface, frames_t)
+    kp_e = surface_mod.posed_keypoints(surface, frames_e)
+    mpjpe = float(np.linalg.norm(kp_t - kp_e, axis=1).mean())
+    view = fig.keypoint_view(
+        cams[0],
+        hull.centers(),
+        kp_t,
+        kp_e,
+        surface.keypoint_names,
+        f"{cams[0].name}: {hull.n_voxels} voxels of {hull.voxel_size_mm:g} mm",
+    )
+    title = (
+        f"fit of '{pose_name}': {res.solver}, level {level}, {res.iterations} iterations, "
+        f"keypoints {mpjpe:.1f} mm"
+    )
+    sheet = fig.fit_sheet(cams, sim_t, sim_e, view, title)
+    fit_png = out / "fit.png"
+    if not cv2.imwrite(str(fit_png), sheet):
+        raise engine_module("errors").MaskError(f"could not write {fit_png}")
+    extra = [
+        f"keypoints (21): mean error {mpjpe:.2f} mm",
+        f"solver {res.solver}, level {level} ({hull.voxel_size_mm:g} mm voxels, {hull.n_voxels} voxels), "
+        f"{res.iterations} iterations; carve {1000 * (t1 - t0):.0f} ms, fit {1000 * (t2 - t1):.0f} ms; "
+        f"{100 * res.outside_fraction:.2f} % of the surface outside the hull",
+    ]
+    table = f"# Demo fit: {pose_name}\n\n" + fig.error_table(rig, q_true, res.pose, extra)
+    table_path = out / "errors.md"
+    table_path.write_text(table, encoding="utf-8")
+    return {
+        "written": [fit_png, table_path],
+        "table": table,
+        "pose": res.pose,
+        "mpjpe_mm": mpjpe,
+        "result": res,
+    }
+
+
+def bpy_update(scene):
+    import bpy
+
+    bpy.context.view_layer.update()
+    del scene
+
+
+def _colour(mesh_obj, name, rgba):
+    """Give a mesh one material with viewport colour ``rgba`` (solid view shows it)."""
+    import bpy
+
+    mat = bpy.data.materials.get(name) or bpy.data.materials.new(name)
+    mat.diffuse_color = rgba
+    mesh_obj.data.materials.clear()
+    mesh_obj.data.materials.append(mat)
+    mesh_obj.color = rgba
 
 
 def main(argv=None) -> int:
@@ -153,10 +271,16 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--method", choices=("gpu", "workbench"), default="gpu", help="silhouette renderer (default gpu)"
     )
+    ap.add_argument(
+        "--frames",
+        type=int,
+        default=SEQUENCE_FRAMES,
+        help=f"frames of the animated sequence (default {SEQUENCE_FRAMES}; 0 skips it)",
+    )
     args = ap.parse_args(argv)
     errors = engine_module("errors")
     try:
-        result = run(args.out, args.pose, args.method)
+        result = run(args.out, args.pose, args.method, sequence_frames=args.frames)
     except errors.HandHullError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -172,6 +296,17 @@ def main(argv=None) -> int:
         "Blender vs engine silhouettes, IoU per view: "
         + ", ".join(f"{k} {v:.4f}" for k, v in result["iou"].items())
     )
+    print()
+    print(result["fit"]["table"])
+    seq = result.get("sequence")
+    if seq is not None:
+        ferr, kerr = seq["finger_err_deg"], seq["keypoint_err_mm"]
+        print(
+            f"sequence: {len(ferr)} frames tracked at {seq['fps']:.1f} fps; finger DOFs mean |error| "
+            f"{ferr.mean():.2f} deg (worst frame {ferr.max():.2f}), keypoints {kerr.mean():.2f} mm; "
+            f"{int(seq['lost'].sum())} frames flagged lost, {int(seq['recovered'].sum())} recovered; "
+            f"retargeted {len(seq['retarget']['pairs'])} bones"
+        )
     return 0
 
 

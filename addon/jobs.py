@@ -185,6 +185,8 @@ class EstimateRangeJob(_Job):
             solver=self.solver,
             surface=self.surface,
             base=self.base,
+            masks=masks,
+            cameras=self.cameras,
             max_iter=self.max_iter,
             step_deg=self.step_deg,
         )
