@@ -9,9 +9,16 @@ _registered: list = []
 
 
 def _classes():
-    from . import operators, panels, prefs, properties
+    from . import animation_ui, operators, panels, prefs, properties, realcams
 
-    return (*properties.CLASSES, prefs.HandHullPreferences, *operators.CLASSES, *panels.CLASSES)
+    return (
+        *properties.CLASSES,
+        prefs.HandHullPreferences,
+        *operators.CLASSES,
+        *panels.CLASSES,
+        *animation_ui.CLASSES,
+        *realcams.CLASSES,
+    )
 
 
 def register():

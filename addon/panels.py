@@ -108,6 +108,18 @@ class HANDHULL_PT_silhouettes(_Sub, bpy.types.Panel):
         img = bpy.data.images.get("HandHull mask")
         if img is not None and img.preview is not None:
             layout.template_icon(icon_value=img.preview.icon_id, scale=8.0)
+        box = layout.box()  # real cameras: calibrate, cut and preview (addon/realcams.py)
+        box.prop(s, "calib_images_dir")
+        box.prop(s, "board_file")
+        box.operator("handhull.calibrate", icon="OUTLINER_OB_CAMERA")
+        box.prop(s, "images_dir")
+        box.prop(s, "plates_dir")
+        row = box.row(align=True)
+        row.operator("handhull.cut_silhouettes", icon="IMAGE_ZDEPTH")
+        row.operator("handhull.preview_silhouette", icon="IMAGE_DATA")
+        img = bpy.data.images.get("HandHull silhouette")
+        if img is not None and img.preview is not None:
+            box.template_icon(icon_value=img.preview.icon_id, scale=8.0)
 
 
 class HANDHULL_PT_estimate(_Sub, bpy.types.Panel):

@@ -19,11 +19,18 @@ def _is_rig(self, obj):
     return is_rig_object(obj)
 
 
+def _is_other_armature(self, obj):
+    return obj.type == "ARMATURE" and not is_rig_object(obj)
+
+
 def _is_camera(self, obj):
     return obj.type == "CAMERA"
 
 
-SOLVERS = [("torque", "Torque", "The paper's torque-driven joint-by-joint fit")]
+SOLVERS = [
+    ("lm", "Levenberg-Marquardt", "Two-sided fit of all joints at once (model inside and covering the data)"),
+    ("torque", "Torque", "The paper's torque-driven joint-by-joint fit"),
+]
 
 
 class HandHullSettings(bpy.types.PropertyGroup):
@@ -91,6 +98,22 @@ class HandHullSettings(bpy.types.PropertyGroup):
     preview_camera: PointerProperty(
         name="View", type=bpy.types.Object, poll=_is_camera, description="Camera whose mask the preview shows"
     )
+    # real cameras (addon/realcams.py)
+    calib_images_dir: StringProperty(
+        name="Board images", subtype="DIR_PATH", default="",
+        description="ChArUco board images or one video per camera: <folder>/<camera>/...",
+    )
+    board_file: StringProperty(
+        name="Board", subtype="FILE_PATH", default="",
+        description="board.json from 'python -m engine calib board'",
+    )
+    images_dir: StringProperty(
+        name="Images", subtype="DIR_PATH", default="",
+        description="Camera images: <camera>.png, <camera>/<frame:06d>.png or <camera>.mp4",
+    )
+    plates_dir: StringProperty(
+        name="Plates", subtype="DIR_PATH", default="", description="Clean plates (empty scene): <camera>.png"
+    )
     # estimate
     level: IntProperty(
         name="Octree level",
@@ -99,7 +122,7 @@ class HandHullSettings(bpy.types.PropertyGroup):
         min=3,
         max=10,
     )
-    solver: EnumProperty(name="Solver", items=SOLVERS, default="torque")
+    solver: EnumProperty(name="Solver", items=SOLVERS, default="lm")
     max_iter: IntProperty(
         name="Iterations", description="Iteration cap per frame", default=400, min=1, max=100000
     )
@@ -115,6 +138,28 @@ class HandHullSettings(bpy.types.PropertyGroup):
     hull_cap: IntProperty(
         name="Max voxels", description="Show at most this many voxels (0 = all)", default=50000, min=0
     )
+    # animation: retarget and export (addon/animation_ui.py)
+    retarget_target: PointerProperty(
+        name="Target",
+        type=bpy.types.Object,
+        poll=_is_other_armature,
+        description="The armature to retarget the HandHull rig's motion onto",
+    )
+    bonemap: EnumProperty(
+        name="Bone map",
+        items=[
+            (
+                "rigify_metarig",
+                "Rigify metarig",
+                "Rigify's human metarig hand (hand, palm.0N, f_index.0N, thumb.0N)",
+            ),
+            ("rigify", "Rigify rig", "A generated Rigify rig's FK finger controls"),
+            ("mixamo", "Mixamo", "mixamorig:RightHandIndex1 and so on"),
+            ("FILE", "JSON file", "A bone map file (Save Bone Map writes one to edit)"),
+        ],
+        default="rigify_metarig",
+    )
+    bonemap_file: StringProperty(name="Map file", subtype="FILE_PATH", default="")
     # runtime state shown by the panel
     running: BoolProperty(name="Running", default=False, options={"SKIP_SAVE"})
     progress: FloatProperty(

@@ -69,3 +69,12 @@ def run(args):
         from .bench_carve import print_policy_table, run_policy_table
 
         print_policy_table(run_policy_table())
+    elif args.what == "track":
+        from .bench_track import print_table as print_track
+        from .bench_track import run_bench_track
+
+        print_track(run_bench_track())
+    elif args.what == "accuracy":
+        from .bench_accuracy import main
+
+        main(args)

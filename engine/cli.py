@@ -134,7 +134,7 @@ def cmd_fit(args):
     options = {"max_iter": args.max_iter, "step_deg": args.step}
     if args.adaptive:
         options["adaptive"] = True
-    res = fit(hull, rig, init=init, solver=args.solver, **options)
+    res = fit(hull, rig, init=init, solver=args.solver, masks=masks, cameras=cams, **options)
     stats = res.stats()
     stats.update(level=args.level, voxels=int(len(hull.ijk)), carve_ms=round(1000 * t_carve, 3))
     _mkparent(args.out)
@@ -223,6 +223,15 @@ def build_parser() -> argparse.ArgumentParser:
     from .carve import add_carve_command
 
     add_carve_command(sub)
+    from .track import add_track_command
+
+    add_track_command(sub)
+    from .calib import add_calib_command
+
+    add_calib_command(sub)
+    from .silhouettes import add_silhouettes_command
+
+    add_silhouettes_command(sub)
     # (more add_<name>_command(sub) calls go here)
 
     s = sub.add_parser("fit", help="carve the voxel model from masks and fit the hand to it")
@@ -233,7 +242,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--partial", choices=("keep", "drop"), default="keep",
                    help="partial leaves at the finest level (default keep: conservative)")
     s.add_argument("--init", default=None, help="start pose file (default: the flat hand at the origin)")
-    s.add_argument("--solver", choices=("torque",), default="torque", help="fitting method")
+    s.add_argument("--solver", choices=("lm", "torque"), default="lm",
+                   help="fitting method: lm (two-sided Levenberg-Marquardt, default) or torque (the paper's)")
     s.add_argument("--max-iter", type=int, default=400, help="iteration cap")
     s.add_argument("--step", type=float, default=1.0, metavar="DEG", help="torque step delta alpha (deg)")
     s.add_argument("--adaptive", action="store_true", help="halve a joint's step when it oscillates")
@@ -248,8 +258,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_table1)
 
     s = sub.add_parser("bench", help="benchmarks that print tables (not tests)")
-    s.add_argument("what", choices=("simulate", "carve", "policy"), help="which benchmark")
+    s.add_argument("what", choices=("simulate", "carve", "policy", "track", "accuracy"),
+                   help="which benchmark")
     s.add_argument("--repeats", type=int, default=30, help="timed repeats per row")
+    from .bench_accuracy import add_accuracy_args
+
+    add_accuracy_args(s)
     s.set_defaults(func=cmd_bench)
     return p
 
