@@ -102,7 +102,8 @@ SEARCH_SEPARATION_DEG = 45.0
 #: (about 40 deg apart), scored on every SEARCH_VERTEX_STRIDE-th vertex (7: coprime with the
 #: 20 vertices of a ring, so the subset covers every side of every capsule).
 SEARCH_DIRECTIONS, SEARCH_ROLLS, SEARCH_VERTEX_STRIDE = 24, 6, 7
-#: Finger starts of the search: the init's fingers, a half-curled hand and a fist.
+#: Finger starts of the search: the init's fingers, a half-curled hand and a fist (and THUMB_IN,
+#: POINTING below).
 CURLED = {
     "mp.flex": 45.0,
     "pip.flex": 50.0,
@@ -113,6 +114,12 @@ CURLED = {
 }
 FIST = {"mp.flex": 80.0, "pip.flex": 95.0, "dip.flex": 55.0, "thumb.cm.flex": 35.0, "thumb.cm.abd": 20.0,
         "thumb.mp.flex": 40.0, "thumb.ip.flex": 30.0}
+#: Two more common shapes as finger starts: the thumb folded in front of a flat palm, and a
+#: pointing hand (index straight, the others curled). A search start only seeds the finger
+#: DOFs; the fit frees them all.
+THUMB_IN = {"thumb.cm.flex": 50.0, "thumb.cm.abd": 20.0, "thumb.mp.flex": 40.0, "thumb.ip.flex": 25.0}
+POINTING = {"mp.flex": 75.0, "pip.flex": 90.0, "dip.flex": 50.0, "index.mp.flex": 0.0,
+            "index.pip.flex": 0.0, "index.dip.flex": 0.0, "thumb.cm.flex": 30.0, "thumb.mp.flex": 30.0}
 #: Hull mode: hull surface points used by the pull, and its Cauchy scale in voxels.
 HULL_POINTS = 1500
 #: The kept partial voxels put the hull's surface voxel centres about half a voxel outside the
@@ -787,18 +794,14 @@ class LMFit:
             c = c[np.linspace(0, len(c) - 1, 20000).astype(np.int64)]
         Eh = np.linalg.eigh(np.cov((c - centre).T))[1][:, ::-1]
         starts = [q0.copy()]
-        curled = q0.copy()
-        for k, name in enumerate(rig.dof_names):
-            key = name if name.startswith("thumb.") else name.split(".", 1)[-1]
-            if key in CURLED:
-                curled[k] = CURLED[key]
-        starts.append(rig.clamp(curled))
-        fist = q0.copy()
-        for k, name in enumerate(rig.dof_names):
-            key = name if name.startswith("thumb.") else name.split(".", 1)[-1]
-            if key in FIST:
-                fist[k] = FIST[key]
-        starts.append(rig.clamp(fist))
+        for shape in (CURLED, FIST, THUMB_IN, POINTING):
+            qs = q0.copy()
+            for k, name in enumerate(rig.dof_names):
+                # a full DOF name wins over a finger-generic key ("mp.flex": every finger)
+                key = name if name in shape or name.startswith("thumb.") else name.split(".", 1)[-1]
+                if key in shape:
+                    qs[k] = shape[key]
+            starts.append(rig.clamp(qs))
         rots = []
         n = SEARCH_DIRECTIONS
         for i in range(n):  # Fibonacci directions for the hand's long axis, rolls about it
@@ -860,6 +863,17 @@ class LMFit:
             if len(kept) == SEARCH_KEEP:
                 break
         return kept
+
+    def _turned(self, q, axis):
+        """``q`` with the hand turned 180 deg about its root's ``axis`` through its vertex centroid."""
+        frames = forward_nb(self.rig, q, self.base)
+        c = pose_points_nb(frames, self.surface.local, self._vlink).mean(axis=0)
+        u = frames[0, :3, axis] / np.linalg.norm(frames[0, :3, axis])
+        A = 2.0 * np.outer(u, u) - np.eye(3)  # rotation by pi about u
+        M = frames[0].copy()
+        M[:3, :3] = A @ M[:3, :3]
+        M[:3, 3] = A @ (M[:3, 3] - c) + c
+        return set_root(self.rig, q, self.base, M)
 
     def _subset_cost(self, verts, normals, vlink):
         """Objective of posed vertices alone (no Jacobian needed; columns are dummies)."""
@@ -953,7 +967,10 @@ class LMFit:
             held = np.zeros(self.P, bool)
             held[rig.dof_link == 0] = True
             finals = []
-            for i, qc in enumerate(self._candidates):  # the best few: global first, then everything
+            queue = list(self._candidates)
+            i = 0
+            while i < len(queue):  # the best few: global first, then everything
+                qc = queue[i]
                 self._begin_track(qc, 1.0, held)
                 for it in range(SEARCH_GLOBAL_ITERS + SEARCH_ALL_ITERS):
                     if it == SEARCH_GLOBAL_ITERS:
@@ -965,6 +982,12 @@ class LMFit:
                 if self._cur is None:
                     self._cur = self._normal_equations(self._q, self._s, stage)
                 finals.append((self._cur[0], i, self._q.copy()))
+                i += 1
+                if i == len(self._candidates):
+                    # a hand turned 180 deg about one of its own axes has nearly the same outline:
+                    # try the best so far turned so, through the same short fit
+                    best = min(finals, key=lambda t: (t[0], t[1]))
+                    queue += [self._turned(best[2], axis) for axis in range(3)]
             best = min(finals, key=lambda t: (t[0], t[1]))
             self.searching = False
             self._begin_track(best[2], 1.0)
