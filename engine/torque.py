@@ -3,8 +3,9 @@
 Each iteration:
 1. pose the surface (forward kinematics) and find the vertices outside the hull;
 2. (global stage) give each outside palm vertex a force ``f = nearest(v) - v`` towards the hull,
-   ``nearest`` being the closest point of the nearest occupied voxel (the hull's exact
-   Euclidean distance field), so ``|f|`` is the vertex's distance to the hull in mm;
+   ``nearest`` being the closest point of the nearest occupied voxel (searched in a window of
+   ``WINDOW_CELLS`` cells, the hull's exact Euclidean distance field beyond it), so ``|f|`` is
+   the vertex's distance to the hull in mm;
 3. for every finger DOF with world axis ``a`` at its joint ``p``: ``T = sum (v - p) x f`` over the
    joint's related outside vertices (every vertex on the links distal to it), where ``f`` is
    perpendicular to the axis: the unit tangent of the vertex's circle about the axis, pointing
@@ -54,6 +55,9 @@ from .rig import KIND_LOCATION, Rig
 from .surface import build_surface
 
 RUNNING, AT_LIMIT, OSCILLATION = 0, 1, 2
+#: Half-width (cells) of the window searched for a vertex's nearest occupied voxel before the
+#: exact distance field is consulted: vertices in the global stage are mostly just outside.
+WINDOW_CELLS = 4
 _REASONS = {RUNNING: "running", AT_LIMIT: "limit", OSCILLATION: "oscillation"}
 
 
@@ -76,8 +80,41 @@ def _contains_serial(points, g0, inv_h, occ, out):
 
 
 @njit(cache=True)
+def _nearest_in_window(points, g0, inv_h, occ, radius, near, found):
+    """Closest point of the nearest occupied voxel cube within ``radius`` cells of each point
+    (exact in that window); ``found[i]`` False where the window holds none (the caller falls
+    back to the exact distance field)."""
+    h = 1.0 / inv_h
+    nx, ny, nz = occ.shape
+    for i in range(points.shape[0]):
+        px = points[i, 0]
+        py = points[i, 1]
+        pz = points[i, 2]
+        cx = int(np.floor((px - g0[0]) * inv_h))
+        cy = int(np.floor((py - g0[1]) * inv_h))
+        cz = int(np.floor((pz - g0[2]) * inv_h))
+        best = np.inf
+        found[i] = False
+        for x in range(max(cx - radius, 0), min(cx + radius + 1, nx)):
+            qx = min(max(px, g0[0] + x * h), g0[0] + (x + 1) * h)
+            for y in range(max(cy - radius, 0), min(cy + radius + 1, ny)):
+                qy = min(max(py, g0[1] + y * h), g0[1] + (y + 1) * h)
+                for z in range(max(cz - radius, 0), min(cz + radius + 1, nz)):
+                    if occ[x, y, z] == 0:
+                        continue
+                    qz = min(max(pz, g0[2] + z * h), g0[2] + (z + 1) * h)
+                    d = (qx - px) ** 2 + (qy - py) ** 2 + (qz - pz) ** 2
+                    if d < best:
+                        best = d
+                        near[i, 0] = qx
+                        near[i, 1] = qy
+                        near[i, 2] = qz
+                        found[i] = True
+
+
+@njit(cache=True)
 def _joint_torques(verts, vlink, outside_idx, dof_link, axes, pivots, active, descendant, up_rad, down_rad,
-                   probe_rad, g0, inv_h, occ, out):
+                   probe_rad, cos_m, sin_m, g0, inv_h, occ, out):
     """Per DOF: sum over related outside vertices of (v - p) x f . a, with f the unit force
     perpendicular to the joint axis, tangent to the vertex's circle about the axis, pointing the
     way along that circle in which the vertex reaches the voxel model first (searched in steps
@@ -91,8 +128,8 @@ def _joint_torques(verts, vlink, outside_idx, dof_link, axes, pivots, active, de
         a0 = axes[k, 0]
         a1 = axes[k, 1]
         a2 = axes[k, 2]
-        n_up = int(up_rad[k] / probe_rad)
-        n_down = int(down_rad[k] / probe_rad)
+        n_up = min(int(up_rad[k] / probe_rad), cos_m.shape[0] - 1)
+        n_down = min(int(down_rad[k] / probe_rad), cos_m.shape[0] - 1)
         n = max(n_up, n_down)
         s = 0.0
         for v in outside_idx:
@@ -115,8 +152,8 @@ def _joint_torques(verts, vlink, outside_idx, dof_link, axes, pivots, active, de
             w1 = a2 * u0 - a0 * u2
             w2 = a0 * u1 - a1 * u0
             for m in range(1, n + 1):
-                cs = math.cos(m * probe_rad)
-                sn = math.sin(m * probe_rad)
+                cs = cos_m[m]  # cos / sin of m probe steps, tabulated by the caller
+                sn = sin_m[m]
                 if m <= n_up and _inside(c0 + cs * u0 + sn * w0, c1 + cs * u1 + sn * w1,
                                          c2 + cs * u2 + sn * w2, g0, inv_h, occ):
                     s += rho
@@ -195,6 +232,8 @@ class TorqueFit:
         self.max_iter, self.adaptive, self.min_step = max_iter, adaptive, float(min_step_deg)
         self.schedule = schedule
         self.probe_deg, self.search_deg = float(probe_deg), float(search_deg)
+        steps = np.radians(self.probe_deg) * np.arange(int(self.search_deg / self.probe_deg) + 2)
+        self._cos_m, self._sin_m = np.cos(steps), np.sin(steps)
         if joint_order not in ("focused", "simultaneous"):
             raise ValueError(f"joint_order must be 'focused' or 'simultaneous', not {joint_order!r}")
         self.joint_order = joint_order
@@ -254,6 +293,17 @@ class TorqueFit:
         _contains_serial(verts, *self._grid, inside)
         return frames, verts, inside
 
+    def _nearest(self, points):
+        """Closest point of the nearest occupied voxel: a window search of WINDOW_CELLS cells, the
+        hull's exact distance field (built on first use, costly at fine levels) beyond."""
+        g0, inv_h, occ = self._grid
+        near = np.empty_like(points)
+        found = np.empty(len(points), np.bool_)
+        _nearest_in_window(np.ascontiguousarray(points), g0, inv_h, occ, WINDOW_CELLS, near, found)
+        if not found.all():
+            near[~found] = self.hull.nearest(points[~found])
+        return near
+
     def _record(self, inside):
         n = self.rig.n_links
         inside_per_link = np.bincount(self._vlink[inside], minlength=n)
@@ -278,7 +328,7 @@ class TorqueFit:
         force = np.zeros_like(verts)
         sel = outside & self.palm
         if self.stage in ("global", "both") and sel.any():  # only the global stage uses them
-            force[sel] = self.hull.nearest(verts[sel]) - verts[sel]
+            force[sel] = self._nearest(verts[sel]) - verts[sel]
         moved = False
         if self.stage in ("global", "both"):
             moved_g = self._global_step(frames, verts, outside, force)
@@ -307,7 +357,8 @@ class TorqueFit:
         down = np.minimum(np.radians(self.q - rig.dof_min), reach)
         g0, inv_h, occ = self._grid
         _joint_torques(verts, self._vlink, np.flatnonzero(outside), self._dof_link, axes, pivots, active,
-                       self._desc, up, down, math.radians(self.probe_deg), g0, inv_h, occ, torque)
+                       self._desc, up, down, math.radians(self.probe_deg), self._cos_m, self._sin_m, g0,
+                       inv_h, occ, torque)
         return torque
 
     def _apply_steps(self, active, torque) -> bool:
@@ -412,7 +463,11 @@ class TorqueFit:
     def _set_root(self, root_world):
         """Write a world root frame back into the global DOFs (clamped to their limits)."""
         rig = self.rig
-        local = np.linalg.inv(self.base @ rig.rest_rel[0]) @ root_world
+        frame = self.base @ rig.rest_rel[0]  # rigid: its inverse is (R^T, -R^T t)
+        inv = np.eye(4)
+        inv[:3, :3] = frame[:3, :3].T
+        inv[:3, 3] = -frame[:3, :3].T @ frame[:3, 3]
+        local = inv @ root_world
         angles = np.degrees(euler_xyz_from_matrix(local[:3, :3]))
         # root rotation mode is Blender "XYZ" in hand31; the location is in the rest frame
         for k in np.flatnonzero(rig.dof_link == 0):

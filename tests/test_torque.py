@@ -169,3 +169,26 @@ def test_fit_command_writes_a_pose_with_statistics(tmp_path):
     assert abs(est[RIG.dof_index("index.mp.flex")] - 30.0) <= 4.0
     stats = json.loads(out.read_text())["stats"]
     assert stats["solver"] == "torque" and stats["level"] == 7 and stats["voxels"] > 0
+
+
+def test_window_nearest_matches_the_exact_distance_field():
+    from engine.torque import WINDOW_CELLS, _nearest_in_window
+
+    _, hull = _hull({"index.mp.flex": 30.0}, level=7)
+    g0, occ = hull.occupancy_grid()
+    rng = np.random.default_rng(9)
+    c = hull.centers()
+    pts = c[rng.integers(0, len(c), 400)] + rng.normal(0, 6.0, (400, 3))
+    near = np.empty_like(pts)
+    found = np.empty(len(pts), np.bool_)
+    _nearest_in_window(pts, g0, 1.0 / hull.voxel_size_mm, occ, WINDOW_CELLS, near, found)
+    assert found.mean() > 0.9
+    d_window = np.linalg.norm(near[found] - pts[found], axis=1)
+    # brute force over every occupied cube: the closest point of each, the nearest of those
+    lo = hull.origin_mm + hull.ijk * hull.voxel_size_mm
+    for p, d in zip(pts[found][:40], d_window[:40]):
+        q = np.clip(p, lo, lo + hull.voxel_size_mm)
+        assert d == pytest.approx(np.linalg.norm(q - p, axis=1).min(), abs=1e-9)
+    # the hull's distance field is exact for most points and never below the truth
+    d_field = hull.distance(pts[found])
+    assert (d_window <= d_field + 1e-9).all() and np.isclose(d_window, d_field).mean() > 0.9
