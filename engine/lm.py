@@ -819,7 +819,7 @@ class LMFit:
                 rots.append(align @ rotation_vector([0.0, 2 * math.pi * j / SEARCH_ROLLS, 0.0]))
         sub = np.arange(0, self.surface.n_vertices, SEARCH_VERTEX_STRIDE)
         scored = []
-        for qz in starts:
+        for si, qz in enumerate(starts):
             qz = qz.copy()
             qz[rig.dof_link == 0] = 0.0
             frames = forward_nb(rig, qz, self.base)
@@ -847,10 +847,14 @@ class LMFit:
                 M = frames[0].copy()
                 M[:3, :3] = A @ M[:3, :3]
                 M[:3, 3] = A @ (M[:3, 3] - cm) + centre
-                scored.append((cost, len(scored), set_root(rig, qz, self.base, M)))
+                scored.append((cost, len(scored), set_root(rig, qz, self.base, M), si))
         scored.sort(key=lambda t: (t[0], t[1]))
-        kept, rots_kept = [], []
-        for _, _, qc in scored:  # the best, skipping any within SEARCH_SEPARATION_DEG of a better one
+        # the best SEARCH_KEEP overall, plus the best of every finger start not among them: the
+        # cheap score ranks poses with the wrong fingers low even at the right orientation
+        kept, rots_kept, starts_kept = [], [], set()
+        for _, _, qc, si in scored:  # skipping any within SEARCH_SEPARATION_DEG of a better one
+            if len(kept) >= SEARCH_KEEP and si in starts_kept:
+                continue
             Rq = forward_nb(rig, qc, self.base)[0, :3, :3]
             if any(
                 np.degrees(math.acos(max(-1.0, min(1.0, (np.trace(Rk.T @ Rq) - 1) / 2))))
@@ -860,7 +864,8 @@ class LMFit:
                 continue
             kept.append(qc)
             rots_kept.append(Rq)
-            if len(kept) == SEARCH_KEEP:
+            starts_kept.add(si)
+            if len(kept) >= SEARCH_KEEP and len(starts_kept) == len(starts):
                 break
         return kept
 
