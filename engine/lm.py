@@ -35,15 +35,18 @@ precision last, with the Cauchy scale shrinking from level to level). Optional p
 2/3 of PIP (``dip_prior``) and the previous frame (``prior_pose``, ``prior_weight``).
 
 Initialisation. From the rest pose (``init`` None or all zeros, ``search="auto"``) the global pose
-is searched: for three finger starts (the init's fingers, a half-curled hand, a fist), the hull's
-principal axes against the model's (8 proper sign/axis choices) and a fixed quasi-uniform set of
-144 rotations (24 long-axis directions x 6 rolls), each centred on the hull's centroid, are
-scored by the objective on a vertex subset at the coarsest level; the best few that differ by at
-least 45 deg (silhouettes make near-duplicates score alike) run a short coarse LM (global DOFs
-first, then all), and the lowest objective is refined. With an init pose (tracking) no search is
-made. The search is the weak point: a hand flipped palm-for-back has nearly the same outline, and
-from a flat or half-curled start the fingers of a fist or a pointing hand can settle in the
-wrong silhouette; the benchmark reports how often (``failed_gt20mm``).
+is searched: for five finger starts (the init's fingers, a half-curled hand, a fist, the thumb
+folded in, a pointing hand), the hull's principal axes against the model's (8 proper sign/axis
+choices) and a fixed quasi-uniform set of 144 rotations (24 long-axis directions x 6 rolls),
+each centred on the hull's centroid, are scored by the objective on a vertex subset at the
+coarsest level. The best SEARCH_KEEP that differ by at least 45 deg (silhouettes make
+near-duplicates score alike), plus the best of every finger start not among them (the cheap
+score ranks a right orientation with wrong fingers low), run a short coarse LM (global DOFs
+first, then all); the best of those is also tried turned 180 deg about each of its own axes (a
+hand turned palm-for-back has nearly the same outline), and the lowest objective is refined.
+With an init pose (tracking) no search is made. The search is still the weak point: poses whose
+fingers are far from every start can settle in the wrong silhouette; the benchmark reports how
+often (``failed_gt20mm``).
 
 Hand size (``estimate_scale=True``): one extra parameter scales every bone length, position and
 radius about the wrist, which is exactly the rig loaded with ``hand_length_mm = scale *
