@@ -49,10 +49,17 @@ def main(argv=None) -> int:
     ap.add_argument("--max-iter", type=int, default=None, help="iteration cap per frame")
     ap.add_argument("--step", type=float, default=None, help="angle step, degrees")
     ap.add_argument("--rig", default=None, help="armature object name (default: the scene's rig)")
-    ap.add_argument("--retarget", default=None, metavar="ARMATURE",
-                    help="also retarget the estimate onto this armature of the scene (baked on its action)")
-    ap.add_argument("--bonemap", default="rigify_metarig",
-                    help="bone map for --retarget: rigify_metarig (default), rigify, mixamo or a .json file")
+    ap.add_argument(
+        "--retarget",
+        default=None,
+        metavar="ARMATURE",
+        help="also retarget the estimate onto this armature of the scene (baked on its action)",
+    )
+    ap.add_argument(
+        "--bonemap",
+        default="rigify_metarig",
+        help="bone map for --retarget: rigify_metarig (default), rigify, mixamo or a .json file",
+    )
     ap.add_argument("--bvh", default=None, help="export the range as BVH (the --retarget target if given)")
     ap.add_argument("--fbx", default=None, help="export the range as FBX (the --retarget target if given)")
     args = ap.parse_args(argv)

@@ -100,15 +100,21 @@ class HandHullSettings(bpy.types.PropertyGroup):
     )
     # real cameras (addon/realcams.py)
     calib_images_dir: StringProperty(
-        name="Board images", subtype="DIR_PATH", default="",
+        name="Board images",
+        subtype="DIR_PATH",
+        default="",
         description="ChArUco board images or one video per camera: <folder>/<camera>/...",
     )
     board_file: StringProperty(
-        name="Board", subtype="FILE_PATH", default="",
+        name="Board",
+        subtype="FILE_PATH",
+        default="",
         description="board.json from 'python -m engine calib board'",
     )
     images_dir: StringProperty(
-        name="Images", subtype="DIR_PATH", default="",
+        name="Images",
+        subtype="DIR_PATH",
+        default="",
         description="Camera images: <camera>.png, <camera>/<frame:06d>.png or <camera>.mp4",
     )
     plates_dir: StringProperty(

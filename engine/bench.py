@@ -40,8 +40,9 @@ def bench_simulate(repeats=30):
 
     rig = load_rig()
     surf = build_surface(rig)
-    q = rig.pose_vector({"index.mp.flex": 30, "middle.pip.flex": 60, "thumb.cm.abd": 20,
-                         "global.rx": 20, "global.rz": -30})
+    q = rig.pose_vector(
+        {"index.mp.flex": 30, "middle.pip.flex": 60, "thumb.cm.abd": 20, "global.rx": 20, "global.rz": -30}
+    )
     rows = []
     for views in (1, 4, 8):
         for w, h in ((320, 240), (640, 480), (1280, 960)):
@@ -50,8 +51,15 @@ def bench_simulate(repeats=30):
             def run(cams=cams):
                 return rasterize(posed_vertices(surf, forward_nb(rig, q)), surf.faces, cams)
 
-            rows.append({"views": views, "resolution": f"{w}x{h}", "vertices": surf.n_vertices,
-                         "triangles": len(surf.faces), "median ms": f"{median_ms(run, repeats):.2f}"})
+            rows.append(
+                {
+                    "views": views,
+                    "resolution": f"{w}x{h}",
+                    "vertices": surf.n_vertices,
+                    "triangles": len(surf.faces),
+                    "median ms": f"{median_ms(run, repeats):.2f}",
+                }
+            )
     print("bench simulate: pose -> forward kinematics -> posed surface -> masks (all views)")
     print_table(rows, ["views", "resolution", "vertices", "triangles", "median ms"])
     return rows

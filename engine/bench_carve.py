@@ -68,6 +68,7 @@ def run_bench_carve(levels=(6, 7, 8, 9, 10), counts=(4, 8), size=(640, 480), rep
         cams, masks, _ = hand_scene(count, size)
         floor = median_ms(lambda m=masks: summed_area_tables(m), 5 * repeats)
         for level in levels:
+
             def run(lv=level, m=masks, c=cams):
                 return carve(m, c, level=lv)
 
@@ -78,26 +79,42 @@ def run_bench_carve(levels=(6, 7, 8, 9, 10), counts=(4, 8), size=(640, 480), rep
             _, edt_mb = _peak_mb(lambda h=hull: h.distance(h.centers()[:1]))
             edt_ms = 1e3 * (time.perf_counter() - t)
             s = hull.stats
-            rows.append({
-                "cameras": count, "level": level, "voxel_mm": hull.voxel_size_mm, "tests": sum(s["tests"]),
-                "view_tests": sum(s["camera_tests"]), "full": sum(s["full"]), "partial": sum(s["partial"]),
-                "voxels": hull.n_voxels, "ms": ms, "floor_ms": floor, "ratio": ms / floor, "peak_mb": peak,
-                "edt_ms": edt_ms, "edt_mb": edt_mb,
-            })
+            rows.append(
+                {
+                    "cameras": count,
+                    "level": level,
+                    "voxel_mm": hull.voxel_size_mm,
+                    "tests": sum(s["tests"]),
+                    "view_tests": sum(s["camera_tests"]),
+                    "full": sum(s["full"]),
+                    "partial": sum(s["partial"]),
+                    "voxels": hull.n_voxels,
+                    "ms": ms,
+                    "floor_ms": floor,
+                    "ratio": ms / floor,
+                    "peak_mb": peak,
+                    "edt_ms": edt_ms,
+                    "edt_mb": edt_mb,
+                }
+            )
     return rows
 
 
 def print_table(rows) -> None:
     """Print :func:`run_bench_carve` rows as a fixed-width table."""
-    head = (f"{'cams':>4} {'lvl':>3} {'vox mm':>6} {'node tests':>10} {'view tests':>10} {'full':>7} "
-            f"{'partial':>7} {'voxels':>9} {'ms':>7} {'floor ms':>8} {'ratio':>5} {'peak MB':>7} "
-            f"{'EDT ms':>7} {'EDT MB':>6}")
+    head = (
+        f"{'cams':>4} {'lvl':>3} {'vox mm':>6} {'node tests':>10} {'view tests':>10} {'full':>7} "
+        f"{'partial':>7} {'voxels':>9} {'ms':>7} {'floor ms':>8} {'ratio':>5} {'peak MB':>7} "
+        f"{'EDT ms':>7} {'EDT MB':>6}"
+    )
     print(head)
     print("-" * len(head))
     for r in rows:
-        print(f"{r['cameras']:>4} {r['level']:>3} {r['voxel_mm']:>6g} {r['tests']:>10} {r['view_tests']:>10} "
-              f"{r['full']:>7} {r['partial']:>7} {r['voxels']:>9} {r['ms']:>7.2f} {r['floor_ms']:>8.2f} "
-              f"{r['ratio']:>5.1f} {r['peak_mb']:>7.1f} {r['edt_ms']:>7.0f} {r['edt_mb']:>6.0f}")
+        print(
+            f"{r['cameras']:>4} {r['level']:>3} {r['voxel_mm']:>6g} {r['tests']:>10} {r['view_tests']:>10} "
+            f"{r['full']:>7} {r['partial']:>7} {r['voxels']:>9} {r['ms']:>7.2f} {r['floor_ms']:>8.2f} "
+            f"{r['ratio']:>5.1f} {r['peak_mb']:>7.1f} {r['edt_ms']:>7.0f} {r['edt_mb']:>6.0f}"
+        )
 
 
 def run_policy_table(levels=(6, 7, 8, 9), count: int = 8, size=(640, 480)) -> list:
@@ -114,23 +131,33 @@ def run_policy_table(levels=(6, 7, 8, 9), count: int = 8, size=(640, 480)) -> li
     for level in levels:
         for policy in ("keep", "drop"):
             hull = carve(masks, cams, level=level, partial=policy)
-            rows.append({
-                "level": level, "voxel_mm": hull.voxel_size_mm, "policy": policy, "voxels": hull.n_voxels,
-                "volume_cm3": hull.volume_mm3 / 1e3, "contained": float(hull.contains(verts).mean()),
-                "max_out_mm": float(hull.distance(verts).max()) if not hull.is_empty else float("nan"),
-            })
+            rows.append(
+                {
+                    "level": level,
+                    "voxel_mm": hull.voxel_size_mm,
+                    "policy": policy,
+                    "voxels": hull.n_voxels,
+                    "volume_cm3": hull.volume_mm3 / 1e3,
+                    "contained": float(hull.contains(verts).mean()),
+                    "max_out_mm": float(hull.distance(verts).max()) if not hull.is_empty else float("nan"),
+                }
+            )
     return rows
 
 
 def print_policy_table(rows) -> None:
     """Print :func:`run_policy_table` rows."""
-    head = (f"{'lvl':>3} {'vox mm':>6} {'policy':>6} {'voxels':>9} {'cm^3':>7} {'surface in':>10} "
-            f"{'max out mm':>10}")
+    head = (
+        f"{'lvl':>3} {'vox mm':>6} {'policy':>6} {'voxels':>9} {'cm^3':>7} {'surface in':>10} "
+        f"{'max out mm':>10}"
+    )
     print(head)
     print("-" * len(head))
     for r in rows:
-        print(f"{r['level']:>3} {r['voxel_mm']:>6g} {r['policy']:>6} {r['voxels']:>9} "
-              f"{r['volume_cm3']:>7.1f} {100 * r['contained']:>9.2f}% {r['max_out_mm']:>10.2f}")
+        print(
+            f"{r['level']:>3} {r['voxel_mm']:>6g} {r['policy']:>6} {r['voxels']:>9} "
+            f"{r['volume_cm3']:>7.1f} {100 * r['contained']:>9.2f}% {r['max_out_mm']:>10.2f}"
+        )
 
 
 def main() -> None:

@@ -42,9 +42,18 @@ def run_bench_track(levels=LEVELS, n_frames=N_FRAMES, solver=None, solver_option
     kp_true = np.array([posed_keypoints(surface, forward_nb(rig, q)) for q in truth])
     rows = []
     for level in levels:
+
         def job(fr, lv=level):
-            return SequenceJob(rig, cams, lambda f: masks[f - 1], fr, level=lv, solver=solver,
-                               solver_options=solver_options, surface=surface)
+            return SequenceJob(
+                rig,
+                cams,
+                lambda f: masks[f - 1],
+                fr,
+                level=lv,
+                solver=solver,
+                solver_options=solver_options,
+                surface=surface,
+            )
 
         warm = job(frames[:3])
         while warm.step():
@@ -59,25 +68,40 @@ def run_bench_track(levels=LEVELS, n_frames=N_FRAMES, solver=None, solver_option
         kp = np.array([posed_keypoints(surface, forward_nb(rig, q)) for q in res.poses])
         kp_err = np.linalg.norm(kp - kp_true, axis=2).mean()
         recs = res.records
-        rows.append({
-            "level": level, "voxel_mm": 512.0 / 2**level, "frames": len(recs), "fps": len(recs) / wall,
-            "carve_ms": float(np.median([r.carve_ms for r in recs])),
-            "fit_ms": float(np.median([r.fit_ms for r in recs])),
-            "err_deg": float(err.mean()), "worst_deg": float(err.max()), "kp_mm": float(kp_err),
-            "outside_max": float(res.outside.max()), "residual_max": float(res.residual.max()),
-            "lost": int(res.lost.sum()), "recovered": int(res.recovered.sum()),
-        })
+        rows.append(
+            {
+                "level": level,
+                "voxel_mm": 512.0 / 2**level,
+                "frames": len(recs),
+                "fps": len(recs) / wall,
+                "carve_ms": float(np.median([r.carve_ms for r in recs])),
+                "fit_ms": float(np.median([r.fit_ms for r in recs])),
+                "err_deg": float(err.mean()),
+                "worst_deg": float(err.max()),
+                "kp_mm": float(kp_err),
+                "outside_max": float(res.outside.max()),
+                "residual_max": float(res.residual.max()),
+                "lost": int(res.lost.sum()),
+                "recovered": int(res.recovered.sum()),
+            }
+        )
     return rows
 
 
 def print_table(rows) -> None:
-    print(f"bench track: {N_FRAMES}-frame simulated motion (open -> fist -> pointing), "
-          f"{LAYOUT[1]} cameras {LAYOUT[3]}x{LAYOUT[4]}, carve + fit per frame")
-    head = (f"{'lvl':>3} {'vox mm':>6} {'fps':>6} {'carve ms':>8} {'fit ms':>7} {'err deg':>7} {'worst':>6} "
-            f"{'kp mm':>6} {'out max':>7} {'res max':>7} {'lost':>4} {'recov':>5}")
+    print(
+        f"bench track: {N_FRAMES}-frame simulated motion (open -> fist -> pointing), "
+        f"{LAYOUT[1]} cameras {LAYOUT[3]}x{LAYOUT[4]}, carve + fit per frame"
+    )
+    head = (
+        f"{'lvl':>3} {'vox mm':>6} {'fps':>6} {'carve ms':>8} {'fit ms':>7} {'err deg':>7} {'worst':>6} "
+        f"{'kp mm':>6} {'out max':>7} {'res max':>7} {'lost':>4} {'recov':>5}"
+    )
     print(head)
     print("-" * len(head))
     for r in rows:
-        print(f"{r['level']:>3} {r['voxel_mm']:>6g} {r['fps']:>6.1f} {r['carve_ms']:>8.1f} "
-              f"{r['fit_ms']:>7.1f} {r['err_deg']:>7.2f} {r['worst_deg']:>6.2f} {r['kp_mm']:>6.2f} "
-              f"{100 * r['outside_max']:>6.2f}% {r['residual_max']:>7.3f} {r['lost']:>4} {r['recovered']:>5}")
+        print(
+            f"{r['level']:>3} {r['voxel_mm']:>6g} {r['fps']:>6.1f} {r['carve_ms']:>8.1f} "
+            f"{r['fit_ms']:>7.1f} {r['err_deg']:>7.2f} {r['worst_deg']:>6.2f} {r['kp_mm']:>6.2f} "
+            f"{100 * r['outside_max']:>6.2f}% {r['residual_max']:>7.3f} {r['lost']:>4} {r['recovered']:>5}"
+        )

@@ -81,8 +81,12 @@ class Camera:
 
     def to_dict(self) -> dict:
         return {
-            "name": self.name, "width": int(self.width), "height": int(self.height),
-            "K": self.K.tolist(), "R": self.R.tolist(), "t": self.t.tolist(),
+            "name": self.name,
+            "width": int(self.width),
+            "height": int(self.height),
+            "K": self.K.tolist(),
+            "R": self.R.tolist(),
+            "t": self.t.tolist(),
             "dist": self.dist.tolist(),
         }
 
@@ -147,7 +151,7 @@ def load_cameras(path) -> list:
 
 def cameras_from_dict(data, where="cameras") -> list:
     if not isinstance(data, dict) or not isinstance(data.get("cameras"), list):
-        raise CameraError(f"{where}: expected {{\"units\": \"mm\", \"cameras\": [...]}}")
+        raise CameraError(f'{where}: expected {{"units": "mm", "cameras": [...]}}')
     if data.get("units", "mm") != "mm":
         raise CameraError(f"{where}: units must be 'mm', got {data.get('units')!r}")
     if not data["cameras"]:
@@ -204,7 +208,8 @@ def default_focal(width, height, radius_mm, framed_radius_mm=DEFAULT_FRAMED_RADI
     """Focal length (px) that fits a sphere of ``framed_radius_mm`` at ``radius_mm`` in the image."""
     if radius_mm <= framed_radius_mm:
         raise CameraError(
-            f"camera radius {radius_mm:g} mm must exceed the framed radius {framed_radius_mm:g} mm")
+            f"camera radius {radius_mm:g} mm must exceed the framed radius {framed_radius_mm:g} mm"
+        )
     half = math.asin(framed_radius_mm / radius_mm)
     return 0.5 * min(width, height) / math.tan(half)
 
@@ -239,8 +244,16 @@ def line_directions(count: int, iterations: int = 300) -> np.ndarray:
     return np.array(out)
 
 
-def make_layout(kind: str, count: int, radius_mm: float, width: int, height: int,
-                focal_px: float | None = None, target=DEFAULT_TARGET_MM, prefix="cam") -> list:
+def make_layout(
+    kind: str,
+    count: int,
+    radius_mm: float,
+    width: int,
+    height: int,
+    focal_px: float | None = None,
+    target=DEFAULT_TARGET_MM,
+    prefix="cam",
+) -> list:
     """Generate a camera rig aimed at ``target``.
 
     kind : "sphere" spreads the view lines over a sphere (no opposing pairs; see

@@ -120,19 +120,27 @@ def _distortion_info(cam: Camera, pad_px: float) -> np.ndarray:
     w, h = cam.width, cam.height
     s = np.linspace(0.0, 1.0, 65)[:-1]
     x0, x1, y0, y1 = -pad_px, w - 1 + pad_px, -pad_px, h - 1 + pad_px
-    border = np.concatenate([
-        np.column_stack([x0 + s * (x1 - x0), np.full_like(s, y0)]),
-        np.column_stack([np.full_like(s, x1), y0 + s * (y1 - y0)]),
-        np.column_stack([x1 - s * (x1 - x0), np.full_like(s, y1)]),
-        np.column_stack([np.full_like(s, x0), y1 - s * (y1 - y0)]),
-    ])
+    border = np.concatenate(
+        [
+            np.column_stack([x0 + s * (x1 - x0), np.full_like(s, y0)]),
+            np.column_stack([np.full_like(s, x1), y0 + s * (y1 - y0)]),
+            np.column_stack([x1 - s * (x1 - x0), np.full_like(s, y1)]),
+            np.column_stack([np.full_like(s, x0), y1 - s * (y1 - y0)]),
+        ]
+    )
     und = cv2.undistortPointsIter(
-        border.reshape(-1, 1, 2), cam.K, cam.dist, None, None,
+        border.reshape(-1, 1, 2),
+        cam.K,
+        cam.dist,
+        None,
+        None,
         (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12),
     ).reshape(-1, 2)
     if not np.isfinite(und).all():
-        raise CameraError(f"camera {cam.name!r}: its distortion cannot be inverted over the image; "
-                          "check dist in the calibration")
+        raise CameraError(
+            f"camera {cam.name!r}: its distortion cannot be inverted over the image; "
+            "check dist in the calibration"
+        )
     lo, hi = und.min(axis=0), und.max(axis=0)
     grow = UNDISTORT_BOX_GROWTH * (hi - lo)
     lo, hi = lo - grow, hi + grow
@@ -141,7 +149,8 @@ def _distortion_info(cam: Camera, pad_px: float) -> np.ndarray:
     if r_max <= float(np.hypot(*np.abs(und).max(axis=0))):
         raise CameraError(
             f"camera {cam.name!r}: its radial distortion folds back inside the image (at normalised "
-            f"radius {r_max:.3g}); the calibration's k1, k2, k3 are not usable, recalibrate")
+            f"radius {r_max:.3g}); the calibration's k1, k2, k3 are not usable, recalibrate"
+        )
     return np.array([1.0, lo[0], hi[0], lo[1], hi[1], r_max * r_max])
 
 
@@ -176,7 +185,8 @@ def default_origin(cameras, root_edge_mm: float = DEFAULT_ROOT_EDGE_MM) -> np.nd
     if ev[0] < 1e-3 * len(cameras):
         raise CameraError(
             "cannot place the root cube from the cameras' common view: their optical axes do not "
-            "meet (one camera, or all parallel); give the root cube's min corner (origin_mm / --origin)")
+            "meet (one camera, or all parallel); give the root cube's min corner (origin_mm / --origin)"
+        )
     return np.linalg.solve(A, b) - 0.5 * root_edge_mm
 
 
@@ -191,15 +201,24 @@ def _check_args(cameras, level, partial, root_edge_mm, origin_mm, pad_px):
         raise CameraError("cameras must be engine.cameras.Camera objects (from load_cameras/make_layout)")
     if len(cameras) > MAX_CAMERAS:
         raise CameraError(f"{len(cameras)} cameras: carving handles at most {MAX_CAMERAS}")
-    if isinstance(level, bool) or not isinstance(level, (int, np.integer)) or not (
-            MIN_LEVEL <= level <= MAX_LEVEL):
-        raise HullError(f"level must be an integer from {MIN_LEVEL} to {MAX_LEVEL} "
-                        f"(voxel = root edge / 2^level), got {level!r}")
+    if (
+        isinstance(level, bool)
+        or not isinstance(level, (int, np.integer))
+        or not (MIN_LEVEL <= level <= MAX_LEVEL)
+    ):
+        raise HullError(
+            f"level must be an integer from {MIN_LEVEL} to {MAX_LEVEL} "
+            f"(voxel = root edge / 2^level), got {level!r}"
+        )
     if partial not in PARTIAL_POLICIES:
-        raise HullError(f"partial policy {partial!r} is unknown: use 'keep' (conservative, default) "
-                        "or 'drop'")
-    if isinstance(root_edge_mm, bool) or not isinstance(root_edge_mm, (int, float, np.floating)) or not (
-            math.isfinite(root_edge_mm) and root_edge_mm > 0):
+        raise HullError(
+            f"partial policy {partial!r} is unknown: use 'keep' (conservative, default) or 'drop'"
+        )
+    if (
+        isinstance(root_edge_mm, bool)
+        or not isinstance(root_edge_mm, (int, float, np.floating))
+        or not (math.isfinite(root_edge_mm) and root_edge_mm > 0)
+    ):
         raise HullError(f"root edge must be a positive number of mm, got {root_edge_mm!r}")
     if isinstance(pad_px, bool) or not isinstance(pad_px, (int, float)) or not 0.5 <= pad_px <= 64:
         raise HullError(f"pad_px must be a number from 0.5 to 64 px, got {pad_px!r}")
@@ -214,9 +233,17 @@ def _check_args(cameras, level, partial, root_edge_mm, origin_mm, pad_px):
     return origin
 
 
-def carve(masks, cameras, level: int = DEFAULT_LEVEL, partial: str = "keep",
-          root_edge_mm: float = DEFAULT_ROOT_EDGE_MM, origin_mm=None, *,
-          pad_px: float = DEFAULT_PAD_PX, chunk: int = CHUNK_PARENTS) -> Hull:
+def carve(
+    masks,
+    cameras,
+    level: int = DEFAULT_LEVEL,
+    partial: str = "keep",
+    root_edge_mm: float = DEFAULT_ROOT_EDGE_MM,
+    origin_mm=None,
+    *,
+    pad_px: float = DEFAULT_PAD_PX,
+    chunk: int = CHUNK_PARENTS,
+) -> Hull:
     """Carve the visual hull of silhouettes with an octree.
 
     Parameters
@@ -270,8 +297,18 @@ def carve(masks, cameras, level: int = DEFAULT_LEVEL, partial: str = "keep",
     start = 1
     for lev in range(level + 1):
         E = np.ascontiguousarray(cams["R"].transpose(0, 2, 1) * (root_edge_mm / (1 << lev)))
-        args = (cams["base"], E, cams["intr"], cams["dist"], cams["dinfo"], cams["sizes"], sats,
-                pad, pad_full, Z_EPS_MM)
+        args = (
+            cams["base"],
+            E,
+            cams["intr"],
+            cams["dist"],
+            cams["dinfo"],
+            cams["sizes"],
+            sats,
+            pad,
+            pad_full,
+            Z_EPS_MM,
+        )
         if lev == 0:
             _classify_root(*args, state, views, ntests)
         else:
@@ -317,27 +354,47 @@ def carve(masks, cameras, level: int = DEFAULT_LEVEL, partial: str = "keep",
     np.cumsum(counts, out=level_start[1:])
     node_level = np.repeat(np.arange(level + 1, dtype=np.int8), counts)
     stats = {
-        "tests": tests, "camera_tests": cam_tests, "full": n_full, "partial": n_partial,
-        "empty": n_empty, "n_cameras": nc, "pad_px": float(pad_px), "seconds": seconds,
+        "tests": tests,
+        "camera_tests": cam_tests,
+        "full": n_full,
+        "partial": n_partial,
+        "empty": n_empty,
+        "n_cameras": nc,
+        "pad_px": float(pad_px),
+        "seconds": seconds,
     }
     return Hull(
-        voxel_size_mm=root_edge_mm / (1 << level), origin_mm=origin, level=level,
-        root_edge_mm=root_edge_mm, partial=partial, ijk=voxels,
-        node_level=node_level, node_ijk=np.concatenate(levels_ijk), node_state=np.concatenate(levels_state),
-        node_child=np.concatenate(levels_child), level_start=level_start, stats=stats,
+        voxel_size_mm=root_edge_mm / (1 << level),
+        origin_mm=origin,
+        level=level,
+        root_edge_mm=root_edge_mm,
+        partial=partial,
+        ijk=voxels,
+        node_level=node_level,
+        node_ijk=np.concatenate(levels_ijk),
+        node_state=np.concatenate(levels_state),
+        node_child=np.concatenate(levels_child),
+        level_start=level_start,
+        stats=stats,
     )
 
 
-def carve_files(cameras_path, masks_folder, level: int = DEFAULT_LEVEL, partial: str = "keep",
-                root_edge_mm: float = DEFAULT_ROOT_EDGE_MM, origin_mm=None, frame: int | None = None) -> Hull:
+def carve_files(
+    cameras_path,
+    masks_folder,
+    level: int = DEFAULT_LEVEL,
+    partial: str = "keep",
+    root_edge_mm: float = DEFAULT_ROOT_EDGE_MM,
+    origin_mm=None,
+    frame: int | None = None,
+) -> Hull:
     """:func:`carve` of ``cameras.json`` and a masks folder (``<folder>/<camera name>.png``)."""
     from .cameras import load_cameras
     from .masks import load_masks
 
     cameras = load_cameras(cameras_path)
     masks = load_masks(masks_folder, cameras, frame=frame)
-    return carve(masks, cameras, level=level, partial=partial, root_edge_mm=root_edge_mm,
-                 origin_mm=origin_mm)
+    return carve(masks, cameras, level=level, partial=partial, root_edge_mm=root_edge_mm, origin_mm=origin_mm)
 
 
 def warmup() -> None:
@@ -345,9 +402,10 @@ def warmup() -> None:
     from .cameras import make_camera
 
     K = [[40.0, 0, 15.5], [0, 40.0, 11.5], [0, 0, 1]]
-    cams = [make_camera("a", 32, 24, K, np.eye(3), [0, 0, 300.0]),
-            make_camera("b", 32, 24, K, [[0, 0, -1.0], [0, 1, 0], [1, 0, 0]], [0, 0, 300.0],
-                        [0.01, 0, 0, 0, 0])]
+    cams = [
+        make_camera("a", 32, 24, K, np.eye(3), [0, 0, 300.0]),
+        make_camera("b", 32, 24, K, [[0, 0, -1.0], [0, 1, 0], [1, 0, 0]], [0, 0, 300.0], [0.01, 0, 0, 0, 0]),
+    ]
     m = np.zeros((24, 32), np.uint8)
     m[8:16, 10:22] = 255
     hull = carve([m, m], cams, level=3, root_edge_mm=64.0, origin_mm=(-32.0, -32.0, -32.0))
@@ -371,28 +429,50 @@ def _parse_origin(text):
     if len(xyz) != 3 or not all(math.isfinite(v) for v in xyz):
         raise HandHullError(
             f"--origin must be three numbers in mm, --origin=X,Y,Z (e.g. --origin=-256,-161,-256), "
-            f"got {text!r}")
+            f"got {text!r}"
+        )
     return xyz
 
 
 def add_carve_command(subparsers):
     """Register ``carve`` on an argparse subparsers object; the handler is ``args.func``."""
     p = subparsers.add_parser(
-        "carve", help="octree-carve the visual hull of a masks folder",
-        description="Carve the voxel hull of silhouettes (octree, Szeliski 1993) and write it as npz.")
+        "carve",
+        help="octree-carve the visual hull of a masks folder",
+        description="Carve the voxel hull of silhouettes (octree, Szeliski 1993) and write it as npz.",
+    )
     p.add_argument("--cameras", required=True, type=Path, help="cameras.json")
     p.add_argument("--masks", required=True, type=Path, help="folder of <camera name>.png masks")
-    p.add_argument("--level", type=int, default=DEFAULT_LEVEL,
-                   help=f"finest level {MIN_LEVEL}..{MAX_LEVEL}, voxel = root edge / 2^level (default 8)")
-    p.add_argument("--partial", choices=PARTIAL_POLICIES, default="keep",
-                   help="partial leaves at the finest level: keep (dilated, default) or drop (eroded)")
-    p.add_argument("--root-edge", type=float, default=DEFAULT_ROOT_EDGE_MM, dest="root_edge",
-                   metavar="MM", help="root cube edge in mm (default 512)")
-    p.add_argument("--origin", default=None, metavar="X,Y,Z",
-                   help="root cube min corner in mm (default: centred on the cameras' common view); "
-                   "write --origin=X,Y,Z when X is negative")
-    p.add_argument("--frame", type=int, default=None,
-                   help="sequence frame: read <masks>/<camera>/<frame:06d>.png")
+    p.add_argument(
+        "--level",
+        type=int,
+        default=DEFAULT_LEVEL,
+        help=f"finest level {MIN_LEVEL}..{MAX_LEVEL}, voxel = root edge / 2^level (default 8)",
+    )
+    p.add_argument(
+        "--partial",
+        choices=PARTIAL_POLICIES,
+        default="keep",
+        help="partial leaves at the finest level: keep (dilated, default) or drop (eroded)",
+    )
+    p.add_argument(
+        "--root-edge",
+        type=float,
+        default=DEFAULT_ROOT_EDGE_MM,
+        dest="root_edge",
+        metavar="MM",
+        help="root cube edge in mm (default 512)",
+    )
+    p.add_argument(
+        "--origin",
+        default=None,
+        metavar="X,Y,Z",
+        help="root cube min corner in mm (default: centred on the cameras' common view); "
+        "write --origin=X,Y,Z when X is negative",
+    )
+    p.add_argument(
+        "--frame", type=int, default=None, help="sequence frame: read <masks>/<camera>/<frame:06d>.png"
+    )
     p.add_argument("--out", required=True, type=Path, help="output hull .npz")
     p.set_defaults(func=carve_command)
     return p
@@ -400,8 +480,15 @@ def add_carve_command(subparsers):
 
 def carve_command(args) -> int:
     """Handler of ``carve``: carve, save, print one summary line; raises HandHullError on bad input."""
-    hull = carve_files(args.cameras, args.masks, level=args.level, partial=args.partial,
-                       root_edge_mm=args.root_edge, origin_mm=_parse_origin(args.origin), frame=args.frame)
+    hull = carve_files(
+        args.cameras,
+        args.masks,
+        level=args.level,
+        partial=args.partial,
+        root_edge_mm=args.root_edge,
+        origin_mm=_parse_origin(args.origin),
+        frame=args.frame,
+    )
     hull.save(args.out)
     print(f"{args.out}: {hull.summary()}")
     return 0

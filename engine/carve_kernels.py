@@ -23,8 +23,9 @@ EMPTY, FULL, PARTIAL = 0, 1, 2  # as engine.hull (kept literal here: numba globa
 
 
 @njit(cache=True, inline="always")
-def _decide(xmin, xmax, ymin, ymax, r2max, umin, umax, vmin, vmax, c, intr, dist, dinfo, sizes, sats,
-            pad, pad_full):
+def _decide(
+    xmin, xmax, ymin, ymax, r2max, umin, umax, vmin, vmax, c, intr, dist, dinfo, sizes, sats, pad, pad_full
+):
     """State in view c of a node whose corners (all in front) have the normalised box
     [xmin, xmax] x [ymin, ymax], largest squared radius r2max and, for a distorted camera, the
     distorted pixel box [umin, umax] x [vmin, vmax] (ignored without distortion)."""
@@ -144,8 +145,25 @@ def _classify_root(base, E, intr, dist, dinfo, sizes, sats, pad, pad_full, z_eps
         elif behind > 0:
             r = PARTIAL
         else:
-            r = _decide(xmin, xmax, ymin, ymax, r2max, umin, umax, vmin, vmax, c, intr, dist, dinfo, sizes,
-                        sats, pad, pad_full)
+            r = _decide(
+                xmin,
+                xmax,
+                ymin,
+                ymax,
+                r2max,
+                umin,
+                umax,
+                vmin,
+                vmax,
+                c,
+                intr,
+                dist,
+                dinfo,
+                sizes,
+                sats,
+                pad,
+                pad_full,
+            )
         if r == EMPTY:
             s = EMPTY
             left = np.int64(0)
@@ -159,8 +177,24 @@ def _classify_root(base, E, intr, dist, dinfo, sizes, sats, pad, pad_full, z_eps
 
 
 @njit(parallel=True, cache=True)
-def _classify_children(pijk, pviews, base, E, intr, dist, dinfo, sizes, sats, pad, pad_full, z_eps, chunk,
-                       state, views_out, ntests):
+def _classify_children(
+    pijk,
+    pviews,
+    base,
+    E,
+    intr,
+    dist,
+    dinfo,
+    sizes,
+    sats,
+    pad,
+    pad_full,
+    z_eps,
+    chunk,
+    state,
+    views_out,
+    ntests,
+):
     """Classify the 8 children of every partial parent.
 
     pijk : (p, 3) int32 parents at level l - 1; pviews : (p,) int64 their views still partial
@@ -264,8 +298,25 @@ def _classify_children(pijk, pviews, base, E, intr, dist, dinfo, sizes, sats, pa
                     elif behind > 0:
                         r = PARTIAL
                     else:
-                        r = _decide(xmin, xmax, ymin, ymax, r2max, umin, umax, vmin, vmax, c, intr, dist,
-                                    dinfo, sizes, sats, pad, pad_full)
+                        r = _decide(
+                            xmin,
+                            xmax,
+                            ymin,
+                            ymax,
+                            r2max,
+                            umin,
+                            umax,
+                            vmin,
+                            vmax,
+                            c,
+                            intr,
+                            dist,
+                            dinfo,
+                            sizes,
+                            sats,
+                            pad,
+                            pad_full,
+                        )
                     if r == EMPTY:
                         st[k] = EMPTY
                         left[k] = 0

@@ -45,8 +45,13 @@ def _vec3(text: str):
 def _add_rig_args(p):
     p.add_argument("--rig", default="hand31", help="rig name in rigs/ or a .toml path (default hand31)")
     p.add_argument("--side", choices=("R", "L"), default="R", help="right or left hand (default R)")
-    p.add_argument("--hand-length", type=float, default=None, metavar="MM",
-                   help="hand length, wrist crease to middle fingertip (default: the rig file's)")
+    p.add_argument(
+        "--hand-length",
+        type=float,
+        default=None,
+        metavar="MM",
+        help="hand length, wrist crease to middle fingertip (default: the rig file's)",
+    )
 
 
 def _load_rig(args):
@@ -66,8 +71,10 @@ def cmd_rig(args):
         print(json.dumps(table, indent=1))
         return
     if not args.list_dofs:
-        print(f"rig {rig.name} side {rig.side}: {rig.n_links} links, {rig.n_dofs} DOFs, "
-              f"hand length {rig.hand_length_mm:g} mm ({rig.source}); --list-dofs for the DOFs")
+        print(
+            f"rig {rig.name} side {rig.side}: {rig.n_links} links, {rig.n_dofs} DOFs, "
+            f"hand length {rig.hand_length_mm:g} mm ({rig.source}); --list-dofs for the DOFs"
+        )
         return
     print(f"{'dof':<16} {'min':>8} {'max':>8}  unit")
     for row in table:
@@ -78,12 +85,13 @@ def cmd_cameras(args):
     from .cameras import make_layout, save_cameras
 
     w, h = args.size
-    cams = make_layout(args.layout, args.count, args.radius, w, h, focal_px=args.focal,
-                       target=args.target)
+    cams = make_layout(args.layout, args.count, args.radius, w, h, focal_px=args.focal, target=args.target)
     _mkparent(args.out)
     save_cameras(args.out, cams)
-    print(f"wrote {len(cams)} cameras ({args.layout}, radius {args.radius:g} mm, {w}x{h}, "
-          f"focal {cams[0].K[0, 0]:.1f} px) to {args.out}")
+    print(
+        f"wrote {len(cams)} cameras ({args.layout}, radius {args.radius:g} mm, {w}x{h}, "
+        f"focal {cams[0].K[0, 0]:.1f} px) to {args.out}"
+    )
 
 
 def cmd_simulate(args):
@@ -139,9 +147,11 @@ def cmd_fit(args):
     stats.update(level=args.level, voxels=int(len(hull.ijk)), carve_ms=round(1000 * t_carve, 3))
     _mkparent(args.out)
     save_pose(args.out, rig, res.pose, stats=stats)
-    print(f"level {args.level}: {len(hull.ijk)} voxels in {1000 * t_carve:.1f} ms; {args.solver} fit "
-          f"{res.iterations} iterations in {1000 * res.time_s:.1f} ms, "
-          f"{100 * res.outside_fraction:.2f}% of the surface outside; wrote {args.out}")
+    print(
+        f"level {args.level}: {len(hull.ijk)} voxels in {1000 * t_carve:.1f} ms; {args.solver} fit "
+        f"{res.iterations} iterations in {1000 * res.time_s:.1f} ms, "
+        f"{100 * res.outside_fraction:.2f}% of the surface outside; wrote {args.out}"
+    )
 
 
 def cmd_table1(args):
@@ -194,15 +204,29 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_rig)
 
     s = sub.add_parser("cameras", help="generate a camera layout aimed at the hand")
-    s.add_argument("--layout", choices=("ring", "sphere"), default="sphere",
-                   help="sphere: view lines spread over a sphere; ring: around the hand's long axis")
+    s.add_argument(
+        "--layout",
+        choices=("ring", "sphere"),
+        default="sphere",
+        help="sphere: view lines spread over a sphere; ring: around the hand's long axis",
+    )
     s.add_argument("--count", type=int, default=8, help="number of cameras (default 8)")
     s.add_argument("--radius", type=float, default=500.0, metavar="MM", help="distance to target (mm)")
     s.add_argument("--size", type=_size, default=(640, 480), metavar="WxH", help="image size (640x480)")
-    s.add_argument("--focal", type=float, default=None, metavar="PX",
-                   help="focal length in px (default: frames a 125 mm radius around the target)")
-    s.add_argument("--target", type=_vec3, default=(0.0, 95.0, 0.0), metavar="X,Y,Z",
-                   help="point the cameras look at, mm (default 0,95,0: the rest hand's centre)")
+    s.add_argument(
+        "--focal",
+        type=float,
+        default=None,
+        metavar="PX",
+        help="focal length in px (default: frames a 125 mm radius around the target)",
+    )
+    s.add_argument(
+        "--target",
+        type=_vec3,
+        default=(0.0, 95.0, 0.0),
+        metavar="X,Y,Z",
+        help="point the cameras look at, mm (default 0,95,0: the rest hand's centre)",
+    )
     s.add_argument("--out", required=True, help="cameras.json to write")
     s.set_defaults(func=cmd_cameras)
 
@@ -239,11 +263,19 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--cameras", required=True, help="cameras.json")
     s.add_argument("--masks", required=True, help="folder of <camera name>.png masks")
     s.add_argument("--level", type=int, default=8, help="octree level, 1-10 (default 8: 2 mm voxels)")
-    s.add_argument("--partial", choices=("keep", "drop"), default="keep",
-                   help="partial leaves at the finest level (default keep: conservative)")
+    s.add_argument(
+        "--partial",
+        choices=("keep", "drop"),
+        default="keep",
+        help="partial leaves at the finest level (default keep: conservative)",
+    )
     s.add_argument("--init", default=None, help="start pose file (default: the flat hand at the origin)")
-    s.add_argument("--solver", choices=("lm", "torque"), default="lm",
-                   help="fitting method: lm (two-sided Levenberg-Marquardt, default) or torque (the paper's)")
+    s.add_argument(
+        "--solver",
+        choices=("lm", "torque"),
+        default="lm",
+        help="fitting method: lm (two-sided Levenberg-Marquardt, default) or torque (the paper's)",
+    )
     s.add_argument("--max-iter", type=int, default=400, help="iteration cap")
     s.add_argument("--step", type=float, default=1.0, metavar="DEG", help="torque step delta alpha (deg)")
     s.add_argument("--adaptive", action="store_true", help="halve a joint's step when it oscillates")
@@ -258,8 +290,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_table1)
 
     s = sub.add_parser("bench", help="benchmarks that print tables (not tests)")
-    s.add_argument("what", choices=("simulate", "carve", "policy", "track", "accuracy"),
-                   help="which benchmark")
+    s.add_argument(
+        "what", choices=("simulate", "carve", "policy", "track", "accuracy"), help="which benchmark"
+    )
     s.add_argument("--repeats", type=int, default=30, help="timed repeats per row")
     from .bench_accuracy import add_accuracy_args
 

@@ -56,8 +56,11 @@ class OneEuro:
 
     def __init__(self, min_cutoff=1.0, beta=0.05, d_cutoff=1.0, rate=30.0):
         self.min_cutoff = _positive("min_cutoff", min_cutoff)
-        if isinstance(beta, bool) or not isinstance(beta, (int, float)) or not (
-                math.isfinite(beta) and beta >= 0):
+        if (
+            isinstance(beta, bool)
+            or not isinstance(beta, (int, float))
+            or not (math.isfinite(beta) and beta >= 0)
+        ):
             raise ValueError(f"beta must be a number >= 0, got {beta!r}")
         self.beta = float(beta)
         self.d_cutoff = _positive("d_cutoff", d_cutoff)
@@ -96,8 +99,11 @@ class SavitzkyGolay:
     kind = "savgol"
 
     def __init__(self, window=7, order=2):
-        if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or (
-                window < 3 or not window % 2):
+        if (
+            isinstance(window, bool)
+            or not isinstance(window, (int, np.integer))
+            or (window < 3 or not window % 2)
+        ):
             raise ValueError(f"window must be an odd integer >= 3, got {window!r}")
         if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or not 0 <= order < window:
             raise ValueError(f"order must be an integer from 0 to window - 1 = {window - 1}, got {order!r}")

@@ -100,8 +100,13 @@ class FitResult:
     stop_reasons: dict = field(default_factory=dict)
 
     def stats(self) -> dict:
-        return {"solver": self.solver, "iterations": self.iterations, "time_ms": round(1000 * self.time_s, 3),
-                "converged": self.converged, "outside_fraction": round(self.outside_fraction, 6)}
+        return {
+            "solver": self.solver,
+            "iterations": self.iterations,
+            "time_ms": round(1000 * self.time_s, 3),
+            "converged": self.converged,
+            "outside_fraction": round(self.outside_fraction, 6),
+        }
 
 
 def check_fit_inputs(hull, rig: Rig, init):
@@ -109,7 +114,8 @@ def check_fit_inputs(hull, rig: Rig, init):
     if getattr(hull, "is_empty", False) or len(hull.ijk) == 0:
         raise HandHullError(
             "the voxel model is empty: the hand is not seen by every camera (check the masks are "
-            "not blank and the cameras look at the hand)")
+            "not blank and the cameras look at the hand)"
+        )
     q = rig.zero_pose() if init is None else np.asarray(init, dtype=np.float64)
     if q.shape != (rig.n_dofs,):
         raise HandHullError(f"init pose has shape {q.shape}; rig {rig.name} needs ({rig.n_dofs},)")
@@ -127,7 +133,8 @@ def check_frame_overlap(hull, vertices, what="the initial hand"):
             f"{what} (bounds {np.round(vlo).tolist()}..{np.round(vhi).tolist()} mm) is far from the voxel "
             f"model ({np.round(lo).tolist()}..{np.round(hi).tolist()} mm): the rig and the cameras are not "
             "in the same world frame; pass an init pose near the hand (global.tx/ty/tz) or fix the "
-            "calibration")
+            "calibration"
+        )
 
 
 def _bounds(hull):
@@ -147,8 +154,17 @@ def run_to_end(job, callback=None):
     return job.result()
 
 
-def fit(hull, rig: Rig, init=None, solver: str = "lm", surface=None, base=None, masks=None, cameras=None,
-        **options) -> FitResult:
+def fit(
+    hull,
+    rig: Rig,
+    init=None,
+    solver: str = "lm",
+    surface=None,
+    base=None,
+    masks=None,
+    cameras=None,
+    **options,
+) -> FitResult:
     """Fit the rig to a voxel hull.
 
     Parameters
@@ -170,21 +186,40 @@ def fit(hull, rig: Rig, init=None, solver: str = "lm", surface=None, base=None, 
     **options
         Passed to the solver (e.g. ``step_deg``, ``max_iter``, ``adaptive``).
     """
-    job = make_fit(hull, rig, init=init, solver=solver, surface=surface, base=base, masks=masks,
-                   cameras=cameras, **options)
+    job = make_fit(
+        hull,
+        rig,
+        init=init,
+        solver=solver,
+        surface=surface,
+        base=base,
+        masks=masks,
+        cameras=cameras,
+        **options,
+    )
     return run_to_end(job)
 
 
-def make_fit(hull, rig: Rig, init=None, solver: str = "lm", surface=None, base=None, masks=None,
-             cameras=None, **options):
+def make_fit(
+    hull,
+    rig: Rig,
+    init=None,
+    solver: str = "lm",
+    surface=None,
+    base=None,
+    masks=None,
+    cameras=None,
+    **options,
+):
     """The steppable fit object (``step()``, ``progress``, ``result()``) behind :func:`fit`."""
     if (masks is None) != (cameras is None):
         raise HandHullError("give the fit both masks and cameras, or neither")
     if solver == "lm":
         from .lm import LMFit
 
-        return LMFit(hull, rig, init=init, surface=surface, base=base, masks=masks, cameras=cameras,
-                     **options)
+        return LMFit(
+            hull, rig, init=init, surface=surface, base=base, masks=masks, cameras=cameras, **options
+        )
     if solver == "torque":
         from .torque import TorqueFit
 

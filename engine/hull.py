@@ -89,8 +89,15 @@ class Hull:
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
-        for a in (self.origin_mm, self.ijk, self.node_level, self.node_ijk, self.node_state,
-                  self.node_child, self.level_start):
+        for a in (
+            self.origin_mm,
+            self.ijk,
+            self.node_level,
+            self.node_ijk,
+            self.node_state,
+            self.node_child,
+            self.level_start,
+        ):
             a.setflags(write=False)
 
     # -- summary -----------------------------------------------------------------------------
@@ -137,8 +144,10 @@ class Hull:
         tests = f", {sum(s['tests'])} node tests" if "tests" in s else ""
         cams = f", {s['n_cameras']} cameras" if "n_cameras" in s else ""
         empty = " (EMPTY: no voxel is inside every silhouette)" if self.is_empty else ""
-        return (f"{self.n_voxels} voxels of {self.voxel_size_mm:g} mm (level {self.level}, "
-                f"{self.partial}), {self.volume_mm3 / 1e3:.1f} cm^3{cams}{tests}{ms}{empty}")
+        return (
+            f"{self.n_voxels} voxels of {self.voxel_size_mm:g} mm (level {self.level}, "
+            f"{self.partial}), {self.volume_mm3 / 1e3:.1f} cm^3{cams}{tests}{ms}{empty}"
+        )
 
     # -- queries -----------------------------------------------------------------------------
     def _grid(self):
@@ -176,8 +185,10 @@ class Hull:
         g = self._grid()
         if "ax" not in g:
             if self.is_empty:
-                raise HullError("the hull is empty (no voxel is inside every silhouette), so it has no "
-                                "distance field: check that every camera sees the hand")
+                raise HullError(
+                    "the hull is empty (no voxel is inside every silhouette), so it has no "
+                    "distance field: check that every camera sees the hand"
+                )
             from .edt import edt_nearest
 
             _, g["ax"], g["ay"], g["az"] = edt_nearest(g["occ"])
@@ -258,10 +269,17 @@ class Hull:
             raise HullError(f"cannot write {path}: folder {path.parent} does not exist")
         arrays = {
             "format": np.int64(HULL_FORMAT),
-            "voxel_size_mm": np.float64(self.voxel_size_mm), "origin_mm": self.origin_mm,
-            "level": np.int64(self.level), "ijk": self.ijk, "root_edge_mm": np.float64(self.root_edge_mm),
-            "partial": np.str_(self.partial), "node_level": self.node_level, "node_ijk": self.node_ijk,
-            "node_state": self.node_state, "node_child": self.node_child, "level_start": self.level_start,
+            "voxel_size_mm": np.float64(self.voxel_size_mm),
+            "origin_mm": self.origin_mm,
+            "level": np.int64(self.level),
+            "ijk": self.ijk,
+            "root_edge_mm": np.float64(self.root_edge_mm),
+            "partial": np.str_(self.partial),
+            "node_level": self.node_level,
+            "node_ijk": self.node_ijk,
+            "node_state": self.node_state,
+            "node_child": self.node_child,
+            "level_start": self.level_start,
             "stats": np.str_(json.dumps(self.stats)),
         }
         try:
@@ -296,15 +314,30 @@ def load_hull(path) -> Hull:
         raise HullError(f"{path}: ijk must be an (N, 3) integer array, got {ijk.shape} {ijk.dtype}")
     root = float(data["root_edge_mm"]) if "root_edge_mm" in data else h * 2**level
     empty_nodes = {
-        "node_level": np.zeros(0, np.int8), "node_ijk": np.zeros((0, 3), np.int32),
-        "node_state": np.zeros(0, np.int8), "node_child": np.zeros(0, np.int32),
+        "node_level": np.zeros(0, np.int8),
+        "node_ijk": np.zeros((0, 3), np.int32),
+        "node_state": np.zeros(0, np.int8),
+        "node_child": np.zeros(0, np.int32),
         "level_start": np.zeros(level + 2, np.int64),
     }
-    dtypes = {"node_level": np.int8, "node_ijk": np.int32, "node_state": np.int8, "node_child": np.int32,
-              "level_start": np.int64}
-    nodes = {k: np.ascontiguousarray(data[k], dtype=dtypes[k]) if k in data else v
-             for k, v in empty_nodes.items()}
+    dtypes = {
+        "node_level": np.int8,
+        "node_ijk": np.int32,
+        "node_state": np.int8,
+        "node_child": np.int32,
+        "level_start": np.int64,
+    }
+    nodes = {
+        k: np.ascontiguousarray(data[k], dtype=dtypes[k]) if k in data else v for k, v in empty_nodes.items()
+    }
     stats = json.loads(str(data["stats"])) if "stats" in data else {}
-    return Hull(voxel_size_mm=h, origin_mm=origin, level=level, root_edge_mm=root,
-                partial=str(data["partial"]) if "partial" in data else "keep",
-                ijk=np.ascontiguousarray(ijk, dtype=np.int32), stats=stats, **nodes)
+    return Hull(
+        voxel_size_mm=h,
+        origin_mm=origin,
+        level=level,
+        root_edge_mm=root,
+        partial=str(data["partial"]) if "partial" in data else "keep",
+        ijk=np.ascontiguousarray(ijk, dtype=np.int32),
+        stats=stats,
+        **nodes,
+    )

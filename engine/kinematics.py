@@ -132,8 +132,7 @@ def kernel_args(rig: Rig):
 
 
 @njit(cache=True)
-def _forward_kernel(parents, rest_rel, euler_order, dof_link, dof_kind, dof_axis, dof_sign, q,
-                    base, out):
+def _forward_kernel(parents, rest_rel, euler_order, dof_link, dof_kind, dof_axis, dof_sign, q, base, out):
     n = parents.shape[0]
     euler = np.zeros((n, 3))
     loc = np.zeros((n, 3))
@@ -227,15 +226,16 @@ def dof_axes(rig: Rig, q, frames, base=None):
             continue
         order = list(rig.euler_order[i])
         r = pre[:3, :3].copy()
-        for later in reversed(order[order.index(ax) + 1:]):
+        for later in reversed(order[order.index(ax) + 1 :]):
             r = r @ axis_rotation(later, euler[i, later])
         axes[k] = r[:, ax] * rig.dof_sign[k]
     return axes, pivots
 
 
 @njit(cache=True)
-def _dof_axes_kernel(parents, rest_rel, euler_order, dof_link, dof_kind, dof_axis, dof_sign, q, base,
-                     frames, axes, pivots):
+def _dof_axes_kernel(
+    parents, rest_rel, euler_order, dof_link, dof_kind, dof_axis, dof_sign, q, base, frames, axes, pivots
+):
     n = parents.shape[0]
     euler = np.zeros((n, 3))
     for k in range(q.shape[0]):
@@ -307,6 +307,10 @@ def _pose_points_kernel(frames, local, link, out):
 def pose_points_nb(frames, local, link) -> np.ndarray:
     """Numba twin of :func:`engine.surface.pose_points`."""
     out = np.empty((local.shape[0], 3))
-    _pose_points_kernel(np.ascontiguousarray(frames), np.ascontiguousarray(local, np.float64),
-                        np.ascontiguousarray(link, np.int64), out)
+    _pose_points_kernel(
+        np.ascontiguousarray(frames),
+        np.ascontiguousarray(local, np.float64),
+        np.ascontiguousarray(link, np.int64),
+        out,
+    )
     return out

@@ -115,14 +115,29 @@ CURLED = {
     "thumb.mp.flex": 20.0,
     "thumb.ip.flex": 20.0,
 }
-FIST = {"mp.flex": 80.0, "pip.flex": 95.0, "dip.flex": 55.0, "thumb.cm.flex": 35.0, "thumb.cm.abd": 20.0,
-        "thumb.mp.flex": 40.0, "thumb.ip.flex": 30.0}
+FIST = {
+    "mp.flex": 80.0,
+    "pip.flex": 95.0,
+    "dip.flex": 55.0,
+    "thumb.cm.flex": 35.0,
+    "thumb.cm.abd": 20.0,
+    "thumb.mp.flex": 40.0,
+    "thumb.ip.flex": 30.0,
+}
 #: Two more common shapes as finger starts: the thumb folded in front of a flat palm, and a
 #: pointing hand (index straight, the others curled). A search start only seeds the finger
 #: DOFs; the fit frees them all.
 THUMB_IN = {"thumb.cm.flex": 50.0, "thumb.cm.abd": 20.0, "thumb.mp.flex": 40.0, "thumb.ip.flex": 25.0}
-POINTING = {"mp.flex": 75.0, "pip.flex": 90.0, "dip.flex": 50.0, "index.mp.flex": 0.0,
-            "index.pip.flex": 0.0, "index.dip.flex": 0.0, "thumb.cm.flex": 30.0, "thumb.mp.flex": 30.0}
+POINTING = {
+    "mp.flex": 75.0,
+    "pip.flex": 90.0,
+    "dip.flex": 50.0,
+    "index.mp.flex": 0.0,
+    "index.pip.flex": 0.0,
+    "index.dip.flex": 0.0,
+    "thumb.cm.flex": 30.0,
+    "thumb.mp.flex": 30.0,
+}
 #: Hull mode: hull surface points used by the pull, and its Cauchy scale in voxels.
 HULL_POINTS = 1500
 #: The kept partial voxels put the hull's surface voxel centres about half a voxel outside the

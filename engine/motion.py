@@ -30,26 +30,60 @@ import numpy as np
 from .rig import Rig
 
 #: The open hand: a relaxed slight flexion (deg).
-OPEN = {"index.mp.flex": 5.0, "middle.mp.flex": 5.0, "ring.mp.flex": 6.0, "little.mp.flex": 8.0,
-        "index.pip.flex": 5.0, "middle.pip.flex": 5.0, "ring.pip.flex": 5.0, "little.pip.flex": 5.0,
-        "thumb.cm.abd": 10.0}
+OPEN = {
+    "index.mp.flex": 5.0,
+    "middle.mp.flex": 5.0,
+    "ring.mp.flex": 6.0,
+    "little.mp.flex": 8.0,
+    "index.pip.flex": 5.0,
+    "middle.pip.flex": 5.0,
+    "ring.pip.flex": 5.0,
+    "little.pip.flex": 5.0,
+    "thumb.cm.abd": 10.0,
+}
 #: The fist: fingers curled into the palm, the thumb folded across them (deg).
-FIST = {"thumb.cm.flex": 35.0, "thumb.cm.abd": 25.0, "thumb.mp.flex": 45.0, "thumb.ip.flex": 50.0,
-        "index.mp.flex": 85.0, "index.pip.flex": 100.0, "index.dip.flex": 60.0,
-        "middle.mp.flex": 85.0, "middle.pip.flex": 100.0, "middle.dip.flex": 60.0,
-        "ring.cm.flex": 5.0, "ring.mp.flex": 85.0, "ring.pip.flex": 100.0, "ring.dip.flex": 60.0,
-        "little.cm.flex": 10.0, "little.mp.flex": 85.0, "little.mp.abd": -10.0,
-        "little.pip.flex": 100.0, "little.dip.flex": 60.0}
+FIST = {
+    "thumb.cm.flex": 35.0,
+    "thumb.cm.abd": 25.0,
+    "thumb.mp.flex": 45.0,
+    "thumb.ip.flex": 50.0,
+    "index.mp.flex": 85.0,
+    "index.pip.flex": 100.0,
+    "index.dip.flex": 60.0,
+    "middle.mp.flex": 85.0,
+    "middle.pip.flex": 100.0,
+    "middle.dip.flex": 60.0,
+    "ring.cm.flex": 5.0,
+    "ring.mp.flex": 85.0,
+    "ring.pip.flex": 100.0,
+    "ring.dip.flex": 60.0,
+    "little.cm.flex": 10.0,
+    "little.mp.flex": 85.0,
+    "little.mp.abd": -10.0,
+    "little.pip.flex": 100.0,
+    "little.dip.flex": 60.0,
+}
 #: Pointing: the fist with the index finger straight and the thumb resting on the middle finger.
-POINTING = {**FIST, "index.mp.flex": 5.0, "index.mp.abd": 5.0, "index.pip.flex": 0.0, "index.dip.flex": 0.0,
-            "thumb.ip.flex": 60.0}
+POINTING = {
+    **FIST,
+    "index.mp.flex": 5.0,
+    "index.mp.abd": 5.0,
+    "index.pip.flex": 0.0,
+    "index.dip.flex": 0.0,
+    "thumb.ip.flex": 60.0,
+}
 #: Wrist translation amplitude (mm) along x, y, z of the Lissajous drift.
 DRIFT_MM = (15.0, 10.0, 12.0)
 #: Largest wrist rotation (deg) about x, y, z.
 TURN_DEG = (12.0, 15.0, 10.0)
 #: (phase start, phase end, pose from, pose to) of the finger motion.
-PHASES = ((0.0, 0.15, "open", "open"), (0.15, 0.5, "open", "fist"), (0.5, 0.6, "fist", "fist"),
-          (0.6, 0.9, "fist", "pointing"), (0.9, 1.0, "pointing", "pointing"))
+PHASES = (
+    (0.0, 0.15, "open", "open"),
+    (0.15, 0.5, "open", "fist"),
+    (0.5, 0.6, "fist", "fist"),
+    (0.6, 0.9, "fist", "pointing"),
+    (0.9, 1.0, "pointing", "pointing"),
+)
 KEY_POSES = {"open": OPEN, "fist": FIST, "pointing": POINTING}
 
 

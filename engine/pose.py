@@ -22,7 +22,7 @@ _KEYS = {"rig", "side", "dofs", "hand_length_mm", "name", "stats"}
 def pose_from_dict(data, rig: Rig, where="pose") -> np.ndarray:
     """Validate a pose mapping against ``rig`` -> (d,) vector."""
     if not isinstance(data, dict) or not isinstance(data.get("dofs"), dict):
-        raise PoseError(f"{where}: expected {{\"rig\": ..., \"side\": ..., \"dofs\": {{...}}}}")
+        raise PoseError(f'{where}: expected {{"rig": ..., "side": ..., "dofs": {{...}}}}')
     extra = sorted(set(data) - _KEYS)
     if extra:
         raise PoseError(f"{where}: unknown key {extra[0]!r} (allowed: {', '.join(sorted(_KEYS))})")
@@ -42,8 +42,12 @@ def load_pose(path, rig: Rig) -> np.ndarray:
 
 
 def pose_to_dict(rig: Rig, q, name=None, stats=None) -> dict:
-    d = {"rig": rig.name, "side": rig.side, "hand_length_mm": rig.hand_length_mm,
-         "dofs": {k: round(v, 6) for k, v in rig.pose_dict(q).items()}}
+    d = {
+        "rig": rig.name,
+        "side": rig.side,
+        "hand_length_mm": rig.hand_length_mm,
+        "dofs": {k: round(v, 6) for k, v in rig.pose_dict(q).items()},
+    }
     if name:
         d["name"] = name
     if stats:
@@ -52,5 +56,4 @@ def pose_to_dict(rig: Rig, q, name=None, stats=None) -> dict:
 
 
 def save_pose(path, rig: Rig, q, name=None, stats=None) -> None:
-    Path(path).write_text(json.dumps(pose_to_dict(rig, q, name, stats), indent=1) + "\n",
-                          encoding="utf-8")
+    Path(path).write_text(json.dumps(pose_to_dict(rig, q, name, stats), indent=1) + "\n", encoding="utf-8")

@@ -134,4 +134,3 @@ def simulate(rig, q, cameras, surface=None, base=None) -> list:
     rig.check_limits(q)
     verts = posed_vertices(surface, forward_nb(rig, q, base))
     return rasterize(verts, surface.faces, cameras)
-

@@ -29,8 +29,19 @@ UNITS = {KIND_ROTATION: "deg", KIND_LOCATION: "mm"}
 
 _RIG_KEYS = {"name", "side", "hand_length_mm", "reference_length_mm"}
 _SURFACE_KEYS = {"segments", "cap_rings", "ring_spacing_mm"}
-_LINK_KEYS = {"name", "parent", "head", "direction", "z_hint", "length", "radius", "span",
-              "dofs", "rotation_mode", "palm"}
+_LINK_KEYS = {
+    "name",
+    "parent",
+    "head",
+    "direction",
+    "z_hint",
+    "length",
+    "radius",
+    "span",
+    "dofs",
+    "rotation_mode",
+    "palm",
+}
 _DOF_KEYS = {"name", "kind", "axis", "min", "max"}
 _TOP_KEYS = {"rig", "surface", "link"}
 
@@ -317,8 +328,10 @@ def parse_rig(data: dict, side="R", hand_length_mm=None, source="<dict>") -> Rig
     surface = {
         "segments": int(_number(surf.get("segments", 20), "[surface].segments", positive=True)),
         "cap_rings": int(_number(surf.get("cap_rings", 4), "[surface].cap_rings", positive=True)),
-        "ring_spacing_mm": _number(surf.get("ring_spacing_mm", 8.0), "[surface].ring_spacing_mm",
-                                   positive=True) * scale,
+        "ring_spacing_mm": _number(
+            surf.get("ring_spacing_mm", 8.0), "[surface].ring_spacing_mm", positive=True
+        )
+        * scale,
     }
     if surface["segments"] < 6:
         raise RigError("[surface].segments: at least 6")
@@ -447,16 +460,31 @@ def parse_rig(data: dict, side="R", hand_length_mm=None, source="<dict>") -> Rig
         rest_rel[i] = rest[i] if parents[i] < 0 else np.linalg.inv(rest[parents[i]]) @ rest[i]
 
     arrays = dict(
-        parents=parents, rest=rest, rest_rel=rest_rel, lengths=lengths, euler_order=euler_order,
-        radius=radius, span=span, palm=np.array([bool(lk.get("palm", False)) for lk in links]),
+        parents=parents,
+        rest=rest,
+        rest_rel=rest_rel,
+        lengths=lengths,
+        euler_order=euler_order,
+        radius=radius,
+        span=span,
+        palm=np.array([bool(lk.get("palm", False)) for lk in links]),
         dof_link=np.array([r[1] for r in dof_rows], np.int64),
-        dof_kind=dof_kind, dof_axis=dof_axis, dof_sign=dof_sign,
-        dof_min=np.array([r[5] for r in dof_rows]), dof_max=np.array([r[6] for r in dof_rows]),
+        dof_kind=dof_kind,
+        dof_axis=dof_axis,
+        dof_sign=dof_sign,
+        dof_min=np.array([r[5] for r in dof_rows]),
+        dof_max=np.array([r[6] for r in dof_rows]),
     )
     for a in arrays.values():
         a.setflags(write=False)
     return Rig(
-        name=name, side=side, hand_length_mm=length, link_names=tuple(names),
-        rotation_modes=tuple(modes), dof_names=tuple(dnames), surface=surface, source=source,
+        name=name,
+        side=side,
+        hand_length_mm=length,
+        link_names=tuple(names),
+        rotation_modes=tuple(modes),
+        dof_names=tuple(dnames),
+        surface=surface,
+        source=source,
         **arrays,
     )

@@ -46,8 +46,9 @@ def stack_masks(masks) -> tuple:
     hmax, wmax = (int(sizes[:, 0].max()), int(sizes[:, 1].max())) if len(masks) else (0, 0)
     if masks and all(m.shape == (hmax, wmax) for m in masks):
         # bool and uint8 masks are used as they are (the kernel tests != 0): one copy, no cast
-        stacked = np.stack([m.view(np.uint8) if m.dtype in (np.bool_, np.uint8) else (m != 0).view(np.uint8)
-                            for m in masks])
+        stacked = np.stack(
+            [m.view(np.uint8) if m.dtype in (np.bool_, np.uint8) else (m != 0).view(np.uint8) for m in masks]
+        )
     else:
         stacked = np.zeros((len(masks), hmax, wmax), np.uint8)
         for k, m in enumerate(masks):

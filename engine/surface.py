@@ -47,8 +47,7 @@ class Surface:
         return self.local.shape[0]
 
 
-def capsule(rx: float, rz: float, y0: float, y1: float, segments: int, cap_rings: int,
-            spacing: float):
+def capsule(rx: float, rz: float, y0: float, y1: float, segments: int, cap_rings: int, spacing: float):
     """Closed capsule along +Y with elliptic section (rx along X, rz along Z).
 
     The straight part spans ``y0..y1``; each round cap adds ``min(rx, rz)`` beyond it.

@@ -33,12 +33,14 @@ TARGET = {"index.mp.flex": 50.0}
 COLUMNS = {"MP-1": "index.mp.abd", "MP-2": "index.mp.flex", "PIP": "index.pip.flex"}
 
 #: Viewing directions (from the target towards the camera) of the documented 4-camera layout.
-PAPER_DIRECTIONS = np.array([
-    [0.0, 0.42, 0.91],   # cam1: above, ahead: looks down-back along the index finger's bend
-    [-1.0, 0.0, 0.05],   # cam2: thumb side
-    [0.05, 1.0, 0.1],    # cam3: in front of the fingertips
-    [0.0, 0.6, -0.8],    # cam4: below and ahead, up at the palm
-])
+PAPER_DIRECTIONS = np.array(
+    [
+        [0.0, 0.42, 0.91],  # cam1: above, ahead: looks down-back along the index finger's bend
+        [-1.0, 0.0, 0.05],  # cam2: thumb side
+        [0.05, 1.0, 0.1],  # cam3: in front of the fingertips
+        [0.0, 0.6, -0.8],  # cam4: below and ahead, up at the palm
+    ]
+)
 
 
 def paper_layout(count=4, width=640, height=480, radius_mm=500.0):
@@ -84,24 +86,29 @@ def run_table1(levels=(6, 7, 8, 9), cameras=4, **fit_options):
 
 
 def format_table(rows, cameras):
-    lines = [f"Table 1 reproduced ({cameras} cameras; target MP-1 0, MP-2 50, PIP 0 deg; "
-             "ours | paper)",
-             f"{'level':>5} {'voxel':>6} | {'MP-1':>6} {'MP-2':>6} {'PIP':>6} {'ms':>8} | "
-             f"{'MP-1':>4} {'MP-2':>4} {'PIP':>4} {'ms':>5} | {'speed-up':>8} {'iters':>5}"]
+    lines = [
+        f"Table 1 reproduced ({cameras} cameras; target MP-1 0, MP-2 50, PIP 0 deg; ours | paper)",
+        f"{'level':>5} {'voxel':>6} | {'MP-1':>6} {'MP-2':>6} {'PIP':>6} {'ms':>8} | "
+        f"{'MP-1':>4} {'MP-2':>4} {'PIP':>4} {'ms':>5} | {'speed-up':>8} {'iters':>5}",
+    ]
     for level, r in rows.items():
         p = PAPER.get(level, {})
         res = r["result"]
         lines.append(
-            f"{level:>5} {512 / 2 ** level:>4g}mm | {r['MP-1']:>6.1f} {r['MP-2']:>6.1f} {r['PIP']:>6.1f} "
+            f"{level:>5} {512 / 2**level:>4g}mm | {r['MP-1']:>6.1f} {r['MP-2']:>6.1f} {r['PIP']:>6.1f} "
             f"{r['ms']:>8.1f} | {p.get('MP-1', ''):>4} {p.get('MP-2', ''):>4} {p.get('PIP', ''):>4} "
-            f"{p.get('ms', ''):>5} | {p.get('ms', np.nan) / r['ms']:>7.0f}x {res.iterations:>5}")
+            f"{p.get('ms', ''):>5} | {p.get('ms', np.nan) / r['ms']:>7.0f}x {res.iterations:>5}"
+        )
     return "\n".join(lines)
 
 
 def table_json(rows, cameras):
-    return {"cameras": cameras,
-            "levels": {str(lv): {k: round(r[k], 3) for k in ("MP-1", "MP-2", "PIP", "ms")}
-                       for lv, r in rows.items()}}
+    return {
+        "cameras": cameras,
+        "levels": {
+            str(lv): {k: round(r[k], 3) for k in ("MP-1", "MP-2", "PIP", "ms")} for lv, r in rows.items()
+        },
+    }
 
 
 def write_figures(rig, rows, out_dir, suffix=""):
@@ -120,10 +127,18 @@ def write_figures(rig, rows, out_dir, suffix=""):
         return 100 * res.history["ratio"][:, res.joint_names.index("index.mp")]
 
     figures = (
-        ("fig8_error_per_iteration", mp2_error, "|estimated - true| index MP flexion (deg)",
-         "Estimation error of MP-2 (cf. the paper's Figure 8)"),
-        ("fig9_convergence_ratio", mp_ratio, "convergence ratio of index MP (%)",
-         "Convergence ratio (cf. the paper's Figure 9)"),
+        (
+            "fig8_error_per_iteration",
+            mp2_error,
+            "|estimated - true| index MP flexion (deg)",
+            "Estimation error of MP-2 (cf. the paper's Figure 8)",
+        ),
+        (
+            "fig9_convergence_ratio",
+            mp_ratio,
+            "convergence ratio of index MP (%)",
+            "Convergence ratio (cf. the paper's Figure 9)",
+        ),
     )
     paths = []
     for stem, series, ylabel, title in figures:

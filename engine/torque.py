@@ -113,8 +113,25 @@ def _nearest_in_window(points, g0, inv_h, occ, radius, near, found):
 
 
 @njit(cache=True)
-def _joint_torques(verts, vlink, outside_idx, dof_link, axes, pivots, active, descendant, up_rad, down_rad,
-                   probe_rad, cos_m, sin_m, g0, inv_h, occ, out):
+def _joint_torques(
+    verts,
+    vlink,
+    outside_idx,
+    dof_link,
+    axes,
+    pivots,
+    active,
+    descendant,
+    up_rad,
+    down_rad,
+    probe_rad,
+    cos_m,
+    sin_m,
+    g0,
+    inv_h,
+    occ,
+    out,
+):
     """Per DOF: sum over related outside vertices of (v - p) x f . a, with f the unit force
     perpendicular to the joint axis, tangent to the vertex's circle about the axis, pointing the
     way along that circle in which the vertex reaches the voxel model first (searched in steps
@@ -154,12 +171,14 @@ def _joint_torques(verts, vlink, outside_idx, dof_link, axes, pivots, active, de
             for m in range(1, n + 1):
                 cs = cos_m[m]  # cos / sin of m probe steps, tabulated by the caller
                 sn = sin_m[m]
-                if m <= n_up and _inside(c0 + cs * u0 + sn * w0, c1 + cs * u1 + sn * w1,
-                                         c2 + cs * u2 + sn * w2, g0, inv_h, occ):
+                if m <= n_up and _inside(
+                    c0 + cs * u0 + sn * w0, c1 + cs * u1 + sn * w1, c2 + cs * u2 + sn * w2, g0, inv_h, occ
+                ):
                     s += rho
                     break
-                if m <= n_down and _inside(c0 + cs * u0 - sn * w0, c1 + cs * u1 - sn * w1,
-                                           c2 + cs * u2 - sn * w2, g0, inv_h, occ):
+                if m <= n_down and _inside(
+                    c0 + cs * u0 - sn * w0, c1 + cs * u1 - sn * w1, c2 + cs * u2 - sn * w2, g0, inv_h, occ
+                ):
                     s -= rho
                     break
         out[k] = s
@@ -211,9 +230,24 @@ class TorqueFit:
 
     solver = "torque"
 
-    def __init__(self, hull, rig: Rig, init=None, surface=None, base=None, step_deg=1.0, step_mm=1.0,
-                 max_iter=400, adaptive=False, min_step_deg=0.0625, schedule="sequential", probe_deg=2.0,
-                 search_deg=90.0, joint_order="focused", max_sweeps=6):
+    def __init__(
+        self,
+        hull,
+        rig: Rig,
+        init=None,
+        surface=None,
+        base=None,
+        step_deg=1.0,
+        step_mm=1.0,
+        max_iter=400,
+        adaptive=False,
+        min_step_deg=0.0625,
+        schedule="sequential",
+        probe_deg=2.0,
+        search_deg=90.0,
+        joint_order="focused",
+        max_sweeps=6,
+    ):
         if schedule not in ("sequential", "interleaved"):
             raise ValueError(f"schedule must be 'sequential' or 'interleaved', not {schedule!r}")
         for name, v in (("step_deg", step_deg), ("step_mm", step_mm), ("min_step_deg", min_step_deg)):
@@ -222,8 +256,10 @@ class TorqueFit:
         if not isinstance(max_iter, int) or max_iter < 1:
             raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
         if rig.rotation_modes[0] != "XYZ":
-            raise ValueError("the torque fit writes the global rotation as XYZ Euler angles: "
-                             "the root's rotation mode must be XYZ")
+            raise ValueError(
+                "the torque fit writes the global rotation as XYZ Euler angles: "
+                "the root's rotation mode must be XYZ"
+            )
         self.hull, self.rig = hull, rig
         self.q = check_fit_inputs(hull, rig, init)
         self.surface = build_surface(rig) if surface is None else surface
@@ -356,9 +392,25 @@ class TorqueFit:
         up = np.minimum(np.radians(rig.dof_max - self.q), reach)
         down = np.minimum(np.radians(self.q - rig.dof_min), reach)
         g0, inv_h, occ = self._grid
-        _joint_torques(verts, self._vlink, np.flatnonzero(outside), self._dof_link, axes, pivots, active,
-                       self._desc, up, down, math.radians(self.probe_deg), self._cos_m, self._sin_m, g0,
-                       inv_h, occ, torque)
+        _joint_torques(
+            verts,
+            self._vlink,
+            np.flatnonzero(outside),
+            self._dof_link,
+            axes,
+            pivots,
+            active,
+            self._desc,
+            up,
+            down,
+            math.radians(self.probe_deg),
+            self._cos_m,
+            self._sin_m,
+            g0,
+            inv_h,
+            occ,
+            torque,
+        )
         return torque
 
     def _apply_steps(self, active, torque) -> bool:
@@ -485,10 +537,17 @@ class TorqueFit:
             st = self.state[k]
             reasons[name] = "inside" if st == RUNNING and self.converged else _REASONS[int(st)]
         return FitResult(
-            pose=self.q.copy(), iterations=self.iteration, time_s=self.elapsed, converged=self.converged,
+            pose=self.q.copy(),
+            iterations=self.iteration,
+            time_s=self.elapsed,
+            converged=self.converged,
             outside_fraction=float((~inside).mean()),
-            history={"outside": np.array(self._hist_out), "ratio": np.array(self._hist_ratio),
-                     "angles": np.array(self._hist_q)},
-            joint_names=self.sets.names, solver=self.solver, stop_reasons=reasons,
+            history={
+                "outside": np.array(self._hist_out),
+                "ratio": np.array(self._hist_ratio),
+                "angles": np.array(self._hist_q),
+            },
+            joint_names=self.sets.names,
+            solver=self.solver,
+            stop_reasons=reasons,
         )
-

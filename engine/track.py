@@ -102,9 +102,15 @@ class FrameRecord:
     fit_residual: float | None = None
 
     def quality(self) -> dict:
-        q = {"outside_fraction": round(self.outside_fraction, 6), "residual_mm": round(self.residual_mm, 4),
-             "lost": bool(self.lost), "recovered": bool(self.recovered), "iterations": int(self.iterations),
-             "time_ms": round(self.carve_ms + self.fit_ms, 2), "init": self.init}
+        q = {
+            "outside_fraction": round(self.outside_fraction, 6),
+            "residual_mm": round(self.residual_mm, 4),
+            "lost": bool(self.lost),
+            "recovered": bool(self.recovered),
+            "iterations": int(self.iterations),
+            "time_ms": round(self.carve_ms + self.fit_ms, 2),
+            "init": self.init,
+        }
         if self.fit_residual is not None:
             q["fit_residual"] = float(self.fit_residual)
         return q
@@ -199,8 +205,9 @@ def capped_distance(hull, points, cap_mm=RESIDUAL_CAP_MM) -> np.ndarray:
     pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     g0, occ = hull.occupancy_grid()
     out = np.empty(len(pts))
-    _capped_distance(pts, np.ascontiguousarray(g0, np.float64), float(hull.voxel_size_mm), occ,
-                     float(cap_mm), out)
+    _capped_distance(
+        pts, np.ascontiguousarray(g0, np.float64), float(hull.voxel_size_mm), occ, float(cap_mm), out
+    )
     return out
 
 
@@ -265,10 +272,28 @@ class SequenceJob:
         Give the solver the frame's masks and cameras too (see the module doc).
     """
 
-    def __init__(self, rig, cameras, masks, frames, *, level=8, partial="keep", solver=None,
-                 solver_options=None, init=None, base=None, surface=None, recovery="last_good",
-                 lost_outside=LOST_OUTSIDE, lost_residual_mm=LOST_RESIDUAL_MM, filter=None,
-                 filter_params=None, on_record=None, silhouettes="auto"):
+    def __init__(
+        self,
+        rig,
+        cameras,
+        masks,
+        frames,
+        *,
+        level=8,
+        partial="keep",
+        solver=None,
+        solver_options=None,
+        init=None,
+        base=None,
+        surface=None,
+        recovery="last_good",
+        lost_outside=LOST_OUTSIDE,
+        lost_residual_mm=LOST_RESIDUAL_MM,
+        filter=None,
+        filter_params=None,
+        on_record=None,
+        silhouettes="auto",
+    ):
         from .filters import make_filter
         from .surface import build_surface
 
@@ -371,8 +396,9 @@ class SequenceJob:
                 self._emit(frame, q)
 
     def result(self) -> SequenceResult:
-        return SequenceResult(sorted(self.records, key=lambda r: self.frames.index(r.frame)),
-                              self.cancelled, self.elapsed)
+        return SequenceResult(
+            sorted(self.records, key=lambda r: self.frames.index(r.frame)), self.cancelled, self.elapsed
+        )
 
     # -- one frame ---------------------------------------------------------------------------
     def _fit(self, hull, init):
@@ -409,7 +435,8 @@ class SequenceJob:
         if hull.is_empty:
             raise HandHullError(
                 f"frame {frame}: the voxel model is empty (no voxel inside every silhouette): check the "
-                "masks show the hand in every camera and the cameras match the masks")
+                "masks show the hand in every camera and the cameras match the masks"
+            )
         self.last_hull = hull
         t1 = time.perf_counter()
         start = ("init", self.init) if self._previous is None else ("previous", self._previous)
@@ -438,10 +465,20 @@ class SequenceJob:
         res, outside, residual, init_name = best
         lost = self._is_lost(outside, residual)
         raw = res.pose.copy()
-        rec = FrameRecord(frame=frame, pose=raw.copy(), raw_pose=raw, outside_fraction=outside,
-                          residual_mm=residual, lost=lost, recovered=tracked_lost and not lost,
-                          iterations=int(res.iterations), carve_ms=1000 * (t1 - t0), fit_ms=1000 * (t2 - t1),
-                          init=init_name, fit_residual=_solver_residual(res))
+        rec = FrameRecord(
+            frame=frame,
+            pose=raw.copy(),
+            raw_pose=raw,
+            outside_fraction=outside,
+            residual_mm=residual,
+            lost=lost,
+            recovered=tracked_lost and not lost,
+            iterations=int(res.iterations),
+            carve_ms=1000 * (t1 - t0),
+            fit_ms=1000 * (t2 - t1),
+            init=init_name,
+            fit_residual=_solver_residual(res),
+        )
         self._previous = raw
         if not lost:
             self._last_good = raw
@@ -518,7 +555,7 @@ def load_poses(path, rig) -> tuple:
         except json.JSONDecodeError as e:
             raise PoseError(f"{where}: not valid JSON ({e})") from None
         if not isinstance(d, dict) or not isinstance(d.get("frame"), int):
-            raise PoseError(f"{where}: every line needs an integer \"frame\"")
+            raise PoseError(f'{where}: every line needs an integer "frame"')
         frames.append(d.pop("frame"))
         quality.append(d.pop("quality", {}))
         poses.append(pose_from_dict(d, rig, where))
@@ -556,28 +593,55 @@ def add_track_command(sub) -> None:
     """Register ``python -m engine track`` on the CLI's subparsers."""
     from .cli import _add_rig_args
 
-    s = sub.add_parser("track", help="track a mask sequence frame to frame -> poses.jsonl",
-                       description="Carve and fit every frame of a mask sequence, each frame starting from "
-                                   "the previous estimate; write one pose per line with its quality.")
+    s = sub.add_parser(
+        "track",
+        help="track a mask sequence frame to frame -> poses.jsonl",
+        description="Carve and fit every frame of a mask sequence, each frame starting from "
+        "the previous estimate; write one pose per line with its quality.",
+    )
     _add_rig_args(s)
     s.add_argument("--cameras", required=True, help="cameras.json")
     s.add_argument("--masks", required=True, help="folder of <camera name>/<frame:06d>.png masks")
     s.add_argument("--frames", required=True, help="frame range START-END (inclusive), e.g. 1-240")
     s.add_argument("--level", type=int, default=8, help="octree level, 1-10 (default 8: 2 mm voxels)")
-    s.add_argument("--partial", choices=("keep", "drop"), default="keep",
-                   help="partial leaves (default keep)")
+    s.add_argument(
+        "--partial", choices=("keep", "drop"), default="keep", help="partial leaves (default keep)"
+    )
     s.add_argument("--init", default=None, help="start pose file of the first frame (default: rest pose)")
     s.add_argument("--solver", default=None, help="fitting method (default: engine.fitting's default)")
-    s.add_argument("--option", action="append", default=[], metavar="NAME=VALUE",
-                   help="solver option, repeatable (e.g. --option max_iter=200); values are JSON")
-    s.add_argument("--recover", choices=RECOVERY, default="last_good",
-                   help="re-fits of a lost frame (default last_good: the last good frame, then rest fingers)")
-    s.add_argument("--lost-outside", type=float, default=LOST_OUTSIDE, metavar="FRACTION",
-                   help=f"a frame looks lost above this share of vertices outside (default {LOST_OUTSIDE})")
-    s.add_argument("--lost-residual", type=float, default=LOST_RESIDUAL_MM, metavar="MM",
-                   help=f"... or above this RMS distance to the hull (default {LOST_RESIDUAL_MM} mm)")
-    s.add_argument("--filter", choices=("none", "one-euro", "savgol"), default="none",
-                   help="temporal filter of the output angles (default none)")
+    s.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="solver option, repeatable (e.g. --option max_iter=200); values are JSON",
+    )
+    s.add_argument(
+        "--recover",
+        choices=RECOVERY,
+        default="last_good",
+        help="re-fits of a lost frame (default last_good: the last good frame, then rest fingers)",
+    )
+    s.add_argument(
+        "--lost-outside",
+        type=float,
+        default=LOST_OUTSIDE,
+        metavar="FRACTION",
+        help=f"a frame looks lost above this share of vertices outside (default {LOST_OUTSIDE})",
+    )
+    s.add_argument(
+        "--lost-residual",
+        type=float,
+        default=LOST_RESIDUAL_MM,
+        metavar="MM",
+        help=f"... or above this RMS distance to the hull (default {LOST_RESIDUAL_MM} mm)",
+    )
+    s.add_argument(
+        "--filter",
+        choices=("none", "one-euro", "savgol"),
+        default="none",
+        help="temporal filter of the output angles (default none)",
+    )
     s.add_argument("--min-cutoff", type=float, default=None, help="one-euro: min cutoff, Hz (default 1)")
     s.add_argument("--beta", type=float, default=None, help="one-euro: speed coefficient (default 0.05)")
     s.add_argument("--rate", type=float, default=None, help="one-euro: frames per second (default 30)")
@@ -590,8 +654,11 @@ def add_track_command(sub) -> None:
 
 def _filter_params(args) -> dict:
     names = {"one-euro": ("min_cutoff", "beta", "rate"), "savgol": ("window", "order")}.get(args.filter, ())
-    given = {k: getattr(args, k) for k in ("min_cutoff", "beta", "rate", "window", "order")
-             if getattr(args, k) is not None}
+    given = {
+        k: getattr(args, k)
+        for k in ("min_cutoff", "beta", "rate", "window", "order")
+        if getattr(args, k) is not None
+    }
     wrong = sorted(set(given) - set(names))
     if wrong:
         raise HandHullError(f"--{wrong[0].replace('_', '-')} does not apply to --filter {args.filter}")
@@ -612,11 +679,23 @@ def cmd_track(args) -> None:
     job = None
     bar = None
     try:
-        job = SequenceJob(rig, cams, args.masks, frames, level=args.level, partial=args.partial,
-                          solver=args.solver, solver_options=options, init=init, recovery=args.recover,
-                          lost_outside=args.lost_outside, lost_residual_mm=args.lost_residual,
-                          filter=None if args.filter == "none" else args.filter,
-                          filter_params=_filter_params(args), on_record=writer.write)
+        job = SequenceJob(
+            rig,
+            cams,
+            args.masks,
+            frames,
+            level=args.level,
+            partial=args.partial,
+            solver=args.solver,
+            solver_options=options,
+            init=init,
+            recovery=args.recover,
+            lost_outside=args.lost_outside,
+            lost_residual_mm=args.lost_residual,
+            filter=None if args.filter == "none" else args.filter,
+            filter_params=_filter_params(args),
+            on_record=writer.write,
+        )
         if not args.no_progress:
             from tqdm import tqdm
 
@@ -627,8 +706,12 @@ def cmd_track(args) -> None:
                 rec = job.records[-1] if job.records else None
                 bar.update(job.frames_done - bar.n)
                 if rec is not None:
-                    bar.set_postfix(frame=rec.frame, out=f"{100 * rec.outside_fraction:.2f}%",
-                                    lost=int(sum(r.lost for r in job.records)), refresh=False)
+                    bar.set_postfix(
+                        frame=rec.frame,
+                        out=f"{100 * rec.outside_fraction:.2f}%",
+                        lost=int(sum(r.lost for r in job.records)),
+                        refresh=False,
+                    )
             if not more:
                 break
     except KeyboardInterrupt:
@@ -646,6 +729,8 @@ def cmd_track(args) -> None:
         writer.close()
     res = job.result()
     n_lost, n_rec = int(res.lost.sum()), int(res.recovered.sum())
-    print(f"tracked {len(res.records)} frames at level {args.level} in {res.elapsed_s:.1f} s "
-          f"({res.fps:.1f} fps); {n_lost} lost, {n_rec} recovered; mean {100 * res.outside.mean():.2f}% of "
-          f"the surface outside; wrote {args.out}")
+    print(
+        f"tracked {len(res.records)} frames at level {args.level} in {res.elapsed_s:.1f} s "
+        f"({res.fps:.1f} fps); {n_lost} lost, {n_rec} recovered; mean {100 * res.outside.mean():.2f}% of "
+        f"the surface outside; wrote {args.out}"
+    )

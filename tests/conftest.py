@@ -10,6 +10,7 @@ import pytest
 def blender_reset():
     """Reset Blender to empty factory settings (no objects, default scene) and return ``bpy``."""
     import bpy  # a missing bpy is an install failure, never a skip
+
     bpy.ops.wm.read_factory_settings(use_empty=True)
     return bpy
 

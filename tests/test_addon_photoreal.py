@@ -1,6 +1,6 @@
-"""The real-camera path end to end on Cycles renders (addon/photoreal.py), at test size.
+"""The real-camera path end to end on Cycles renders (addon/photoreal.py), at full size.
 
-One module-scoped run renders the hand, the plates and the board views (320x240, 5 cameras),
+One module-scoped run renders the hand, the plates and the board views (640x480, 5 cameras),
 calibrates, cuts the silhouettes and fits; the tests check each stage against the ground truth
 and the real-camera operators on the same files.
 """
@@ -20,18 +20,19 @@ from engine.masks import read_mask
 
 pytestmark = pytest.mark.blender
 
-#: The issue asks for 0.2 deg. Measured at 320x240 (8-sample board renders, corners good to ~0.1
-#: px): up to 0.34 deg in the calibrated world (the board at view 000000, whose own pose error
-#: tilts every camera alike) and up to 0.21 deg for the rig itself after the best rigid alignment
-#: to the truth; the residue is principal-point noise (<= 0.85 %). Bounds with a small margin:
-MAX_WORLD_ROT_DEG = 0.4
-MAX_RIG_ROT_DEG = 0.3
+#: The issue's bounds. At 640x480 (8-sample board renders, corners good to ~0.06 px) we measured
+#: at most 0.074 deg in the calibrated world and 0.062 deg for the rig after the best rigid
+#: alignment; at 320x240 the principal point's noise (up to 0.85 %) tilted one camera 0.34 deg,
+#: which is why the test renders at full size (about 3 minutes of Cycles on 2 cores).
+SIZE = (640, 480)
+MAX_WORLD_ROT_DEG = 0.2
+MAX_RIG_ROT_DEG = 0.2
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("photoreal")
-    gen = photoreal.generate(out)
+    gen = photoreal.generate(out, size=SIZE)
     report = photoreal.run_end_to_end(out, gen)
     print(photoreal.format_report(report))
     return out, gen, report
@@ -44,7 +45,7 @@ def test_files_written(run):
     for sub in ("hand", "plates", "truth", "masks"):
         assert sorted(p.stem for p in (out / sub).glob("*.png")) == names
     img = cv2.imread(str(out / "hand" / f"{names[0]}.png"))
-    assert img.shape == (240, 320, 3)
+    assert img.shape == (SIZE[1], SIZE[0], 3)
     assert cv2.imread(str(out / "preview.png")) is not None
     assert json.loads((out / "report.json").read_text())["iou"].keys() == set(names)
     assert sum(len(list((out / "board" / n).glob("*.png"))) for n in names) == gen["times"]["board_renders"]
@@ -111,7 +112,7 @@ def test_operators_calibrate_cut_preview(run, tmp_path):
         s.preview_camera = bpy.data.objects[cams[2]]
         assert bpy.ops.handhull.preview_silhouette() == {"FINISHED"}
         img = bpy.data.images[PREVIEW_IMAGE]
-        assert tuple(img.size) == (320, 240) and img["handhull_camera"] == cams[2]
+        assert tuple(img.size) == SIZE and img["handhull_camera"] == cams[2]
         s.plates_dir = str(tmp_path)  # no plates there
         with pytest.raises(RuntimeError, match=f"camera '{cams[2]}' has no clean plate"):
             bpy.ops.handhull.preview_silhouette()

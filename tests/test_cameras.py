@@ -83,22 +83,32 @@ def _write(tmp_path, cams):
 
 
 def _good():
-    return {"name": "a", "width": 64, "height": 48, "K": [[50, 0, 32], [0, 50, 24], [0, 0, 1]],
-            "R": np.eye(3).tolist(), "t": [0, 0, 500], "dist": [0, 0, 0, 0, 0]}
+    return {
+        "name": "a",
+        "width": 64,
+        "height": 48,
+        "K": [[50, 0, 32], [0, 50, 24], [0, 0, 1]],
+        "R": np.eye(3).tolist(),
+        "t": [0, 0, 500],
+        "dist": [0, 0, 0, 0, 0],
+    }
 
 
-@pytest.mark.parametrize("change, message", [
-    ({"K": [[float("nan"), 0, 32], [0, 50, 24], [0, 0, 1]]}, "K contains NaN"),
-    ({"R": [[1, 0, 0], [0, 1, 0], [0, 0, float("nan")]]}, "R contains NaN"),
-    ({"t": [0, float("nan"), 500]}, "t contains NaN"),
-    ({"R": [[2, 0, 0], [0, 1, 0], [0, 0, 1]]}, "not a rotation"),
-    ({"K": [[50, 1, 32], [0, 50, 24], [0, 0, 1]]}, "no skew"),
-    ({"width": 0}, "width must be a positive integer"),
-    ({"t": [0, 0]}, r"t has shape \(2,\)"),
-    ({"dist": [0.1, 0.2]}, "dist needs 4 or 5"),
-    ({"name": "a/b"}, "name"),
-    ({"lens": 35}, "unknown field 'lens'"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"K": [[float("nan"), 0, 32], [0, 50, 24], [0, 0, 1]]}, "K contains NaN"),
+        ({"R": [[1, 0, 0], [0, 1, 0], [0, 0, float("nan")]]}, "R contains NaN"),
+        ({"t": [0, float("nan"), 500]}, "t contains NaN"),
+        ({"R": [[2, 0, 0], [0, 1, 0], [0, 0, 1]]}, "not a rotation"),
+        ({"K": [[50, 1, 32], [0, 50, 24], [0, 0, 1]]}, "no skew"),
+        ({"width": 0}, "width must be a positive integer"),
+        ({"t": [0, 0]}, r"t has shape \(2,\)"),
+        ({"dist": [0.1, 0.2]}, "dist needs 4 or 5"),
+        ({"name": "a/b"}, "name"),
+        ({"lens": 35}, "unknown field 'lens'"),
+    ],
+)
 def test_bad_cameras_are_refused(tmp_path, change, message):
     cam = _good()
     cam.update(change)

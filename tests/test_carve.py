@@ -50,14 +50,31 @@ def blob_masks(rng, cams, n=4):
 
 
 def with_distortion(cams, rng):
-    return [make_camera(c.name, c.width, c.height, c.K, c.R, c.t,
-                        [rng.uniform(-0.2, 0.1), rng.uniform(-0.05, 0.05), rng.uniform(-3e-3, 3e-3),
-                         rng.uniform(-3e-3, 3e-3), 0.0]) for c in cams]
+    return [
+        make_camera(
+            c.name,
+            c.width,
+            c.height,
+            c.K,
+            c.R,
+            c.t,
+            [
+                rng.uniform(-0.2, 0.1),
+                rng.uniform(-0.05, 0.05),
+                rng.uniform(-3e-3, 3e-3),
+                rng.uniform(-3e-3, 3e-3),
+                0.0,
+            ],
+        )
+        for c in cams
+    ]
 
 
 def node_dict(hull):
-    return {(int(lv), *map(int, ijk)): int(s)
-            for lv, ijk, s in zip(hull.node_level, hull.node_ijk, hull.node_state)}
+    return {
+        (int(lv), *map(int, ijk)): int(s)
+        for lv, ijk, s in zip(hull.node_level, hull.node_ijk, hull.node_state)
+    }
 
 
 def voxel_set(hull):
@@ -89,8 +106,10 @@ def shapes_scene():
         for distorted in (False, True):
             cams = make_layout("sphere", 4, 300, 160, 120)
             if distorted:
-                cams = [make_camera(c.name, c.width, c.height, c.K, c.R, c.t, [-0.15, 0.03, 2e-3, -1e-3, 0])
-                        for c in cams]
+                cams = [
+                    make_camera(c.name, c.width, c.height, c.K, c.R, c.t, [-0.15, 0.03, 2e-3, -1e-3, 0])
+                    for c in cams
+                ]
             out[name, distorted] = (cams, [capsule_mask(c, shape) for c in cams], shape)
     return out
 
@@ -174,7 +193,7 @@ def test_conservative_on_exact_silhouettes(shapes_scene, name, distorted, level)
         d = pts - cam.center
         d /= np.linalg.norm(d, axis=1, keepdims=True)
         # distance of each corner ray (line) to the shape's axis segment <= radius
-        (a, b, r), = shape
+        ((a, b, r),) = shape
         a, b = np.asarray(a, float), np.asarray(b, float)
         D, w0 = b - a, a - cam.center
         du, wu = d @ D, d @ w0
@@ -201,8 +220,9 @@ def test_adding_a_camera_never_adds_a_voxel(blob_scene):
     for partial in ("keep", "drop"):
         prev = None
         for k in range(1, len(cams) + 1):
-            cur = voxel_set(carve(masks[:k], cams[:k], level=6, partial=partial, root_edge_mm=256.0,
-                                  origin_mm=origin))
+            cur = voxel_set(
+                carve(masks[:k], cams[:k], level=6, partial=partial, root_edge_mm=256.0, origin_mm=origin)
+            )
             if prev is not None:
                 assert cur <= prev
             prev = cur
@@ -226,8 +246,14 @@ def test_all_foreground_view_changes_nothing(blob_scene):
     extra = make_layout("sphere", 5, 300, 96, 72)[4:]
     for partial in ("keep", "drop"):
         base = carve(masks, cams, level=6, partial=partial, root_edge_mm=256.0, origin_mm=origin)
-        more = carve(masks + [np.full((72, 96), 255, np.uint8)], cams + extra, level=6, partial=partial,
-                     root_edge_mm=256.0, origin_mm=origin)
+        more = carve(
+            masks + [np.full((72, 96), 255, np.uint8)],
+            cams + extra,
+            level=6,
+            partial=partial,
+            root_edge_mm=256.0,
+            origin_mm=origin,
+        )
         assert voxel_set(more) == voxel_set(base)
 
 
@@ -279,9 +305,20 @@ def random_hull(rng, h=2.0):
     ijk = np.unique(rng.integers(0, 12, (150, 3)), axis=0).astype(np.int32)
     ijk = np.concatenate([ijk, ijk + 30])  # two clusters, far apart
     z = np.zeros(0, np.int8)
-    return Hull(voxel_size_mm=h, origin_mm=np.array([-20.0, 5.0, 3.0]), level=8, root_edge_mm=512.0,
-                partial="keep", ijk=ijk, node_level=z, node_ijk=np.zeros((0, 3), np.int32), node_state=z,
-                node_child=np.zeros(0, np.int32), level_start=np.zeros(10, np.int64), stats={})
+    return Hull(
+        voxel_size_mm=h,
+        origin_mm=np.array([-20.0, 5.0, 3.0]),
+        level=8,
+        root_edge_mm=512.0,
+        partial="keep",
+        ijk=ijk,
+        node_level=z,
+        node_ijk=np.zeros((0, 3), np.int32),
+        node_state=z,
+        node_child=np.zeros(0, np.int32),
+        level_start=np.zeros(10, np.int64),
+        stats={},
+    )
 
 
 def test_contains_distance_nearest_against_brute_force():
@@ -466,27 +503,78 @@ def _cli(argv):
 
 def test_cli_writes_a_hull_and_prints_one_line(files, capsys):
     out = files / "hull.npz"
-    assert _cli(["carve", "--cameras", str(files / "cameras.json"), "--masks", str(files / "masks"),
-                 "--level", "6", "--partial", "drop", "--root-edge", "256", "--origin=-128,-33,-128",
-                 "--out", str(out)]) == 0
+    assert (
+        _cli(
+            [
+                "carve",
+                "--cameras",
+                str(files / "cameras.json"),
+                "--masks",
+                str(files / "masks"),
+                "--level",
+                "6",
+                "--partial",
+                "drop",
+                "--root-edge",
+                "256",
+                "--origin=-128,-33,-128",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     line = capsys.readouterr().out
     assert line.count("\n") == 1 and "voxels of 4 mm (level 6, drop)" in line
     hull = load_hull(out)
     assert hull.level == 6 and hull.root_edge_mm == 256.0
     np.testing.assert_allclose(hull.origin_mm, [-128, -33, -128])
     with pytest.raises(HandHullError, match="--origin"):
-        _cli(["carve", "--cameras", str(files / "cameras.json"), "--masks", str(files / "masks"),
-              "--origin", "1,2", "--out", str(out)])
+        _cli(
+            [
+                "carve",
+                "--cameras",
+                str(files / "cameras.json"),
+                "--masks",
+                str(files / "masks"),
+                "--origin",
+                "1,2",
+                "--out",
+                str(out),
+            ]
+        )
     with pytest.raises(HandHullError, match="level"):
-        _cli(["carve", "--cameras", str(files / "cameras.json"), "--masks", str(files / "masks"),
-              "--level", "12", "--out", str(out)])
+        _cli(
+            [
+                "carve",
+                "--cameras",
+                str(files / "cameras.json"),
+                "--masks",
+                str(files / "masks"),
+                "--level",
+                "12",
+                "--out",
+                str(out),
+            ]
+        )
 
 
 def test_engine_stays_free_of_bpy_and_compiles_from_cache():
-    code = ("import sys, time; t = time.perf_counter(); from engine.carve import warmup; warmup(); "
-            "print(time.perf_counter() - t, 'bpy' in sys.modules)")
-    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
-                   cwd=Path(__file__).resolve().parent.parent)  # fills the cache if needed
-    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
-                         cwd=Path(__file__).resolve().parent.parent).stdout.split()
+    code = (
+        "import sys, time; t = time.perf_counter(); from engine.carve import warmup; warmup(); "
+        "print(time.perf_counter() - t, 'bpy' in sys.modules)"
+    )
+    subprocess.run(
+        [sys.executable, "-c", code],
+        check=True,
+        capture_output=True,
+        cwd=Path(__file__).resolve().parent.parent,
+    )  # fills the cache if needed
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        check=True,
+        capture_output=True,
+        text=True,
+        cwd=Path(__file__).resolve().parent.parent,
+    ).stdout.split()
     assert out[1] == "False"

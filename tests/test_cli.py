@@ -20,8 +20,13 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def run(*args):
     """The real command in a subprocess: (exit code, stdout, stderr)."""
-    p = subprocess.run([sys.executable, "-m", "engine", *map(str, args)], cwd=ROOT,
-                       capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [sys.executable, "-m", "engine", *map(str, args)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     return p.returncode, p.stdout, p.stderr
 
 
@@ -41,8 +46,22 @@ def test_rig_list_dofs_text_and_json(capsys):
 
 def test_cameras_simulate_surface_pipeline(tmp_path, capsys):
     cams = tmp_path / "cameras.json"
-    assert cli("cameras", "--layout", "ring", "--count", "4", "--radius", "450", "--size", "160x120",
-                 "--out", cams) == 0
+    assert (
+        cli(
+            "cameras",
+            "--layout",
+            "ring",
+            "--count",
+            "4",
+            "--radius",
+            "450",
+            "--size",
+            "160x120",
+            "--out",
+            cams,
+        )
+        == 0
+    )
     cams_loaded = load_cameras(cams)
     assert len(cams_loaded) == 4 and cams_loaded[0].width == 160
     pose = tmp_path / "pose.json"
@@ -56,15 +75,21 @@ def test_cameras_simulate_surface_pipeline(tmp_path, capsys):
     assert (tmp_path / "hand.obj").read_text().count("\nv ") > 3000
 
 
-@pytest.mark.parametrize("args, message", [
-    (["rig", "--rig", "nosuch"], "rig file .* not found"),
-    (["rig", "--side", "X"], "invalid choice"),
-    (["cameras", "--size", "640by480", "--out", "x.json"], "not WIDTHxHEIGHT"),
-    (["cameras", "--count", "0", "--out", "x.json"], "camera count"),
-    (["cameras", "--radius", "100", "--out", "x.json"], "must exceed the framed radius"),
-    (["simulate", "--pose", "missing.json", "--cameras", "c.json", "--out", "m"], "pose file .* not found"),
-    (["frobnicate"], "invalid choice"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["rig", "--rig", "nosuch"], "rig file .* not found"),
+        (["rig", "--side", "X"], "invalid choice"),
+        (["cameras", "--size", "640by480", "--out", "x.json"], "not WIDTHxHEIGHT"),
+        (["cameras", "--count", "0", "--out", "x.json"], "camera count"),
+        (["cameras", "--radius", "100", "--out", "x.json"], "must exceed the framed radius"),
+        (
+            ["simulate", "--pose", "missing.json", "--cameras", "c.json", "--out", "m"],
+            "pose file .* not found",
+        ),
+        (["frobnicate"], "invalid choice"),
+    ],
+)
 def test_bad_input_is_one_line_and_exit_code_2(tmp_path, args, message):
     code, out, err = run(*args)
     assert code == 2

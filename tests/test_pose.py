@@ -21,15 +21,18 @@ def test_round_trip_and_missing_dofs_are_zero(tmp_path):
     assert np.allclose(load_pose(tmp_path / "q.json", rig), q2, atol=1e-6)
 
 
-@pytest.mark.parametrize("data, message", [
-    ({"rig": "hand31", "dofs": {"index.knuckle": 3}}, "unknown DOF .index.knuckle.*valid names"),
-    ({"rig": "hand31", "side": "R", "dofs": {"index.mp.flex": 95}}, r"outside its range \[-10, 90\]"),
-    ({"rig": "hand31", "side": "L", "dofs": {}}, "side 'L'"),
-    ({"rig": "hand20", "dofs": {}}, "rig 'hand20'"),
-    ({"rig": "hand31", "dofs": {}, "extra": 1}, "unknown key 'extra'"),
-    ({"rig": "hand31"}, "expected"),
-    ([1, 2], "expected"),
-])
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        ({"rig": "hand31", "dofs": {"index.knuckle": 3}}, "unknown DOF .index.knuckle.*valid names"),
+        ({"rig": "hand31", "side": "R", "dofs": {"index.mp.flex": 95}}, r"outside its range \[-10, 90\]"),
+        ({"rig": "hand31", "side": "L", "dofs": {}}, "side 'L'"),
+        ({"rig": "hand20", "dofs": {}}, "rig 'hand20'"),
+        ({"rig": "hand31", "dofs": {}, "extra": 1}, "unknown key 'extra'"),
+        ({"rig": "hand31"}, "expected"),
+        ([1, 2], "expected"),
+    ],
+)
 def test_bad_poses_are_refused(tmp_path, data, message):
     p = tmp_path / "p.json"
     p.write_text(json.dumps(data))

@@ -19,8 +19,14 @@ def ray_cast_mask(verts, faces, cam, pixels_xy=None):
         pixels_xy = np.column_stack([xs.ravel(), ys.ravel()]).astype(float)
         # undistorted normalised coordinates of the pixel centres
     if cam.has_distortion:
-        n = cv2.undistortPointsIter(pixels_xy[:, None], cam.K, cam.dist, None, None,
-                                    (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12))[:, 0]
+        n = cv2.undistortPointsIter(
+            pixels_xy[:, None],
+            cam.K,
+            cam.dist,
+            None,
+            None,
+            (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12),
+        )[:, 0]
     else:
         n = (pixels_xy - cam.K[:2, 2]) / np.diag(cam.K)[:2]
     d = np.column_stack([n, np.ones(len(n))]) @ cam.R  # world directions (rows: R^T d_cam)
@@ -29,7 +35,7 @@ def ray_cast_mask(verts, faces, cam, pixels_xy=None):
     e1, e2 = b - a, c - a
     hit = np.zeros(len(d), bool)
     for k in range(0, len(faces), 512):
-        E1, E2, A = e1[k:k + 512], e2[k:k + 512], a[k:k + 512]
+        E1, E2, A = e1[k : k + 512], e2[k : k + 512], a[k : k + 512]
         p = np.cross(d[:, None], E2[None])  # (pix, tri, 3)
         det = np.einsum("ptk,tk->pt", p, E1)
         s = o - A
@@ -45,8 +51,7 @@ def ray_cast_mask(verts, faces, cam, pixels_xy=None):
 def _hand(q=None):
     rig = load_rig()
     s = build_surface(rig)
-    q = rig.pose_vector(q or {"index.mp.flex": 50, "thumb.cm.abd": 30, "ring.pip.flex": 80,
-                              "global.ry": 40})
+    q = rig.pose_vector(q or {"index.mp.flex": 50, "thumb.cm.abd": 30, "ring.pip.flex": 80, "global.ry": 40})
     return rig, s, posed_vertices(s, forward(rig, q)), q
 
 

@@ -20,9 +20,19 @@ def test_hand31_has_the_papers_31_dofs():
     assert names[:6] == ("global.tx", "global.ty", "global.tz", "global.rx", "global.ry", "global.rz")
     for f in ("index", "middle", "ring", "little"):
         assert [n for n in names if n.startswith(f + ".")] == [
-            f"{f}.cm.flex", f"{f}.mp.flex", f"{f}.mp.abd", f"{f}.pip.flex", f"{f}.dip.flex"]
+            f"{f}.cm.flex",
+            f"{f}.mp.flex",
+            f"{f}.mp.abd",
+            f"{f}.pip.flex",
+            f"{f}.dip.flex",
+        ]
     assert [n for n in names if n.startswith("thumb.")] == [
-        "thumb.cm.flex", "thumb.cm.abd", "thumb.mp.flex", "thumb.mp.abd", "thumb.ip.flex"]
+        "thumb.cm.flex",
+        "thumb.cm.abd",
+        "thumb.mp.flex",
+        "thumb.mp.abd",
+        "thumb.ip.flex",
+    ]
     units = dict(zip(names, rig.dof_units))
     assert units["global.tx"] == "mm" and units["global.rx"] == "deg" and units["index.mp.flex"] == "deg"
 
@@ -88,19 +98,22 @@ def _link(data, name):
     return next(lk for lk in data["link"] if lk["name"] == name)
 
 
-@pytest.mark.parametrize("mutate, message", [
-    (lambda d: _link(d, "index.mid").update(parent="index.knuckle"), "unknown parent 'index.knuckle'"),
-    (lambda d: (_link(d, "index.meta").update(parent="index.dist")), "cycle"),
-    (lambda d: _link(d, "index.prox")["dofs"][0].pop("max"), r"'index.mp.flex'.max: missing limit"),
-    (lambda d: _link(d, "index.prox")["dofs"][0].update(min=95.0), "min 95 is not below max 90"),
-    (lambda d: _link(d, "index.prox").update(length=math.nan), "index.prox'.length.*not finite"),
-    (lambda d: _link(d, "index.prox")["dofs"][0].update(min=math.nan), "index.mp.flex'.min.*not finite"),
-    (lambda d: _link(d, "index.prox").update(colour="red"), "unknown key 'colour'"),
-    (lambda d: _link(d, "index.prox")["dofs"][1].update(axis="W"), "axis: 'W'"),
-    (lambda d: d["rig"].update(scale=2), r"\[rig\]: unknown key 'scale'"),
-    (lambda d: _link(d, "hand").update(parent="hand"), "cycle|exactly one root"),
-    (lambda d: _link(d, "index.prox")["dofs"][1].update(name="index.mp.flex"), "duplicate DOF"),
-])
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda d: _link(d, "index.mid").update(parent="index.knuckle"), "unknown parent 'index.knuckle'"),
+        (lambda d: (_link(d, "index.meta").update(parent="index.dist")), "cycle"),
+        (lambda d: _link(d, "index.prox")["dofs"][0].pop("max"), r"'index.mp.flex'.max: missing limit"),
+        (lambda d: _link(d, "index.prox")["dofs"][0].update(min=95.0), "min 95 is not below max 90"),
+        (lambda d: _link(d, "index.prox").update(length=math.nan), "index.prox'.length.*not finite"),
+        (lambda d: _link(d, "index.prox")["dofs"][0].update(min=math.nan), "index.mp.flex'.min.*not finite"),
+        (lambda d: _link(d, "index.prox").update(colour="red"), "unknown key 'colour'"),
+        (lambda d: _link(d, "index.prox")["dofs"][1].update(axis="W"), "axis: 'W'"),
+        (lambda d: d["rig"].update(scale=2), r"\[rig\]: unknown key 'scale'"),
+        (lambda d: _link(d, "hand").update(parent="hand"), "cycle|exactly one root"),
+        (lambda d: _link(d, "index.prox")["dofs"][1].update(name="index.mp.flex"), "duplicate DOF"),
+    ],
+)
 def test_bad_rig_files_are_refused_naming_the_field(mutate, message):
     with pytest.raises(RigError, match=message):
         parse_rig(_bad(mutate))

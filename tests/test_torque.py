@@ -28,8 +28,9 @@ def _hull(dofs, level, cams=CAMS):
     return q, carve(simulate(RIG, q, cams, SURF), cams, level=level)
 
 
-@pytest.mark.parametrize("dof, value", [("index.mp.flex", 40.0), ("ring.mp.abd", -15.0),
-                                        ("thumb.cm.abd", 30.0)])
+@pytest.mark.parametrize(
+    "dof, value", [("index.mp.flex", 40.0), ("ring.mp.abd", -15.0), ("thumb.cm.abd", 30.0)]
+)
 def test_single_joint_bend_is_recovered_at_level_9(dof, value):
     q, hull = _hull({dof: value}, level=9)
     res = fit(hull, RIG, solver="torque", surface=SURF)
@@ -40,10 +41,13 @@ def test_single_joint_bend_is_recovered_at_level_9(dof, value):
     assert np.abs(res.pose - q)[:6].max() <= 2.0
 
 
-@pytest.mark.parametrize("dofs", [
-    {"index.mp.flex": 40.0, "middle.mp.flex": 30.0, "ring.mp.flex": 20.0},
-    {"thumb.cm.flex": 20.0, "index.mp.abd": 10.0},
-])
+@pytest.mark.parametrize(
+    "dofs",
+    [
+        {"index.mp.flex": 40.0, "middle.mp.flex": 30.0, "ring.mp.flex": 20.0},
+        {"thumb.cm.flex": 20.0, "index.mp.abd": 10.0},
+    ],
+)
 def test_converged_fit_lies_inside_and_never_leaves_the_limits(dofs):
     q, hull = _hull(dofs, level=8)
     res = fit(hull, RIG, solver="torque", surface=SURF)
@@ -163,8 +167,24 @@ def test_fit_command_writes_a_pose_with_statistics(tmp_path):
     save_cameras(tmp_path / "cameras.json", cams)
     save_masks(tmp_path / "masks", cams, simulate(RIG, q, cams, SURF))
     out = tmp_path / "estimate.json"
-    assert main(["fit", "--cameras", str(tmp_path / "cameras.json"), "--masks", str(tmp_path / "masks"),
-                 "--level", "7", "--solver", "torque", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "fit",
+                "--cameras",
+                str(tmp_path / "cameras.json"),
+                "--masks",
+                str(tmp_path / "masks"),
+                "--level",
+                "7",
+                "--solver",
+                "torque",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     est = load_pose(out, RIG)
     assert abs(est[RIG.dof_index("index.mp.flex")] - 30.0) <= 4.0
     stats = json.loads(out.read_text())["stats"]
