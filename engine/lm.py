@@ -596,7 +596,6 @@ class LMFit:
         R = self._rows
         if self.mode == "silhouette":
             lv = self._levels[f]
-            c = self._cams
             K.silhouette_rows(
                 verts,
                 normals,
@@ -605,22 +604,7 @@ class LMFit:
                 self._chain,
                 self._nchain,
                 *cols,
-                c["Rc"],
-                c["tc"],
-                c["intr"],
-                c["dist"],
-                c["centre"],
-                lv["inv_f"],
-                lv["mm_per_px"],
-                lv["img_size"],
-                lv["fields"],
-                lv["f_off"],
-                lv["f_size"],
-                lv["f_org"],
-                lv["cpts"],
-                lv["cnrm"],
-                lv["c_off"],
-                OUTLINE_COS,
+                *self._silhouette_data(lv),
                 R["r"],
                 R["k"],
                 R["cols"],
@@ -629,22 +613,7 @@ class LMFit:
                 R["n"],
             )
         else:
-            from .edt import _nearest
-
-            g = self._hull_g
-            dist = np.empty(len(verts))
-            near = np.empty_like(verts)
-            _nearest(
-                verts,
-                g["g0"],
-                float(self.hull.voxel_size_mm),
-                g["occ"],
-                g["ax"],
-                g["ay"],
-                g["az"],
-                dist,
-                near,
-            )
+            dist, near = self._hull_nearest(verts)
             bsub = np.arange(0, len(verts), max(1, int(stride)), dtype=np.int64)
             K.hull_rows(
                 verts,
@@ -667,6 +636,40 @@ class LMFit:
                 R["n"],
             )
         return frames, verts
+
+    def _silhouette_data(self, lv):
+        """The cameras' and one pyramid level's arrays, in the order the row kernels take them."""
+        c = self._cams
+        return (
+            c["Rc"],
+            c["tc"],
+            c["intr"],
+            c["dist"],
+            c["centre"],
+            lv["inv_f"],
+            lv["mm_per_px"],
+            lv["img_size"],
+            lv["fields"],
+            lv["f_off"],
+            lv["f_size"],
+            lv["f_org"],
+            lv["cpts"],
+            lv["cnrm"],
+            lv["c_off"],
+            OUTLINE_COS,
+        )
+
+    def _hull_nearest(self, verts):
+        """(distance (v,) mm, nearest occupied point (v, 3)) from the hull's exact distance field."""
+        from .edt import _nearest
+
+        g = self._hull_g
+        dist = np.empty(len(verts))
+        near = np.empty_like(verts)
+        _nearest(
+            verts, g["g0"], float(self.hull.voxel_size_mm), g["occ"], g["ax"], g["ay"], g["az"], dist, near
+        )
+        return dist, near
 
     def _prior_terms(self, q):
         """Prior residuals as (r (m,), J (m, P)) dense (a few dozen rows)."""
@@ -907,7 +910,6 @@ class LMFit:
         dummy = (np.zeros(1, np.int64), np.zeros((1, 3)), np.zeros((1, 3)))
         if self.mode == "silhouette":
             lv = self._levels[stage[0]]
-            c = self._cams
             K.silhouette_rows(
                 verts,
                 normals,
@@ -916,22 +918,7 @@ class LMFit:
                 chain,
                 nchain,
                 *dummy,
-                c["Rc"],
-                c["tc"],
-                c["intr"],
-                c["dist"],
-                c["centre"],
-                lv["inv_f"],
-                lv["mm_per_px"],
-                lv["img_size"],
-                lv["fields"],
-                lv["f_off"],
-                lv["f_size"],
-                lv["f_org"],
-                lv["cpts"],
-                lv["cnrm"],
-                lv["c_off"],
-                OUTLINE_COS,
+                *self._silhouette_data(lv),
                 R["r"],
                 R["k"],
                 R["cols"],
@@ -940,22 +927,7 @@ class LMFit:
                 R["n"],
             )
         else:
-            from .edt import _nearest
-
-            g = self._hull_g
-            dist = np.empty(len(verts))
-            near = np.empty_like(verts)
-            _nearest(
-                verts,
-                g["g0"],
-                float(self.hull.voxel_size_mm),
-                g["occ"],
-                g["ax"],
-                g["ay"],
-                g["az"],
-                dist,
-                near,
-            )
+            dist, near = self._hull_nearest(verts)
             K.hull_rows(
                 verts,
                 normals,
