@@ -37,8 +37,12 @@ format: $(STAMP)  ## ruff format + fixes
 	$(VENV)/bin/ruff check --fix .
 	$(VENV)/bin/ruff format .
 
-bench: $(STAMP)  ## the benchmark tables
+bench: $(STAMP)  ## the benchmark tables (bench accuracy, the long one, runs on its own)
 	$(PY) -m engine bench simulate
+	$(PY) -m engine bench carve
+	$(PY) -m engine bench policy
+	$(PY) -m engine table1 --out out/table1
+	$(PY) -m engine bench track
 
 extension: $(STAMP)  ## build the per-platform extension zips into dist/ (wheels cached in build/wheels/)
 	$(PY) tools/build_extension.py
