@@ -6,7 +6,7 @@ Pure numpy + numba, never imports Blender. Public functions are imported lazily,
 
 from importlib import import_module
 
-from .errors import CameraError, HandHullError, MaskError, PoseError, RigError
+from .errors import CameraError, HandHullError, HullError, MaskError, PoseError, RigError
 
 _LAZY = {
     "load_rig": ".rig",
@@ -32,9 +32,11 @@ _LAZY = {
     "fit": ".fitting",
     "make_fit": ".fitting",
     "FitResult": ".fitting",
+    "SequenceJob": ".track",
+    "calibrate": ".calib",
 }
 
-__all__ = ["CameraError", "HandHullError", "MaskError", "PoseError", "RigError", *_LAZY]
+__all__ = ["CameraError", "HandHullError", "HullError", "MaskError", "PoseError", "RigError", *_LAZY]
 
 
 def __getattr__(name):

@@ -23,3 +23,7 @@ class CameraError(HandHullError):
 
 class MaskError(HandHullError):
     """Silhouette masks are missing, unreadable or do not match the cameras."""
+
+
+class HullError(HandHullError):
+    """Bad carving parameters, an unusable hull file, or a query the hull cannot answer."""

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import HandHullError
+from .errors import HullError
 
 #: Node states (int8) in :attr:`Hull.node_state`.
 EMPTY, FULL, PARTIAL = 0, 1, 2
@@ -37,10 +37,6 @@ EMPTY, FULL, PARTIAL = 0, 1, 2
 #: are looked up directly, farther ones through the clamped-grid rule of the module doc.
 GRID_MARGIN_MM = 10.0
 HULL_FORMAT = 1
-
-
-class HullError(HandHullError):
-    """Bad carving parameters, an unusable hull file, or a query the hull cannot answer."""
 
 
 @dataclass(frozen=True, eq=False)
