@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import HandHullError
-from .rig import KIND_LOCATION, Rig
+from .rig import Rig
 from .surface import Surface
 
 GLOBAL = "global"
@@ -125,7 +125,7 @@ def check_fit_inputs(hull, rig: Rig, init):
 
 def check_frame_overlap(hull, vertices, what="the initial hand"):
     """The hull and the posed hand must share space, or the fit cannot see the hand at all."""
-    lo, hi = hull.bounds_mm() if hasattr(hull, "bounds_mm") else _bounds(hull)
+    lo, hi = hull.bounds_mm()
     vlo, vhi = vertices.min(axis=0), vertices.max(axis=0)
     gap = np.maximum(0.0, np.maximum(lo - vhi, vlo - hi))
     if np.linalg.norm(gap) > 0.5 * np.linalg.norm(vhi - vlo):
@@ -135,15 +135,6 @@ def check_frame_overlap(hull, vertices, what="the initial hand"):
             "in the same world frame; pass an init pose near the hand (global.tx/ty/tz) or fix the "
             "calibration"
         )
-
-
-def _bounds(hull):
-    c = hull.origin_mm + (hull.ijk + 0.5) * hull.voxel_size_mm
-    return c.min(axis=0), c.max(axis=0)
-
-
-def rotation_dofs_mask(rig: Rig) -> np.ndarray:
-    return rig.dof_kind != KIND_LOCATION
 
 
 def run_to_end(job, callback=None):

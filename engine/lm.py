@@ -345,8 +345,8 @@ def prepare_silhouettes(masks, cameras, centre_mm, factors=PYRAMID):
 
 def hull_surface_points(hull, max_points=HULL_POINTS) -> np.ndarray:
     """Centres (k, 3) mm of the hull's surface voxels (an empty 6-neighbour), evenly subsampled."""
-    g = hull._grid()
-    occ = g["occ"].astype(bool)
+    g0, occ = hull.occupancy_grid()
+    occ = occ.astype(bool)
     inner = occ.copy()
     inner[1:] &= occ[:-1]
     inner[:-1] &= occ[1:]
@@ -357,7 +357,7 @@ def hull_surface_points(hull, max_points=HULL_POINTS) -> np.ndarray:
     ijk = np.argwhere(occ & ~inner)
     if len(ijk) > max_points:
         ijk = ijk[np.linspace(0, len(ijk) - 1, max_points).astype(np.int64)]
-    return np.ascontiguousarray(g["g0"] + (ijk + 0.5) * hull.voxel_size_mm)
+    return np.ascontiguousarray(g0 + (ijk + 0.5) * hull.voxel_size_mm)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -561,6 +561,15 @@ class LMFit:
         self.elapsed += time.perf_counter() - t_init
 
     # -- evaluation ----------------------------------------------------------------------------
+    def _vertices(self, q, s):
+        """Posed vertices (v, 3) at (q, s) alone (no normals or parameter columns)."""
+        frames = forward_nb(self.rig, q, self.base)
+        verts = pose_points_nb(frames, self.surface.local, self._vlink)
+        if self.estimate_scale:
+            root = frames[0, :3, 3]
+            verts = root + s * (verts - root)
+        return verts
+
     def _geometry(self, q, s):
         """Posed vertices, normals (v, 3) and the parameter columns at (q, s)."""
         rig = self.rig
@@ -763,11 +772,13 @@ class LMFit:
         self._lam = 1e-3
         self._free = np.ones(self.P, bool) if free is None else free
         self._cur = None  # (cost, A, b) at the current point for the current stage
+        self._cur_stage = None  # the stage self._cur was evaluated for
 
     def _lm_iteration(self, stage) -> bool:
         """One LM iteration on the current track; False when the stage has converged."""
         if self._cur is None:
             self._cur = self._normal_equations(self._q, self._s, stage)
+        self._cur_stage = stage
         cost, A, b = self._cur
         x = np.append(self._q, self._s) if self.estimate_scale else self._q
         free = self._free.copy()
@@ -1026,7 +1037,10 @@ class LMFit:
     def result(self) -> LMResult:
         q, s = self._q, self._s
         stage = self.stages[-1] if self.stages else (1, 0, 3.0, 1)
-        cost = self._normal_equations(q, s, stage)[0]
+        if self._cur is not None and self._cur_stage == stage:
+            cost = self._cur[0]  # already evaluated at the final point by the last iteration
+        else:
+            cost = self._normal_equations(q, s, stage)[0]
         hist_q = np.array(self._hist_q + [q.copy()])
         sets = joint_sets(self.rig, self.surface)
         vl = self._vlink
@@ -1034,12 +1048,10 @@ class LMFit:
         jl[0] = 1
         tot = np.maximum(jl @ np.bincount(vl, minlength=self.rig.n_links), 1)
         outside, ratio = [], []
-        g = self.hull._grid()
+        g0, occ = self.hull.occupancy_grid()
         for qh in hist_q:  # the paper's bookkeeping of every recorded state, for comparison plots
             inside = np.empty(self.surface.n_vertices, np.bool_)
-            K.contains_serial(
-                self._geometry(qh, s)[1], g["g0"], float(self.hull.voxel_size_mm), g["occ"], inside
-            )
+            K.contains_serial(self._vertices(qh, s), g0, float(self.hull.voxel_size_mm), occ, inside)
             outside.append(int((~inside).sum()))
             ratio.append((jl @ np.bincount(vl[inside], minlength=self.rig.n_links)) / tot)
         return LMResult(

@@ -85,3 +85,31 @@ def test_shape_errors():
         forward(rig, np.zeros(30))
     with pytest.raises(ValueError, match="shape"):
         forward_nb(rig, np.zeros(32))
+
+
+@pytest.mark.parametrize("side", ["R", "L"])
+def test_dof_axes_give_the_jacobian_and_numba_equals_numpy(side):
+    from engine.kinematics import dof_axes, dof_axes_nb
+    from engine.surface import posed_vertices
+
+    rig = load_rig(side=side)
+    surf = build_surface(rig)
+    base = np.eye(4)
+    base[:3, 3] = [5.0, -7.0, 11.0]
+    q = random_poses(rig, 1, seed=4)[0]
+    frames = forward(rig, q, base)
+    axes, pivots = dof_axes(rig, q, frames, base)
+    axes_nb, pivots_nb = dof_axes_nb(rig, q, frames, base)
+    assert np.allclose(axes, axes_nb, atol=1e-12) and np.allclose(pivots, pivots_nb, atol=1e-12)
+    v = posed_vertices(surf, frames)
+    for k in range(rig.n_dofs):
+        dq = q.copy()
+        dq[k] += 1e-6
+        numeric = (posed_vertices(surf, forward(rig, dq, base)) - v) / 1e-6
+        moved = np.abs(numeric).sum(axis=1) > 0
+        if rig.dof_kind[k] == 1:  # location: mm per mm
+            analytic = np.broadcast_to(axes[k], v.shape)
+        else:  # rotation: mm per degree
+            analytic = np.radians(1.0) * np.cross(axes[k], v - pivots[k])
+        assert moved.any()
+        assert np.abs(numeric[moved] - analytic[moved]).max() < 1e-4, rig.dof_names[k]
