@@ -60,6 +60,7 @@ import math
 import time
 import weakref
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -79,6 +80,10 @@ PYRAMID = (4, 2, 1)
 #: Cauchy scale of the pull rows per pyramid factor, mm: wide at the coarse level so that a wrong
 #: finger is still pulled from afar, narrow at the end so that noise and phantom outlines do not bias.
 CAUCHY_MM = {4: 12.0, 2: 6.0, 1: 3.0}
+#: Cauchy scale of the push rows per pyramid factor, mm (0: plain squares). Robust at the coarse
+#: level: a finger that is wrong sticks far out of the silhouettes, and plain squares would let it
+#: drag the palm and the global pose after it; at the finer levels the push is exact least squares.
+CAUCHY_PUSH_MM = {4: 8.0}
 #: Iterations per pyramid factor from rest and when tracking (the LM usually stops earlier).
 ITERS_REST = {4: 14, 2: 8, 1: 10}
 ITERS_TRACK = {4: 0, 2: 3, 1: 5}
@@ -86,6 +91,11 @@ ITERS_TRACK = {4: 0, 2: 3, 1: 5}
 CONTOUR_POINTS = {4: 80, 2: 160, 1: 240}
 #: Push rows use every k-th vertex at each pyramid factor (the mesh has 4820; coarse needs fewer).
 VERTEX_STRIDE = {4: 4, 2: 2, 1: 2}
+#: The model itself (push and outline vertices) is every k-th vertex at each pyramid factor: the
+#: row kernel's cost is its vertex loop, and a coarse pixel is 2-4 times a full one. 3 is coprime
+#: with the 20 vertices of a capsule ring (the subset covers every side); 2 keeps 10 per ring, 36 deg
+#: apart, still inside the 41 deg outline band of OUTLINE_COS. Full resolution uses every vertex.
+MODEL_SUBSET = {4: 3, 2: 2, 1: 1}
 #: A vertex lies on the model's outline in a view when |cos(normal, view ray)| is below this:
 #: sin(18 deg) is the capsules' angular spacing (20 segments), so every ring has outline vertices.
 OUTLINE_COS = 0.35
@@ -105,6 +115,17 @@ SEARCH_SEPARATION_DEG = 45.0
 #: (about 40 deg apart), scored on every SEARCH_VERTEX_STRIDE-th vertex (7: coprime with the
 #: 20 vertices of a ring, so the subset covers every side of every capsule).
 SEARCH_DIRECTIONS, SEARCH_ROLLS, SEARCH_VERTEX_STRIDE = 24, 6, 7
+#: The finger starts (indices: the init's fingers, CURLED, FIST, THUMB_IN, POINTING) that are
+#: scored at every fixed rotation; the others only at the hull's principal axes. The finger search
+#: corrects fingers once the orientation is right, so the extremes suffice.
+SEARCH_ROTATION_STARTS = (0, 2)
+#: The SEARCH_POLISH best-scored starts (at least SEARCH_POLISH_SEPARATION_DEG apart) get
+#: SEARCH_POLISH_ITERS global-only LM iterations on the SEARCH_VERTEX_STRIDE model subset before
+#: the SEARCH_KEEP best are chosen: the rotation grid is 20-30 deg coarse.
+SEARCH_POLISH, SEARCH_POLISH_SEPARATION_DEG, SEARCH_POLISH_ITERS = 24, 15.0, 3
+#: Weight of the finger vertices' push rows in the candidates' score (the palm's is 1): a start's
+#: fingers are rarely the observed ones, and their push would rank the right orientation low.
+SEARCH_FINGER_PUSH = 0.25
 #: Finger starts of the search: the init's fingers, a half-curled hand and a fist (and THUMB_IN,
 #: POINTING below).
 CURLED = {
@@ -138,6 +159,30 @@ POINTING = {
     "thumb.cm.flex": 30.0,
     "thumb.mp.flex": 30.0,
 }
+#: The search's quality gate (silhouette mode): a candidate whose coarse objective per observed
+#: contour point is below this (mm^2) is taken as found and ends the search. With exact masks it is
+#: 0.3-0.5 at the true pose and 4 or more when a finger or the orientation is wrong (measured on
+#: the benchmark's poses, 8 cameras); noise raises the first, which only costs search time.
+SEARCH_GATE = 1.5
+#: Finger search (module doc): per-digit shape hypotheses, a coarse grid over each digit's range.
+#: Fingers: MP flexion {0, 45, 85} x (PIP, DIP) {(0, 0), (50, 30), (100, 60)}, and the straight
+#: finger abducted either way; the thumb: CM flexion {0, 50} x CM abduction {0, 40} x (MP, IP)
+#: {(0, 0), (40, 30)}. Values are clamped to the rig's limits.
+FINGER_SHAPES = tuple(
+    {"mp.flex": mp, "pip.flex": pip, "dip.flex": dip}
+    for mp in (0.0, 45.0, 85.0)
+    for pip, dip in ((0.0, 0.0), (50.0, 30.0), (100.0, 60.0))
+) + ({"mp.abd": 15.0}, {"mp.abd": -15.0})
+THUMB_SHAPES = tuple(
+    {"cm.flex": cf, "cm.abd": ca, "mp.flex": mf, "ip.flex": ip}
+    for cf in (0.0, 50.0)
+    for ca in (0.0, 40.0)
+    for mf, ip in ((0.0, 0.0), (40.0, 30.0))
+)
+#: Per digit the FINGER_TRY best-scored shapes get FINGER_ITERS LM iterations on that digit's
+#: DOFs; up to FINGER_SWEEPS sweeps over the digits, on the FINGER_CANDIDATES best distinct
+#: orientations of the search.
+FINGER_TRY, FINGER_ITERS, FINGER_SWEEPS, FINGER_CANDIDATES = 2, 3, 2, 3
 #: Hull mode: hull surface points used by the pull, and its Cauchy scale in voxels.
 HULL_POINTS = 1500
 #: The kept partial voxels put the hull's surface voxel centres about half a voxel outside the
@@ -150,6 +195,31 @@ SCALE_BOUNDS = (0.75, 1.3)
 #: moved more than STOP_STEP (deg / mm).
 STOP_REL, STOP_STEP = 1e-4, 0.02
 MAX_LAMBDA = 1e7
+
+
+class Stage(NamedTuple):
+    """One stage of the schedule: pyramid factor, LM iterations, Cauchy scale of the pull rows
+    (mm), push stride, model subset (MODEL_SUBSET) and Cauchy scale of the push rows (mm, 0: plain
+    squares)."""
+
+    factor: int
+    iters: int
+    cauchy: float
+    stride: int
+    subset: int
+    cauchy_push: float
+
+
+def _stage(factor: int, iters: int) -> Stage:
+    """The silhouette mode's stage at a pyramid factor, from the per-factor tables."""
+    return Stage(
+        factor,
+        iters,
+        CAUCHY_MM.get(factor, 3.0),
+        VERTEX_STRIDE.get(factor, 1),
+        MODEL_SUBSET.get(factor, 1),
+        CAUCHY_PUSH_MM.get(factor, 0.0),
+    )
 
 
 @dataclass
@@ -255,6 +325,29 @@ def set_root(rig: Rig, q: np.ndarray, base: np.ndarray, root_world: np.ndarray) 
         val = (local[ax, 3] if rig.dof_kind[k] == KIND_LOCATION else angles[ax]) * rig.dof_sign[k]
         q[k] = min(max(val, rig.dof_min[k]), rig.dof_max[k])
     return q
+
+
+def _angle_deg(Ra, Rb) -> float:
+    """Angle of the rotation between two (3, 3) rotations, degrees."""
+    return math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(Ra.T @ Rb) - 1) / 2))))
+
+
+def digit_shapes(rig: Rig):
+    """Per digit, (its DOF indices (k,), shapes (h, k)): the finger search's hypotheses
+    (FINGER_SHAPES, THUMB_SHAPES); DOFs a shape does not name stay 0. Digits are the DOF
+    names' first part (``index.mp.flex`` -> ``index``)."""
+    out = []
+    for digit in dict.fromkeys(n.split(".")[0] for n in rig.dof_names if not n.startswith("global.")):
+        dofs = [k for k, n in enumerate(rig.dof_names) if n.split(".")[0] == digit]
+        table = THUMB_SHAPES if digit == "thumb" else FINGER_SHAPES
+        names = [rig.dof_names[k].split(".", 1)[1] for k in dofs]
+        shapes = np.zeros((len(table), len(dofs)))
+        for h, shape in enumerate(table):
+            for key, v in shape.items():
+                if key in names:
+                    shapes[h, names.index(key)] = v
+        out.append((np.array(dofs, np.int64), shapes))
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -412,7 +505,7 @@ class LMFit:
         dip_prior=0.0,
         prior_pose=None,
         prior_weight=0.0,
-        max_iter=400,
+        max_iter=1500,
         step_deg=None,
         adaptive=None,
         pyramid=PYRAMID,
@@ -445,6 +538,9 @@ class LMFit:
                 raise HandHullError(f"prior_pose must be {rig.n_dofs} finite numbers")
         self.P = rig.n_dofs + (1 if self.estimate_scale else 0)
         self._vlink = np.ascontiguousarray(self.surface.link, np.int64)
+        self._vlink_sub = {
+            k: np.ascontiguousarray(self._vlink[::k]) for k in {*MODEL_SUBSET.values(), SEARCH_VERTEX_STRIDE}
+        }
         self._nloc, self._chain, self._nchain = _model_arrays(rig, self.surface, self.estimate_scale)
         self._root_rot = np.array(
             [k for k in range(rig.n_dofs) if rig.dof_link[k] == 0 and rig.dof_kind[k] != KIND_LOCATION],
@@ -520,27 +616,24 @@ class LMFit:
         rs = dict(ITERS_REST if rest_iters is None else rest_iters)
         iters = rs if self.searching else tr
         if self.mode == "silhouette":
-            self.stages = [
-                (f, int(iters.get(f, 6)), CAUCHY_MM.get(f, 3.0), VERTEX_STRIDE.get(f, 1))
-                for f in factors
-                if int(iters.get(f, 6)) > 0
-            ]
-            self._search_stage = (
-                factors[0],
-                0,
-                CAUCHY_MM.get(factors[0], 12.0),
-                VERTEX_STRIDE.get(factors[0], 4),
-            )
+            self.stages = [_stage(f, int(iters.get(f, 6))) for f in factors if int(iters.get(f, 6)) > 0]
+            self._search_stage = _stage(factors[0], 0)
             used = {st[0] for st in self.stages} | ({factors[0]} if self.searching else set())
             self._levels = prepare_silhouettes(masks, cameras, centre, tuple(f for f in factors if f in used))
         else:
             h = hull.voxel_size_mm
             n_it = (10, 10) if self.searching else (4, 6)
             self.stages = [
-                (1, n_it[0], max(HULL_CAUCHY_VOXELS[0] * h, 4.0), 2),
-                (1, n_it[1], max(HULL_CAUCHY_VOXELS[1] * h, 2.0), 1),
+                Stage(1, n_it[0], max(HULL_CAUCHY_VOXELS[0] * h, 4.0), 2, 1, 0.0),
+                Stage(1, n_it[1], max(HULL_CAUCHY_VOXELS[1] * h, 2.0), 1, 1, 0.0),
             ]
-            self._search_stage = (1, 0, max(HULL_CAUCHY_VOXELS[0] * h, 4.0), 4)
+            self._search_stage = Stage(1, 0, max(HULL_CAUCHY_VOXELS[0] * h, 4.0), 4, 1, 0.0)
+        # the search's gate, per observed contour point at the search level (none in hull mode)
+        self._gate = None
+        if self.mode == "silhouette" and self.searching:
+            n_contour = int(self._levels[self._search_stage[0]]["c_off"][-1])
+            self._gate = SEARCH_GATE * max(n_contour, 1)
+        self._digit_shapes = digit_shapes(rig)
         self.iteration = 0
         self.elapsed = 0.0
         self.done = False
@@ -548,7 +641,7 @@ class LMFit:
         self._hist_q = []
         if self.searching:
             self._candidates = self._search_candidates(q0, centre)
-            self._begin_track(self._candidates[0], 1.0)
+            self._begin_track(self._candidates[0][3], 1.0)
         else:
             frames = forward_nb(rig, q0, self.base)
             check_frame_overlap(hull, pose_points_nb(frames, self.surface.local, self._vlink))
@@ -600,15 +693,21 @@ class LMFit:
 
     def _rows_at(self, q, s, stage):
         """Fill the residual rows at (q, s) for a stage; returns (frames, verts)."""
-        f, _, _, stride = stage
+        f, stride, msub = stage.factor, stage.stride, stage.subset
         frames, verts, normals, cols = self._geometry(q, s)
         R = self._rows
         if self.mode == "silhouette":
             lv = self._levels[f]
+            vlink = self._vlink
+            if msub > 1:  # the stage's model subset (MODEL_SUBSET)
+                verts = np.ascontiguousarray(verts[::msub])
+                normals = np.ascontiguousarray(normals[::msub])
+                vlink = self._vlink_sub[msub]
+                stride = max(1, stride // msub)
             K.silhouette_rows(
                 verts,
                 normals,
-                self._vlink,
+                vlink,
                 int(stride),
                 self._chain,
                 self._nchain,
@@ -709,7 +808,18 @@ class LMFit:
         R = self._rows
         JtJ, g, cost = self._ne
         K.normal_equations(
-            R["r"], R["k"], R["cols"], R["J"], R["n"], 1.0, W_PULL, float(stage[2]), JtJ, g, cost
+            R["r"],
+            R["k"],
+            R["cols"],
+            R["J"],
+            R["n"],
+            1.0,
+            W_PULL,
+            float(stage[2]),
+            float(stage[5]),
+            JtJ,
+            g,
+            cost,
         )
         A, b, c = JtJ.sum(axis=0), g.sum(axis=0), float(cost.sum())
         pr, pj = self._prior_terms(q)
@@ -731,7 +841,7 @@ class LMFit:
             (camera slot, what the row measures; see ``silhouette_rows``): rows of two
             evaluations with equal ids measure the same thing (finite-difference tests).
         """
-        self._rows_at(np.asarray(q, np.float64), float(s), (factor, 0, cauchy_mm, stride))
+        self._rows_at(np.asarray(q, np.float64), float(s), Stage(factor, 0, cauchy_mm, stride, 1, 0.0))
         R = self._rows
         r, kind, J, ids = [], [], [], []
         for c in range(len(R["n"])):
@@ -819,7 +929,7 @@ class LMFit:
         """Global start poses (module doc): for each finger start, the hull's principal axes
         against the model's (8) and a fixed quasi-uniform set of rotations (SEARCH_DIRECTIONS x
         SEARCH_ROLLS), each centred on the hull; ranked by the objective on a vertex subset at the
-        coarsest level. Returns the SEARCH_KEEP best poses."""
+        coarsest level. Returns the SEARCH_POLISH best distinct ones as (score, rank, start, pose)."""
         rig = self.rig
         c = self.hull.centers()
         if len(c) > 20000:
@@ -869,37 +979,50 @@ class LMFit:
                         A = Ep @ S @ Em.T
                     cands.append(A)
             R0 = frames[0, :3, :3]
-            cands += [Rw @ R0.T for Rw in rots]  # absolute orientations of the hand
+            if si in SEARCH_ROTATION_STARTS:  # absolute orientations of the hand
+                cands += [Rw @ R0.T for Rw in rots]
             _, _, nrm, _ = self._geometry(qz, 1.0)
             vs, ns, ls = v[sub], nrm[sub], self._vlink[sub]
-            for A in cands:
-                cost = self._subset_cost(
-                    np.ascontiguousarray((vs - cm) @ A.T + centre), np.ascontiguousarray(ns @ A.T), ls
+            cands = np.ascontiguousarray(cands)
+            if self.mode == "silhouette":  # one kernel call for all of them
+                costs = np.empty(len(cands))
+                K.score_rotations(
+                    np.ascontiguousarray(vs),
+                    np.ascontiguousarray(ns),
+                    np.where(rig.palm[ls], 1.0, SEARCH_FINGER_PUSH),
+                    cm,
+                    np.ascontiguousarray(centre, np.float64),
+                    cands,
+                    *self._silhouette_data(self._levels[self._search_stage[0]]),
+                    1.0,
+                    W_PULL,
+                    float(self._search_stage[2]),
+                    float(self._search_stage[5]),
+                    costs,
                 )
-                M = frames[0].copy()
-                M[:3, :3] = A @ M[:3, :3]
-                M[:3, 3] = A @ (M[:3, 3] - cm) + centre
-                scored.append((cost, len(scored), set_root(rig, qz, self.base, M), si))
+            else:
+                costs = [
+                    self._subset_cost(
+                        np.ascontiguousarray((vs - cm) @ A.T + centre), np.ascontiguousarray(ns @ A.T), ls
+                    )
+                    for A in cands
+                ]
+            for cost, A in zip(costs, cands):
+                scored.append((float(cost), len(scored), si, A, qz, frames[0], cm))
         scored.sort(key=lambda t: (t[0], t[1]))
-        # the best SEARCH_KEEP overall, plus the best of every finger start not among them: the
-        # cheap score ranks poses with the wrong fingers low even at the right orientation
-        kept, rots_kept, starts_kept = [], [], set()
-        for _, _, qc, si in scored:  # skipping any within SEARCH_SEPARATION_DEG of a better one
-            if len(kept) >= SEARCH_KEEP and si in starts_kept:
+        # the best SEARCH_POLISH, skipping any within SEARCH_POLISH_SEPARATION_DEG of a better one
+        ranked, rots_kept = [], []
+        for cost, _, si, A, qz, F0, cm in scored:
+            M = F0.copy()
+            M[:3, :3] = A @ M[:3, :3]
+            M[:3, 3] = A @ (M[:3, 3] - cm) + centre
+            if any(_angle_deg(Rk, M[:3, :3]) < SEARCH_POLISH_SEPARATION_DEG for Rk in rots_kept):
                 continue
-            Rq = forward_nb(rig, qc, self.base)[0, :3, :3]
-            if any(
-                np.degrees(math.acos(max(-1.0, min(1.0, (np.trace(Rk.T @ Rq) - 1) / 2))))
-                < SEARCH_SEPARATION_DEG
-                for Rk in rots_kept
-            ):
-                continue
-            kept.append(qc)
-            rots_kept.append(Rq)
-            starts_kept.add(si)
-            if len(kept) >= SEARCH_KEEP and len(starts_kept) == len(starts):
+            ranked.append((cost, len(ranked), si, set_root(rig, qz, self.base, M)))
+            rots_kept.append(M[:3, :3])
+            if len(ranked) >= SEARCH_POLISH:
                 break
-        return kept
+        return ranked
 
     def _turned(self, q, axis):
         """``q`` with the hand turned 180 deg about its root's ``axis`` through its vertex centroid."""
@@ -912,91 +1035,193 @@ class LMFit:
         M[:3, 3] = A @ (M[:3, 3] - c) + c
         return set_root(self.rig, q, self.base, M)
 
-    def _subset_cost(self, verts, normals, vlink):
-        """Objective of posed vertices alone (no Jacobian needed; columns are dummies)."""
-        stage = self._search_stage
+    def _subset_cost(self, verts, normals, vlink, stage=None):
+        """Objective of posed vertices alone at a stage (default the search's); no Jacobian."""
+        stage = self._search_stage if stage is None else stage
+        if self.mode == "silhouette":
+            return K.silhouette_cost(
+                verts,
+                normals,
+                np.ones(len(verts)),
+                1,
+                *self._silhouette_data(self._levels[stage[0]]),
+                1.0,
+                W_PULL,
+                float(stage.cauchy),
+                float(stage.cauchy_push),
+            )
         R = self._rows
         chain = np.zeros((self.rig.n_links, 12), np.int64) - 1
         nchain = np.zeros(self.rig.n_links, np.int64)
         dummy = (np.zeros(1, np.int64), np.zeros((1, 3)), np.zeros((1, 3)))
-        if self.mode == "silhouette":
-            lv = self._levels[stage[0]]
-            K.silhouette_rows(
-                verts,
-                normals,
-                vlink,
-                1,
-                chain,
-                nchain,
-                *dummy,
-                *self._silhouette_data(lv),
-                R["r"],
-                R["k"],
-                R["cols"],
-                R["J"],
-                R["id"],
-                R["n"],
-            )
-        else:
-            dist, near = self._hull_nearest(verts)
-            K.hull_rows(
-                verts,
-                normals,
-                vlink,
-                1,
-                dist,
-                near,
-                self._bpts[::5].copy(),
-                np.arange(len(verts), dtype=np.int64),
-                0.0,
-                chain,
-                nchain,
-                *dummy,
-                R["r"],
-                R["k"],
-                R["cols"],
-                R["J"],
-                R["id"],
-                R["n"],
-            )
+        dist, near = self._hull_nearest(verts)
+        K.hull_rows(
+            verts,
+            normals,
+            vlink,
+            1,
+            dist,
+            near,
+            self._bpts[::5].copy(),
+            np.arange(len(verts), dtype=np.int64),
+            0.0,
+            chain,
+            nchain,
+            *dummy,
+            R["r"],
+            R["k"],
+            R["cols"],
+            R["J"],
+            R["id"],
+            R["n"],
+        )
         JtJ, g, cost = self._ne
         K.normal_equations(
-            R["r"], R["k"], R["cols"], R["J"], R["n"], 1.0, W_PULL, float(stage[2]), JtJ, g, cost
+            R["r"],
+            R["k"],
+            R["cols"],
+            R["J"],
+            R["n"],
+            1.0,
+            W_PULL,
+            float(stage[2]),
+            float(stage[5]),
+            JtJ,
+            g,
+            cost,
         )
         return float(cost.sum())
 
+    def _pose_cost(self, q, stage):
+        """Objective at q for a stage, without the Jacobian (the search's quick score)."""
+        frames = forward_nb(self.rig, q, self.base)
+        verts = pose_points_nb(frames, self.surface.local, self._vlink)
+        rot = frames.copy()
+        rot[:, :3, 3] = 0.0
+        normals = pose_points_nb(rot, self._nloc, self._vlink)
+        k = stage[4]  # the stage's model subset: the same rows as _normal_equations
+        c = self._subset_cost(
+            np.ascontiguousarray(verts[::k]), np.ascontiguousarray(normals[::k]), self._vlink_sub[k], stage
+        )
+        pr, _ = self._prior_terms(q)
+        return c + 0.5 * float(pr @ pr)
+
+    def _good(self, cost) -> bool:
+        """The search's gate (SEARCH_GATE): is a coarse objective that of a found hand?"""
+        return self._gate is not None and cost < self._gate
+
+    def _short_fit(self, q, stage, free=None, held_iters=0, iters=SEARCH_ALL_ITERS):
+        """Generator: a short LM at ``stage`` from q, the first ``held_iters`` iterations with only
+        the global DOFs free, then ``free`` (default all). Returns (cost, q)."""
+        if held_iters:
+            held = np.zeros(self.P, bool)
+            held[self.rig.dof_link == 0] = True
+            self._begin_track(q, 1.0, held)
+        else:
+            self._begin_track(q, 1.0, free)
+        for it in range(held_iters + iters):
+            if held_iters and it == held_iters:
+                self._free = np.ones(self.P, bool) if free is None else free
+            yield
+            if not self._lm_iteration(stage) and it >= held_iters:
+                break
+        if self._cur is None:
+            self._cur = self._normal_equations(self._q, self._s, stage)
+        return self._cur[0], self._q.copy()
+
+    def _finger_search(self, q, cost, stage):
+        """Generator: per-digit shape hypotheses (module doc) from (q, its cost). For each digit
+        in turn, every shape of FINGER_SHAPES / THUMB_SHAPES replaces that digit's DOFs and is
+        scored; the best FINGER_TRY run a short LM on that digit's DOFs alone, and the lowest
+        objective (the current fingers included) is kept. Up to FINGER_SWEEPS sweeps over the
+        digits, then a short LM on everything. Returns (cost, q)."""
+        for _ in range(FINGER_SWEEPS):
+            improved = False
+            for dofs, shapes in self._digit_shapes:
+                free = np.zeros(self.P, bool)
+                free[dofs] = True
+                scored = []
+                for h, values in enumerate(shapes):
+                    q2 = q.copy()
+                    q2[dofs] = values
+                    q2 = self.rig.clamp(q2)
+                    scored.append((self._pose_cost(q2, stage), h, q2))
+                scored.sort(key=lambda t: (t[0], t[1]))
+                for _, _, q2 in scored[:FINGER_TRY]:
+                    c2, q3 = yield from self._short_fit(q2, stage, free=free, iters=FINGER_ITERS)
+                    if c2 < cost:
+                        cost, q, improved = c2, q3, True
+            if not improved or self._good(cost):
+                break
+        c2, q2 = yield from self._short_fit(q, stage)
+        return (c2, q2) if c2 < cost else (cost, q)
+
+    def _search(self):
+        """Generator: the global search from the hull (module doc); returns the pose to refine."""
+        stage = self._search_stage
+        finals = self._search_log = []  # (coarse cost, order, pose): kept for diagnostics
+
+        def best():
+            return min(finals, key=lambda t: (t[0], t[1]))
+
+        # polish: a few global-only iterations on a small model subset for each ranked start (a
+        # start 20-30 deg off the truth scores no better than a wrong one before it)
+        polish = self._search_stage._replace(subset=SEARCH_VERTEX_STRIDE, stride=1)
+        held = np.zeros(self.P, bool)
+        held[self.rig.dof_link == 0] = True
+        polished = []
+        for _, order, si, qc in self._candidates:
+            c, q = yield from self._short_fit(qc, polish, free=held, iters=SEARCH_POLISH_ITERS)
+            polished.append((c, order, si, q))
+        polished.sort(key=lambda t: (t[0], t[1]))
+        # the best SEARCH_KEEP that differ by SEARCH_SEPARATION_DEG, plus the best of every finger
+        # start not among them (the score ranks a right orientation with wrong fingers low)
+        kept, rots_kept, starts_kept = [], [], set()
+        n_starts = len({t[2] for t in polished})
+        for _, _, si, q in polished:
+            if len(kept) >= SEARCH_KEEP and si in starts_kept:
+                continue
+            Rq = forward_nb(self.rig, q, self.base)[0, :3, :3]
+            if any(_angle_deg(Rk, Rq) < SEARCH_SEPARATION_DEG for Rk in rots_kept):
+                continue
+            kept.append(q)
+            rots_kept.append(Rq)
+            starts_kept.add(si)
+            if len(kept) >= SEARCH_KEEP and len(starts_kept) == n_starts:
+                break
+        for qc in kept:  # the kept starts: global DOFs first, then everything
+            c, q = yield from self._short_fit(qc, stage, held_iters=SEARCH_GLOBAL_ITERS)
+            finals.append((c, len(finals), q))
+            if self._good(c):
+                return q
+        # a hand turned 180 deg about one of its own axes has nearly the same outline: try the
+        # best so far turned so, through the same short fit
+        for q in [self._turned(best()[2], axis) for axis in range(3)]:
+            c, q = yield from self._short_fit(q, stage, held_iters=SEARCH_GLOBAL_ITERS)
+            finals.append((c, len(finals), q))
+            if self._good(c):
+                return q
+        if self._gate is not None:  # the orientation may be right and some fingers wrong
+            tried = []
+            for c, _, q in sorted(finals, key=lambda t: (t[0], t[1])):
+                if len(tried) >= FINGER_CANDIDATES:
+                    break
+                Rq = forward_nb(self.rig, q, self.base)[0, :3, :3]
+                if any(_angle_deg(Rk, Rq) < SEARCH_SEPARATION_DEG for Rk in tried):
+                    continue
+                tried.append(Rq)
+                c, q = yield from self._finger_search(q, c, stage)
+                finals.append((c, len(finals), q))
+                if self._good(c):
+                    return q
+        return best()[2]
+
     def _run(self):
         """The whole fit as a generator: one LM iteration per ``next()`` (see :meth:`step`)."""
-        rig = self.rig
         if self.searching:
-            stage = self._search_stage
-            held = np.zeros(self.P, bool)
-            held[rig.dof_link == 0] = True
-            finals = []
-            queue = list(self._candidates)
-            i = 0
-            while i < len(queue):  # the best few: global first, then everything
-                qc = queue[i]
-                self._begin_track(qc, 1.0, held)
-                for it in range(SEARCH_GLOBAL_ITERS + SEARCH_ALL_ITERS):
-                    if it == SEARCH_GLOBAL_ITERS:
-                        self._free = np.ones(self.P, bool)
-                        self._cur = None
-                    yield
-                    if not self._lm_iteration(stage) and it >= SEARCH_GLOBAL_ITERS:
-                        break
-                if self._cur is None:
-                    self._cur = self._normal_equations(self._q, self._s, stage)
-                finals.append((self._cur[0], i, self._q.copy()))
-                i += 1
-                if i == len(self._candidates):
-                    # a hand turned 180 deg about one of its own axes has nearly the same outline:
-                    # try the best so far turned so, through the same short fit
-                    best = min(finals, key=lambda t: (t[0], t[1]))
-                    queue += [self._turned(best[2], axis) for axis in range(3)]
-            best = min(finals, key=lambda t: (t[0], t[1]))
+            best = yield from self._search()
             self.searching = False
-            self._begin_track(best[2], 1.0)
+            self._begin_track(best, 1.0)
         for k, stage in enumerate(self.stages):
             self._cur = None
             self._lam = 1e-3
@@ -1036,7 +1261,7 @@ class LMFit:
 
     def result(self) -> LMResult:
         q, s = self._q, self._s
-        stage = self.stages[-1] if self.stages else (1, 0, 3.0, 1)
+        stage = self.stages[-1] if self.stages else Stage(1, 0, 3.0, 1, 1, 0.0)
         if self._cur is not None and self._cur_stage == stage:
             cost = self._cur[0]  # already evaluated at the final point by the last iteration
         else:

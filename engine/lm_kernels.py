@@ -159,41 +159,186 @@ CELL = 6.0
 
 
 @njit(cache=True)
+def _scan_cell(px, py, puv, oidx, head, nxt, cell, best, bv, bm):
+    """Best (d2, vertex, slot) after the outline vertices bucketed in one cell."""
+    m = head[cell]
+    while m >= 0:
+        v = oidx[m]
+        dx = puv[v, 0] - px
+        dy = puv[v, 1] - py
+        d2 = dx * dx + dy * dy
+        if d2 < best or (d2 == best and m < bm):
+            best = d2
+            bv = v
+            bm = m
+        m = nxt[m]
+    return best, bv, bm
+
+
+@njit(cache=True)
 def _nearest_in_grid(px, py, puv, oidx, head, nxt, gx0, gy0, gw, gh):
-    """Nearest bucketed outline vertex to (px, py): rings of cells outwards until the ring is
-    farther than the best found (exact nearest); -1 when there is none."""
+    """Nearest bucketed outline vertex to (px, py): square rings of cells outwards (only the
+    ring's border cells, so a far query costs O(rings^2), not O(rings^3)) until the ring is
+    farther than the best found (exact nearest; ties go to the lower slot); -1 when there is none."""
     cx = min(max(int((px - gx0) / CELL), 0), gw - 1)
     cy = min(max(int((py - gy0) / CELL), 0), gh - 1)
     best = np.inf
     bv = -1
     bm = -1
-    rmax = max(gw, gh)
+    rmax = max(cx, gw - 1 - cx, cy, gh - 1 - cy)
     for ring in range(rmax + 1):
         if bv >= 0:
             reach = (ring - 1) * CELL
             if reach > 0 and reach * reach > best:
                 break
-        for iy in range(cy - ring, cy + ring + 1):
-            if iy < 0 or iy >= gh:
-                continue
-            edge_row = iy == cy - ring or iy == cy + ring
-            for ix in range(cx - ring, cx + ring + 1):
-                if ix < 0 or ix >= gw:
-                    continue
-                if not edge_row and ix != cx - ring and ix != cx + ring:
-                    continue
-                m = head[iy * gw + ix]
-                while m >= 0:
-                    v = oidx[m]
-                    dx = puv[v, 0] - px
-                    dy = puv[v, 1] - py
-                    d2 = dx * dx + dy * dy
-                    if d2 < best or (d2 == best and m < bm):
-                        best = d2
-                        bv = v
-                        bm = m
-                    m = nxt[m]
+        if ring == 0:
+            best, bv, bm = _scan_cell(px, py, puv, oidx, head, nxt, cy * gw + cx, best, bv, bm)
+            continue
+        x0 = max(cx - ring, 0)
+        x1 = min(cx + ring, gw - 1)
+        for iy in (cy - ring, cy + ring):  # top and bottom rows of the ring
+            if 0 <= iy < gh:
+                for ix in range(x0, x1 + 1):
+                    best, bv, bm = _scan_cell(px, py, puv, oidx, head, nxt, iy * gw + ix, best, bv, bm)
+        y0 = max(cy - ring + 1, 0)
+        y1 = min(cy + ring - 1, gh - 1)
+        for ix in (cx - ring, cx + ring):  # left and right columns, corners excluded
+            if 0 <= ix < gw:
+                for iy in range(y0, y1 + 1):
+                    best, bv, bm = _scan_cell(px, py, puv, oidx, head, nxt, iy * gw + ix, best, bv, bm)
     return bv
+
+
+@njit(cache=True)
+def _project_model(
+    verts, normals, vstride, Rc, tc, intr, dist, centre, inv_f, f_size, f_org, outline_cos, c, puv, ok, oidx
+):
+    """Camera ``c``'s view of the model: project the push vertices (every ``vstride``-th) and the
+    outline vertices into ``puv`` (``ok`` marks the projected ones), list the outline vertices in
+    ``oidx`` and bucket them on a grid of CELL px over the field's crop (+ a border).
+    Returns (number of outline vertices, head, next, grid x0, y0, width, height)."""
+    nv = verts.shape[0]
+    uv = np.zeros(2)
+    oc2 = outline_cos * outline_cos
+    e0 = centre[c, 0]
+    e1 = centre[c, 1]
+    e2 = centre[c, 2]
+    Rcc = Rc[c]
+    tcc = tc[c]
+    icc = intr[c]
+    dcc = dist[c]
+    no = 0
+    for v in range(nv):
+        ok[v] = False
+        ex = verts[v, 0] - e0
+        ey = verts[v, 1] - e1
+        ez = verts[v, 2] - e2
+        d = normals[v, 0] * ex + normals[v, 1] * ey + normals[v, 2] * ez
+        outline = d * d < oc2 * (ex * ex + ey * ey + ez * ez)
+        if not outline and v % vstride != 0:
+            continue
+        if _project_uv(Rcc, tcc, icc, dcc, inv_f, verts[v, 0], verts[v, 1], verts[v, 2], uv):
+            ok[v] = True
+            puv[v, 0] = uv[0]
+            puv[v, 1] = uv[1]
+            if outline:
+                oidx[no] = v
+                no += 1
+    gx0 = f_org[c, 0] - 4.0 * CELL
+    gy0 = f_org[c, 1] - 4.0 * CELL
+    gw = int((f_size[c, 1] + 8.0 * CELL) / CELL) + 1
+    gh = int((f_size[c, 0] + 8.0 * CELL) / CELL) + 1
+    head = np.full(gw * gh, -1, np.int64)
+    nxt = np.full(max(no, 1), -1, np.int64)
+    for m in range(no - 1, -1, -1):
+        v = oidx[m]
+        ix = min(max(int((puv[v, 0] - gx0) / CELL), 0), gw - 1)
+        iy = min(max(int((puv[v, 1] - gy0) / CELL), 0), gh - 1)
+        nxt[m] = head[iy * gw + ix]
+        head[iy * gw + ix] = m
+    return no, head, nxt, gx0, gy0, gw, gh
+
+
+@njit(cache=True)
+def silhouette_cost(
+    verts,
+    normals,
+    push_w,
+    vstride,
+    Rc,
+    tc,
+    intr,
+    dist,
+    centre,
+    inv_f,
+    mm_per_px,
+    img_size,
+    fields,
+    f_off,
+    f_size,
+    f_org,
+    cpts,
+    cnrm,
+    c_off,
+    outline_cos,
+    w_push,
+    w_pull,
+    c_pull,
+    c_push,
+):
+    """The objective of :func:`silhouette_rows` + :func:`normal_equations` (same rows, same
+    kernels) without any Jacobian: the search's cheap score; vertex ``v``'s push row is weighted
+    by ``push_w[v]`` (ones: the same objective). Returns the cost (cameras summed in order)."""
+    nc = Rc.shape[0]
+    nv = verts.shape[0]
+    grad = np.zeros(2)
+    puv = np.empty((nv, 2))
+    ok = np.zeros(nv, np.bool_)
+    oidx = np.empty(nv, np.int64)
+    c2 = c_pull * c_pull
+    c2p = c_push * c_push
+    total = 0.0
+    for c in range(nc):
+        s = mm_per_px[c]
+        h = f_size[c, 0]
+        w = f_size[c, 1]
+        acc = 0.0
+        no, head, nxt, gx0, gy0, gw, gh = _project_model(
+            verts,
+            normals,
+            vstride,
+            Rc,
+            tc,
+            intr,
+            dist,
+            centre,
+            inv_f,
+            f_size,
+            f_org,
+            outline_cos,
+            c,
+            puv,
+            ok,
+            oidx,
+        )
+        wi = img_size[c, 1] - 0.5
+        hi = img_size[c, 0] - 0.5
+        for v in range(0, nv, vstride):
+            if not ok[v] or puv[v, 0] < -0.5 or puv[v, 1] < -0.5 or puv[v, 0] > wi or puv[v, 1] > hi:
+                continue
+            val = _sample_field(
+                fields, f_off[c], h, w, puv[v, 0] - f_org[c, 0], puv[v, 1] - f_org[c, 1], grad
+            )
+            if val > 0.5:
+                acc += w_push * push_w[v] * _rho(s * (val - 0.5), c2p)[0]
+        for i in range(c_off[c], c_off[c + 1]):
+            bv = _nearest_in_grid(cpts[i, 0], cpts[i, 1], puv, oidx, head, nxt, gx0, gy0, gw, gh)
+            if bv < 0:
+                continue
+            r = s * (cnrm[i, 0] * (puv[bv, 0] - cpts[i, 0]) + cnrm[i, 1] * (puv[bv, 1] - cpts[i, 1]))
+            acc += w_pull * _rho(r, c2)[0]
+        total += acc
+    return total
 
 
 @njit(cache=True)
@@ -270,7 +415,6 @@ def silhouette_rows(
     puv = np.empty((nv, 2))
     ok = np.zeros(nv, np.bool_)
     oidx = np.empty(nv, np.int64)
-    oc2 = outline_cos * outline_cos
     for c in range(nc):
         s = mm_per_px[c]
         h = f_size[c, 0]
@@ -279,41 +423,25 @@ def silhouette_rows(
         tcc = tc[c]
         icc = intr[c]
         dcc = dist[c]
-        e0 = centre[c, 0]
-        e1 = centre[c, 1]
-        e2 = centre[c, 2]
         n = 0
-        # project the push vertices (every vstride-th) and the outline vertices
-        no = 0
-        for v in range(nv):
-            ok[v] = False
-            ex = verts[v, 0] - e0
-            ey = verts[v, 1] - e1
-            ez = verts[v, 2] - e2
-            d = normals[v, 0] * ex + normals[v, 1] * ey + normals[v, 2] * ez
-            outline = d * d < oc2 * (ex * ex + ey * ey + ez * ez)
-            if not outline and v % vstride != 0:
-                continue
-            if _project_uv(Rcc, tcc, icc, dcc, inv_f, verts[v, 0], verts[v, 1], verts[v, 2], uv):
-                ok[v] = True
-                puv[v, 0] = uv[0]
-                puv[v, 1] = uv[1]
-                if outline:
-                    oidx[no] = v
-                    no += 1
-        # bucket the outline vertices on a grid of CELL px over the field's crop (+ a border)
-        gx0 = f_org[c, 0] - 4.0 * CELL
-        gy0 = f_org[c, 1] - 4.0 * CELL
-        gw = int((w + 8.0 * CELL) / CELL) + 1
-        gh = int((h + 8.0 * CELL) / CELL) + 1
-        head = np.full(gw * gh, -1, np.int64)
-        nxt = np.full(max(no, 1), -1, np.int64)
-        for m in range(no - 1, -1, -1):
-            v = oidx[m]
-            ix = min(max(int((puv[v, 0] - gx0) / CELL), 0), gw - 1)
-            iy = min(max(int((puv[v, 1] - gy0) / CELL), 0), gh - 1)
-            nxt[m] = head[iy * gw + ix]
-            head[iy * gw + ix] = m
+        no, head, nxt, gx0, gy0, gw, gh = _project_model(
+            verts,
+            normals,
+            vstride,
+            Rc,
+            tc,
+            intr,
+            dist,
+            centre,
+            inv_f,
+            f_size,
+            f_org,
+            outline_cos,
+            c,
+            puv,
+            ok,
+            oidx,
+        )
         # push: distance of each vertex outside the mask
         wi = img_size[c, 1] - 0.5
         hi = img_size[c, 0] - 0.5
@@ -477,14 +605,26 @@ def hull_rows(
 
 
 @njit(cache=True)
-def normal_equations(r_out, k_out, cols_out, J_out, n_out, w_push, w_pull, c_pull, JtJ, g, cost):
+def _rho(r, c2):
+    """(cost, IRLS weight) of a residual: Cauchy ``c^2 / 2 log(1 + r^2 / c^2)`` with ``c2 = c^2``,
+    or plain ``r^2 / 2`` when ``c2 <= 0``."""
+    if c2 <= 0.0:
+        return 0.5 * r * r, 1.0
+    u = r * r / c2
+    return 0.5 * c2 * math.log1p(u), 1.0 / (1.0 + u)
+
+
+@njit(cache=True)
+def normal_equations(r_out, k_out, cols_out, J_out, n_out, w_push, w_pull, c_pull, c_push, JtJ, g, cost):
     """Per slot: ``JtJ[c] = sum w J^T J``, ``g[c] = sum w J^T r``, ``cost[c] = sum rho(r)`` with the
-    Cauchy kernel ``rho = c^2 / 2 log(1 + r^2 / c^2)`` on PULL rows (IRLS weight 1 / (1 + r^2 / c^2))
-    and ``r^2 / 2`` on PUSH rows; rows scaled by ``w_push`` / ``w_pull`` (weights of the squares)."""
+    Cauchy kernel ``rho = c^2 / 2 log(1 + r^2 / c^2)`` (IRLS weight 1 / (1 + r^2 / c^2)) of scale
+    ``c_pull`` on PULL rows and ``c_push`` on PUSH rows (0: plain ``r^2 / 2``); rows scaled by
+    ``w_push`` / ``w_pull`` (weights of the squares)."""
     nslot = r_out.shape[0]
     mcol = cols_out.shape[2]
     P = JtJ.shape[1]
     c2 = c_pull * c_pull
+    c2p = c_push * c_push
     for c in range(nslot):
         for a in range(P):
             g[c, a] = 0.0
@@ -494,12 +634,13 @@ def normal_equations(r_out, k_out, cols_out, J_out, n_out, w_push, w_pull, c_pul
         for i in range(n_out[c]):
             r = r_out[c, i]
             if k_out[c, i] == 0:
-                w = w_push
-                acc += 0.5 * w_push * r * r
+                rho, w = _rho(r, c2p)
+                w *= w_push
+                acc += w_push * rho
             else:
-                u = r * r / c2
-                w = w_pull / (1.0 + u)
-                acc += 0.5 * w_pull * c2 * math.log1p(u)
+                rho, w = _rho(r, c2)
+                w *= w_pull
+                acc += w_pull * rho
             for j in range(mcol):
                 a = cols_out[c, i, j]
                 if a < 0:
@@ -558,4 +699,77 @@ def contains_serial(points, g0, h, occ, out):
             and 0 <= gy < occ.shape[1]
             and 0 <= gz < occ.shape[2]
             and occ[int(gx), int(gy), int(gz)] != 0
+        )
+
+
+@njit(cache=True)
+def score_rotations(
+    vs,
+    ns,
+    push_w,
+    cm,
+    centre,
+    rots,
+    Rc,
+    tc,
+    intr,
+    dist,
+    ccentre,
+    inv_f,
+    mm_per_px,
+    img_size,
+    fields,
+    f_off,
+    f_size,
+    f_org,
+    cpts,
+    cnrm,
+    c_off,
+    outline_cos,
+    w_push,
+    w_pull,
+    c_pull,
+    c_push,
+    out,
+):
+    """:func:`silhouette_cost` of the model points ``vs`` / normals ``ns`` (v, 3) turned by each
+    rotation ``rots[k]`` (3, 3) about their centroid ``cm`` and moved to ``centre``: the search's
+    candidate scores in one call, into ``out`` (k,); ``push_w`` as in :func:`silhouette_cost`."""
+    nv = vs.shape[0]
+    vt = np.empty((nv, 3))
+    nt = np.empty((nv, 3))
+    for k in range(rots.shape[0]):
+        A = rots[k]
+        for v in range(nv):
+            x = vs[v, 0] - cm[0]
+            y = vs[v, 1] - cm[1]
+            z = vs[v, 2] - cm[2]
+            for i in range(3):
+                vt[v, i] = A[i, 0] * x + A[i, 1] * y + A[i, 2] * z + centre[i]
+                nt[v, i] = A[i, 0] * ns[v, 0] + A[i, 1] * ns[v, 1] + A[i, 2] * ns[v, 2]
+        out[k] = silhouette_cost(
+            vt,
+            nt,
+            push_w,
+            1,
+            Rc,
+            tc,
+            intr,
+            dist,
+            ccentre,
+            inv_f,
+            mm_per_px,
+            img_size,
+            fields,
+            f_off,
+            f_size,
+            f_org,
+            cpts,
+            cnrm,
+            c_off,
+            outline_cos,
+            w_push,
+            w_pull,
+            c_pull,
+            c_push,
         )
