@@ -114,18 +114,16 @@ SEARCH_SEPARATION_DEG = 45.0
 #: The fixed rotation set of the search: long-axis directions (Fibonacci sphere) x rolls about it
 #: (about 40 deg apart), scored on every SEARCH_VERTEX_STRIDE-th vertex (7: coprime with the
 #: 20 vertices of a ring, so the subset covers every side of every capsule).
-SEARCH_DIRECTIONS, SEARCH_ROLLS, SEARCH_VERTEX_STRIDE = 24, 6, 7
+SEARCH_DIRECTIONS, SEARCH_ROLLS, SEARCH_VERTEX_STRIDE = 24, 6, 17
 #: The finger starts (indices: the init's fingers, CURLED, FIST, THUMB_IN, POINTING) that are
 #: scored at every fixed rotation; the others only at the hull's principal axes. The finger search
 #: corrects fingers once the orientation is right, so the extremes suffice.
-SEARCH_ROTATION_STARTS = (0, 2)
-#: The SEARCH_POLISH best-scored starts (at least SEARCH_POLISH_SEPARATION_DEG apart) get
-#: SEARCH_POLISH_ITERS global-only LM iterations on the SEARCH_VERTEX_STRIDE model subset before
-#: the SEARCH_KEEP best are chosen: the rotation grid is 20-30 deg coarse.
-SEARCH_POLISH, SEARCH_POLISH_SEPARATION_DEG, SEARCH_POLISH_ITERS = 24, 15.0, 3
+SEARCH_ROTATION_STARTS = (0, 1, 2, 3, 4)
+#: Candidates kept per finger start (the best that differ by SEARCH_SEPARATION_DEG).
+SEARCH_PER_START = 5
 #: Weight of the finger vertices' push rows in the candidates' score (the palm's is 1): a start's
 #: fingers are rarely the observed ones, and their push would rank the right orientation low.
-SEARCH_FINGER_PUSH = 0.25
+SEARCH_FINGER_PUSH = 1.0
 #: Finger starts of the search: the init's fingers, a half-curled hand and a fist (and THUMB_IN,
 #: POINTING below).
 CURLED = {
@@ -164,6 +162,10 @@ POINTING = {
 #: 0.3-0.5 at the true pose and 4 or more when a finger or the orientation is wrong (measured on
 #: the benchmark's poses, 8 cameras); noise raises the first, which only costs search time.
 SEARCH_GATE = 1.5
+#: The same gate on the final objective (full resolution, mm^2 per contour point): 0.08-0.15 at
+#: the true pose with exact masks, 1 or more with a digit wrong. Above it the finger search runs
+#: once more at the next coarser level and the better of the two refined fits is kept.
+FINAL_GATE = 0.4
 #: Finger search (module doc): per-digit shape hypotheses, a coarse grid over each digit's range.
 #: Fingers: MP flexion {0, 45, 85} x (PIP, DIP) {(0, 0), (50, 30), (100, 60)}, and the straight
 #: finger abducted either way; the thumb: CM flexion {0, 50} x CM abduction {0, 40} x (MP, IP)
@@ -177,12 +179,15 @@ THUMB_SHAPES = tuple(
     {"cm.flex": cf, "cm.abd": ca, "mp.flex": mf, "ip.flex": ip}
     for cf in (0.0, 50.0)
     for ca in (0.0, 40.0)
-    for mf, ip in ((0.0, 0.0), (40.0, 30.0))
+    for mf, ip in ((0.0, 0.0), (40.0, 30.0), (75.0, 70.0))
 )
 #: Per digit the FINGER_TRY best-scored shapes get FINGER_ITERS LM iterations on that digit's
 #: DOFs; up to FINGER_SWEEPS sweeps over the digits, on the FINGER_CANDIDATES best distinct
 #: orientations of the search.
 FINGER_TRY, FINGER_ITERS, FINGER_SWEEPS, FINGER_CANDIDATES = 2, 3, 2, 3
+#: The finger search's hypotheses are scored and fitted on every FINGER_SUBSET-th vertex (7:
+#: coprime with the 20 of a ring, about 20 per finger link).
+FINGER_SUBSET = 7
 #: Hull mode: hull surface points used by the pull, and its Cauchy scale in voxels.
 HULL_POINTS = 1500
 #: The kept partial voxels put the hull's surface voxel centres about half a voxel outside the
@@ -354,6 +359,28 @@ def digit_shapes(rig: Rig):
 # data: silhouette pyramids and the hull's surface
 
 
+_GRADIENT_KERNELS = []
+
+
+def _smoothed_gradient(img, ix, iy) -> np.ndarray:
+    """(n, 2) float64: the x and y Sobel (3x3) of ``img`` blurred by a Gaussian of sigma 1 px,
+    at the pixels (ix, iy) only (borders reflected as OpenCV's default). The contour normals need
+    a few hundred of them, not the whole crop's."""
+    import cv2
+
+    r = 5  # the blur's 9 taps and the Sobel's 3 make an 11 x 11 kernel
+    if not _GRADIENT_KERNELS:  # the impulse responses: exactly OpenCV's kernels
+        imp = np.zeros((4 * r + 1, 4 * r + 1), np.float32)
+        imp[2 * r, 2 * r] = 1.0
+        sm = cv2.GaussianBlur(imp, (0, 0), 1.0)
+        for dx, dy in ((1, 0), (0, 1)):
+            k = cv2.Sobel(sm, cv2.CV_32F, dx, dy, ksize=3)[r : 3 * r + 1, r : 3 * r + 1]
+            _GRADIENT_KERNELS.append(k.astype(np.float64))
+    out = np.empty((len(ix), 2))
+    K.gradient_at(np.ascontiguousarray(img), ix, iy, _GRADIENT_KERNELS[0], _GRADIENT_KERNELS[1], out)
+    return out
+
+
 def prepare_silhouettes(masks, cameras, centre_mm, factors=PYRAMID):
     """Per pyramid factor the arrays of :func:`engine.lm_kernels.silhouette_rows`.
 
@@ -366,28 +393,32 @@ def prepare_silhouettes(masks, cameras, centre_mm, factors=PYRAMID):
     """
     import cv2
 
+    full = []  # per camera: the mask as 0/255 and its bounding box at full resolution
+    for m in masks:
+        m = np.ascontiguousarray(m)
+        m8 = m.view(np.uint8) if m.dtype == np.bool_ else (m > 0).astype(np.uint8)  # 0/1, no copy
+        full.append((m8, cv2.boundingRect(m8)))
     levels = {}
     for f in factors:
         fields, offs, sizes, orgs, pts, nrms, coff, mmpp, isz = [], [], [], [], [], [], [0], [], []
         total = 0
-        for m, cam in zip(masks, cameras):
-            m8 = np.ascontiguousarray(m, dtype=np.uint8) * 255
-            if f > 1:
-                hh, ww = (cam.height // f) * f, (cam.width // f) * f
-                m8 = cv2.resize(m8[:hh, :ww], (ww // f, hh // f), interpolation=cv2.INTER_AREA)
-            fg = m8 >= 128
-            rows = np.flatnonzero(fg.any(axis=1))
-            cols = np.flatnonzero(fg.any(axis=0))
-            if rows.size == 0:
+        for (m8, (bx, by, bw, bh)), cam in zip(full, cameras):
+            # the level's crop: the box and a margin, at whole level pixels; only it is resized
+            lh, lw = cam.height // f, cam.width // f
+            y0 = max(by // f - CROP_MARGIN_PX, 0)
+            y1 = min((by + bh + f - 1) // f + CROP_MARGIN_PX, lh)
+            x0 = max(bx // f - CROP_MARGIN_PX, 0)
+            x1 = min((bx + bw + f - 1) // f + CROP_MARGIN_PX, lw)
+            sub = m8[y0 * f : y1 * f, x0 * f : x1 * f] * np.uint8(255)
+            if f > 1 and sub.size:
+                sub = cv2.resize(sub, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+            crop = (sub >= 128).astype(np.uint8)
+            if bw == 0 or not crop.any():
                 raise HandHullError(
                     f"camera {cam.name!r}: its mask shows no hand at 1/{f} resolution; "
                     "every camera must see the hand"
                 )
-            y0 = max(int(rows[0]) - CROP_MARGIN_PX, 0)
-            y1 = min(int(rows[-1]) + CROP_MARGIN_PX + 1, fg.shape[0])
-            x0 = max(int(cols[0]) - CROP_MARGIN_PX, 0)
-            x1 = min(int(cols[-1]) + CROP_MARGIN_PX + 1, fg.shape[1])
-            crop = np.ascontiguousarray(fg[y0:y1, x0:x1]).astype(np.uint8)
+            fg_shape = (lh, lw)
             dt = cv2.distanceTransform(1 - crop, cv2.DIST_L2, cv2.DIST_MASK_5).astype(np.float32)
             fields.append(dt.ravel())
             offs.append(total)
@@ -400,15 +431,11 @@ def prepare_silhouettes(masks, cameras, centre_mm, factors=PYRAMID):
                 p = np.concatenate(cs).astype(np.float64)
                 # the image border cuts the silhouette there: not an outline of the hand
                 gxp, gyp = p[:, 0] + x0, p[:, 1] + y0
-                p = p[(gxp > 0) & (gyp > 0) & (gxp < fg.shape[1] - 1) & (gyp < fg.shape[0] - 1)]
+                p = p[(gxp > 0) & (gyp > 0) & (gxp < fg_shape[1] - 1) & (gyp < fg_shape[0] - 1)]
             if cs and len(p):
                 keep = np.unique(np.linspace(0, len(p) - 1, min(CONTOUR_POINTS[f], len(p))).astype(np.int64))
                 p = p[keep]
-                sm = cv2.GaussianBlur(crop.astype(np.float32), (0, 0), 1.0)
-                gx = cv2.Sobel(sm, cv2.CV_32F, 1, 0, ksize=3)
-                gy = cv2.Sobel(sm, cv2.CV_32F, 0, 1, ksize=3)
-                ix, iy = p[:, 0].astype(np.int64), p[:, 1].astype(np.int64)
-                n = -np.column_stack([gx[iy, ix], gy[iy, ix]]).astype(np.float64)
+                n = -_smoothed_gradient(crop, p[:, 0].astype(np.int64), p[:, 1].astype(np.int64))
                 nn = np.linalg.norm(n, axis=1)
                 good = nn > 1e-6
                 p, n = p[good], n[good] / nn[good, None]
@@ -418,7 +445,7 @@ def prepare_silhouettes(masks, cameras, centre_mm, factors=PYRAMID):
             pts.append(p)
             nrms.append(n)
             coff.append(coff[-1] + len(p))
-            isz.append(fg.shape)
+            isz.append(fg_shape)
             z = float(cam.to_camera(np.asarray(centre_mm)[None])[0, 2])
             mmpp.append(max(z, 1.0) * f / cam.K[0, 0])
         levels[f] = {
@@ -539,7 +566,7 @@ class LMFit:
         self.P = rig.n_dofs + (1 if self.estimate_scale else 0)
         self._vlink = np.ascontiguousarray(self.surface.link, np.int64)
         self._vlink_sub = {
-            k: np.ascontiguousarray(self._vlink[::k]) for k in {*MODEL_SUBSET.values(), SEARCH_VERTEX_STRIDE}
+            k: np.ascontiguousarray(self._vlink[::k]) for k in {*MODEL_SUBSET.values(), FINGER_SUBSET}
         }
         self._nloc, self._chain, self._nchain = _model_arrays(rig, self.surface, self.estimate_scale)
         self._root_rot = np.array(
@@ -633,6 +660,10 @@ class LMFit:
         if self.mode == "silhouette" and self.searching:
             n_contour = int(self._levels[self._search_stage[0]]["c_off"][-1])
             self._gate = SEARCH_GATE * max(n_contour, 1)
+        self._final_gate = None
+        if self.mode == "silhouette" and self.searching:
+            n_contour = int(self._levels[self.stages[-1].factor]["c_off"][-1])
+            self._final_gate = FINAL_GATE * max(n_contour, 1)
         self._digit_shapes = digit_shapes(rig)
         self.iteration = 0
         self.elapsed = 0.0
@@ -1010,18 +1041,21 @@ class LMFit:
             for cost, A in zip(costs, cands):
                 scored.append((float(cost), len(scored), si, A, qz, frames[0], cm))
         scored.sort(key=lambda t: (t[0], t[1]))
-        # the best SEARCH_POLISH, skipping any within SEARCH_POLISH_SEPARATION_DEG of a better one
-        ranked, rots_kept = [], []
-        for cost, _, si, A, qz, F0, cm in scored:
+        # per finger start the best SEARCH_PER_START that differ by SEARCH_SEPARATION_DEG: a start
+        # whose fingers match the hand's scores far better at the right orientation than the others,
+        # and a compact start (the fist) fits inside any silhouette at any orientation
+        ranked, rots_kept = [], {}
+        for cost, order, si, A, qz, F0, cm in scored:
+            kept = rots_kept.setdefault(si, [])
+            if len(kept) >= SEARCH_PER_START:
+                continue
             M = F0.copy()
             M[:3, :3] = A @ M[:3, :3]
             M[:3, 3] = A @ (M[:3, 3] - cm) + centre
-            if any(_angle_deg(Rk, M[:3, :3]) < SEARCH_POLISH_SEPARATION_DEG for Rk in rots_kept):
+            if any(_angle_deg(Rk, M[:3, :3]) < SEARCH_SEPARATION_DEG for Rk in kept):
                 continue
-            ranked.append((cost, len(ranked), si, set_root(rig, qz, self.base, M)))
-            rots_kept.append(M[:3, :3])
-            if len(ranked) >= SEARCH_POLISH:
-                break
+            kept.append(M[:3, :3])
+            ranked.append((cost, order, si, set_root(rig, qz, self.base, M)))
         return ranked
 
     def _turned(self, q, axis):
@@ -1092,10 +1126,12 @@ class LMFit:
         )
         return float(cost.sum())
 
-    def _pose_cost(self, q, stage):
-        """Objective at q for a stage, without the Jacobian (the search's quick score)."""
+    def _pose_cost(self, q, stage, s=1.0):
+        """Objective at (q, s) for a stage, without the Jacobian (the search's quick score)."""
         frames = forward_nb(self.rig, q, self.base)
         verts = pose_points_nb(frames, self.surface.local, self._vlink)
+        if self.estimate_scale:
+            verts = frames[0, :3, 3] + s * (verts - frames[0, :3, 3])
         rot = frames.copy()
         rot[:, :3, 3] = 0.0
         normals = pose_points_nb(rot, self._nloc, self._vlink)
@@ -1110,15 +1146,15 @@ class LMFit:
         """The search's gate (SEARCH_GATE): is a coarse objective that of a found hand?"""
         return self._gate is not None and cost < self._gate
 
-    def _short_fit(self, q, stage, free=None, held_iters=0, iters=SEARCH_ALL_ITERS):
-        """Generator: a short LM at ``stage`` from q, the first ``held_iters`` iterations with only
-        the global DOFs free, then ``free`` (default all). Returns (cost, q)."""
+    def _short_fit(self, q, stage, free=None, held_iters=0, iters=SEARCH_ALL_ITERS, s=1.0):
+        """Generator: a short LM at ``stage`` from (q, s), the first ``held_iters`` iterations with
+        only the global DOFs free, then ``free`` (default all). Returns (cost, q, s)."""
         if held_iters:
             held = np.zeros(self.P, bool)
             held[self.rig.dof_link == 0] = True
-            self._begin_track(q, 1.0, held)
+            self._begin_track(q, s, held)
         else:
-            self._begin_track(q, 1.0, free)
+            self._begin_track(q, s, free)
         for it in range(held_iters + iters):
             if held_iters and it == held_iters:
                 self._free = np.ones(self.P, bool) if free is None else free
@@ -1127,14 +1163,19 @@ class LMFit:
                 break
         if self._cur is None:
             self._cur = self._normal_equations(self._q, self._s, stage)
-        return self._cur[0], self._q.copy()
+        return self._cur[0], self._q.copy(), self._s
 
-    def _finger_search(self, q, cost, stage):
-        """Generator: per-digit shape hypotheses (module doc) from (q, its cost). For each digit
-        in turn, every shape of FINGER_SHAPES / THUMB_SHAPES replaces that digit's DOFs and is
-        scored; the best FINGER_TRY run a short LM on that digit's DOFs alone, and the lowest
-        objective (the current fingers included) is kept. Up to FINGER_SWEEPS sweeps over the
-        digits, then a short LM on everything. Returns (cost, q)."""
+    def _finger_search(self, q, cost, stage, s=1.0, gate=None):
+        """Generator: per-digit shape hypotheses (module doc) from (q, its cost at ``stage``).
+        For each digit in turn, every shape of FINGER_SHAPES / THUMB_SHAPES replaces that digit's
+        DOFs and is scored; the best FINGER_TRY run a short LM on that digit's DOFs alone, and the
+        lowest objective (the current fingers included) is kept. Up to FINGER_SWEEPS sweeps over
+        the digits (fewer once the objective is below ``gate``), on the FINGER_SUBSET model; then a
+        short LM on everything at ``stage``. The hand scale ``s`` is held. Returns (cost, q) at
+        ``stage``, the input's if nothing was better."""
+        q_in, c_in = q, cost
+        fst = stage._replace(subset=max(stage.subset, FINGER_SUBSET))
+        cost = self._pose_cost(q, fst, s)
         for _ in range(FINGER_SWEEPS):
             improved = False
             for dofs, shapes in self._digit_shapes:
@@ -1145,16 +1186,18 @@ class LMFit:
                     q2 = q.copy()
                     q2[dofs] = values
                     q2 = self.rig.clamp(q2)
-                    scored.append((self._pose_cost(q2, stage), h, q2))
+                    scored.append((self._pose_cost(q2, fst, s), h, q2))
                 scored.sort(key=lambda t: (t[0], t[1]))
                 for _, _, q2 in scored[:FINGER_TRY]:
-                    c2, q3 = yield from self._short_fit(q2, stage, free=free, iters=FINGER_ITERS)
+                    c2, q3, _ = yield from self._short_fit(q2, fst, free=free, iters=FINGER_ITERS, s=s)
                     if c2 < cost:
                         cost, q, improved = c2, q3, True
-            if not improved or self._good(cost):
+            if not improved or (gate is not None and cost < gate):
                 break
-        c2, q2 = yield from self._short_fit(q, stage)
-        return (c2, q2) if c2 < cost else (cost, q)
+        held = np.ones(self.P, bool)
+        held[self.rig.n_dofs :] = False
+        c2, q2, _ = yield from self._short_fit(q, stage, free=held, s=s)
+        return (c2, q2) if c2 < c_in else (c_in, q_in)
 
     def _search(self):
         """Generator: the global search from the hull (module doc); returns the pose to refine."""
@@ -1164,40 +1207,16 @@ class LMFit:
         def best():
             return min(finals, key=lambda t: (t[0], t[1]))
 
-        # polish: a few global-only iterations on a small model subset for each ranked start (a
-        # start 20-30 deg off the truth scores no better than a wrong one before it)
-        polish = self._search_stage._replace(subset=SEARCH_VERTEX_STRIDE, stride=1)
-        held = np.zeros(self.P, bool)
-        held[self.rig.dof_link == 0] = True
-        polished = []
-        for _, order, si, qc in self._candidates:
-            c, q = yield from self._short_fit(qc, polish, free=held, iters=SEARCH_POLISH_ITERS)
-            polished.append((c, order, si, q))
-        polished.sort(key=lambda t: (t[0], t[1]))
-        # the best SEARCH_KEEP that differ by SEARCH_SEPARATION_DEG, plus the best of every finger
-        # start not among them (the score ranks a right orientation with wrong fingers low)
-        kept, rots_kept, starts_kept = [], [], set()
-        n_starts = len({t[2] for t in polished})
-        for _, _, si, q in polished:
-            if len(kept) >= SEARCH_KEEP and si in starts_kept:
-                continue
-            Rq = forward_nb(self.rig, q, self.base)[0, :3, :3]
-            if any(_angle_deg(Rk, Rq) < SEARCH_SEPARATION_DEG for Rk in rots_kept):
-                continue
-            kept.append(q)
-            rots_kept.append(Rq)
-            starts_kept.add(si)
-            if len(kept) >= SEARCH_KEEP and len(starts_kept) == n_starts:
-                break
+        kept = [q for _, _, _, q in self._candidates]
         for qc in kept:  # the kept starts: global DOFs first, then everything
-            c, q = yield from self._short_fit(qc, stage, held_iters=SEARCH_GLOBAL_ITERS)
+            c, q, _ = yield from self._short_fit(qc, stage, held_iters=SEARCH_GLOBAL_ITERS)
             finals.append((c, len(finals), q))
             if self._good(c):
                 return q
         # a hand turned 180 deg about one of its own axes has nearly the same outline: try the
         # best so far turned so, through the same short fit
         for q in [self._turned(best()[2], axis) for axis in range(3)]:
-            c, q = yield from self._short_fit(q, stage, held_iters=SEARCH_GLOBAL_ITERS)
+            c, q, _ = yield from self._short_fit(q, stage, held_iters=SEARCH_GLOBAL_ITERS)
             finals.append((c, len(finals), q))
             if self._good(c):
                 return q
@@ -1210,29 +1229,56 @@ class LMFit:
                 if any(_angle_deg(Rk, Rq) < SEARCH_SEPARATION_DEG for Rk in tried):
                     continue
                 tried.append(Rq)
-                c, q = yield from self._finger_search(q, c, stage)
+                c, q = yield from self._finger_search(q, c, stage, gate=self._gate)
                 finals.append((c, len(finals), q))
                 if self._good(c):
                     return q
         return best()[2]
 
-    def _run(self):
-        """The whole fit as a generator: one LM iteration per ``next()`` (see :meth:`step`)."""
-        if self.searching:
-            best = yield from self._search()
-            self.searching = False
-            self._begin_track(best, 1.0)
-        for k, stage in enumerate(self.stages):
+    def _refine(self, first=0):
+        """Generator: the schedule's stages from ``first`` on, on the current track; returns the
+        objective at the end (last stage)."""
+        going = True
+        for stage in self.stages[first:]:
             self._cur = None
             self._lam = 1e-3
             going = True
-            for _ in range(stage[1]):
+            for _ in range(stage.iters):
                 yield
                 going = self._lm_iteration(stage)
                 if not going:
                     break
-            if k == len(self.stages) - 1:
-                self.converged = not going
+        self.converged = not going
+        last = self.stages[-1]
+        if self._cur is None or self._cur_stage != last:
+            self._cur = self._normal_equations(self._q, self._s, last)
+            self._cur_stage = last
+        return self._cur[0]
+
+    def _run(self):
+        """The whole fit as a generator: one LM iteration per ``next()`` (see :meth:`step`)."""
+        searched = self.searching
+        if self.searching:
+            best = yield from self._search()
+            self.searching = False
+            self._begin_track(best, 1.0)
+        cost = yield from self._refine()
+        if not (
+            searched and self._final_gate is not None and cost > self._final_gate and len(self.stages) > 1
+        ):
+            return
+        # still above the gate at full resolution: a digit is wrong that the coarse level could not
+        # tell; the finger search again one level finer, refined from there, kept if it is better
+        first = (self._q.copy(), self._s, self.converged, cost)
+        k = len(self.stages) - 2
+        st = self.stages[k]
+        c0 = self._normal_equations(self._q, self._s, st)[0]
+        _, q2 = yield from self._finger_search(self._q.copy(), c0, st, s=self._s)
+        self._begin_track(q2, first[1])
+        cost2 = yield from self._refine(k)
+        if cost2 >= first[3]:
+            self._begin_track(first[0], first[1])
+            self.converged = first[2]
 
     # -- steppable interface -------------------------------------------------------------------
     @property

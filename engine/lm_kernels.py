@@ -235,7 +235,7 @@ def _project_model(
         ez = verts[v, 2] - e2
         d = normals[v, 0] * ex + normals[v, 1] * ey + normals[v, 2] * ez
         outline = d * d < oc2 * (ex * ex + ey * ey + ez * ez)
-        if not outline and v % vstride != 0:
+        if not outline and (v % vstride != 0 or d > 0.0):  # push: front-facing vertices only
             continue
         if _project_uv(Rcc, tcc, icc, dcc, inv_f, verts[v, 0], verts[v, 1], verts[v, 2], uv):
             ok[v] = True
@@ -773,3 +773,28 @@ def score_rotations(
             c_pull,
             c_push,
         )
+
+
+@njit(cache=True)
+def gradient_at(img, ix, iy, kx, ky, out):
+    """``out[n] = (sum kx * img, sum ky * img)`` over the (2r+1)^2 window at (ix[n], iy[n]), the
+    window's pixel at offset (dy, dx) being ``img[iy - dy, ix - dx]`` (a convolution), borders
+    reflected as OpenCV's BORDER_REFLECT_101."""
+    h, w = img.shape
+    r = kx.shape[0] // 2
+    for n in range(ix.shape[0]):
+        gx = 0.0
+        gy = 0.0
+        for a in range(2 * r + 1):
+            y = iy[n] - (a - r)
+            y = -y if y < 0 else y
+            y = 2 * (h - 1) - y if y > h - 1 else y
+            for b in range(2 * r + 1):
+                x = ix[n] - (b - r)
+                x = -x if x < 0 else x
+                x = 2 * (w - 1) - x if x > w - 1 else x
+                v = float(img[y, x])
+                gx += kx[a, b] * v
+                gy += ky[a, b] * v
+        out[n, 0] = gx
+        out[n, 1] = gy
