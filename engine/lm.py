@@ -320,10 +320,13 @@ def rotation_vector(w) -> np.ndarray:
     return np.eye(3) + math.sin(th) * k + (1 - math.cos(th)) * (k @ k)
 
 
-def set_root(rig: Rig, q: np.ndarray, base: np.ndarray, root_world: np.ndarray) -> np.ndarray:
-    """Pose vector with the global DOFs of a world root frame (4, 4), clamped to their limits."""
+def set_root(
+    rig: Rig, q: np.ndarray, base: np.ndarray, root_world: np.ndarray, parent_inv=None
+) -> np.ndarray:
+    """Pose vector with the global DOFs of a world root frame (4, 4), clamped to their limits
+    (``parent_inv``: ``inv(base @ rig.rest_rel[0])`` if the caller has it)."""
     q = q.copy()
-    local = np.linalg.inv(base @ rig.rest_rel[0]) @ root_world
+    local = (np.linalg.inv(base @ rig.rest_rel[0]) if parent_inv is None else parent_inv) @ root_world
     angles = np.degrees(euler_xyz_from_matrix(local[:3, :3]))
     for k in np.flatnonzero(rig.dof_link == 0):
         ax = rig.dof_axis[k]
@@ -573,6 +576,16 @@ class LMFit:
             [k for k in range(rig.n_dofs) if rig.dof_link[k] == 0 and rig.dof_kind[k] != KIND_LOCATION],
             np.int64,
         )
+        # the root's translation DOFs move along its parent frame's axes: constant for a fit
+        self._root_loc = np.array(
+            [k for k in range(rig.n_dofs) if rig.dof_link[k] == 0 and rig.dof_kind[k] == KIND_LOCATION],
+            np.int64,
+        )
+        parent = self.base @ rig.rest_rel[0]
+        self._root_parent_inv = np.linalg.inv(parent)
+        self._root_loc_axes = np.array(
+            [parent[:3, rig.dof_axis[k]] * rig.dof_sign[k] for k in self._root_loc]
+        ).reshape(-1, 3)
         self._bounded = np.array(
             [rig.dof_link[k] != 0 for k in range(rig.n_dofs)] + [True] * (self.P - rig.n_dofs)
         )
@@ -893,16 +906,13 @@ class LMFit:
         q = q.copy()
         finger = rig.dof_link != 0
         q[finger] = np.clip(q[finger] + delta[: rig.n_dofs][finger], rig.dof_min[finger], rig.dof_max[finger])
-        frames = forward_nb(rig, q, self.base)
-        axes, _ = dof_axes_nb(rig, q, frames, self.base)
-        M = frames[0].copy()
-        for k in np.flatnonzero((rig.dof_link == 0) & (rig.dof_kind == KIND_LOCATION)):
-            M[:3, 3] += delta[k] * axes[k]
+        M = forward_nb(rig, q, self.base)[0].copy()
+        M[:3, 3] += delta[self._root_loc] @ self._root_loc_axes  # along the root's parent axes
         w = np.zeros(3)
         for k in self._root_rot:
             w[rig.dof_axis[k]] += math.radians(delta[k])
         M[:3, :3] = rotation_vector(w) @ M[:3, :3]
-        q = set_root(rig, q, self.base, M)
+        q = set_root(rig, q, self.base, M, self._root_parent_inv)
         if self.estimate_scale:
             s = float(np.clip(s + delta[-1], *SCALE_BOUNDS))
         return q, s
@@ -1055,7 +1065,7 @@ class LMFit:
             if any(_angle_deg(Rk, M[:3, :3]) < SEARCH_SEPARATION_DEG for Rk in kept):
                 continue
             kept.append(M[:3, :3])
-            ranked.append((cost, order, si, set_root(rig, qz, self.base, M)))
+            ranked.append((cost, order, si, set_root(rig, qz, self.base, M, self._root_parent_inv)))
         return ranked
 
     def _turned(self, q, axis):
@@ -1067,7 +1077,7 @@ class LMFit:
         M = frames[0].copy()
         M[:3, :3] = A @ M[:3, :3]
         M[:3, 3] = A @ (M[:3, 3] - c) + c
-        return set_root(self.rig, q, self.base, M)
+        return set_root(self.rig, q, self.base, M, self._root_parent_inv)
 
     def _subset_cost(self, verts, normals, vlink, stage=None):
         """Objective of posed vertices alone at a stage (default the search's); no Jacobian."""
@@ -1146,9 +1156,11 @@ class LMFit:
         """The search's gate (SEARCH_GATE): is a coarse objective that of a found hand?"""
         return self._gate is not None and cost < self._gate
 
-    def _short_fit(self, q, stage, free=None, held_iters=0, iters=SEARCH_ALL_ITERS, s=1.0):
+    def _short_fit(self, q, stage, free=None, held_iters=0, iters=None, s=1.0):
         """Generator: a short LM at ``stage`` from (q, s), the first ``held_iters`` iterations with
-        only the global DOFs free, then ``free`` (default all). Returns (cost, q, s)."""
+        only the global DOFs free, then ``iters`` (default SEARCH_ALL_ITERS) with ``free`` (default
+        all). Returns (cost, q, s)."""
+        iters = SEARCH_ALL_ITERS if iters is None else iters
         if held_iters:
             held = np.zeros(self.P, bool)
             held[self.rig.dof_link == 0] = True

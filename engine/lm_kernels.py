@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 ROT, LOC, SCALE = 0, 1, 2
 #: Row kinds: PUSH rows are plain least squares, PULL rows use the Cauchy kernel.
@@ -702,7 +702,7 @@ def contains_serial(points, g0, h, occ, out):
         )
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def score_rotations(
     vs,
     ns,
@@ -734,11 +734,13 @@ def score_rotations(
 ):
     """:func:`silhouette_cost` of the model points ``vs`` / normals ``ns`` (v, 3) turned by each
     rotation ``rots[k]`` (3, 3) about their centroid ``cm`` and moved to ``centre``: the search's
-    candidate scores in one call, into ``out`` (k,); ``push_w`` as in :func:`silhouette_cost`."""
+    candidate scores in one call, into ``out`` (k,); ``push_w`` as in :func:`silhouette_cost`.
+    Candidates run in parallel; each is computed alone into its own slot, so the scores do not
+    depend on the thread count."""
     nv = vs.shape[0]
-    vt = np.empty((nv, 3))
-    nt = np.empty((nv, 3))
-    for k in range(rots.shape[0]):
+    for k in prange(rots.shape[0]):
+        vt = np.empty((nv, 3))
+        nt = np.empty((nv, 3))
         A = rots[k]
         for v in range(nv):
             x = vs[v, 0] - cm[0]
