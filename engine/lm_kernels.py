@@ -341,7 +341,7 @@ def silhouette_cost(
     return total
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def silhouette_rows(
     verts,
     normals,
@@ -408,14 +408,14 @@ def silhouette_rows(
     nc = Rc.shape[0]
     nv = verts.shape[0]
     mcol = cols_out.shape[2]
-    J3 = np.zeros((3, mcol))
-    P = np.zeros((2, 3))
-    uv = np.zeros(2)
-    grad = np.zeros(2)
-    puv = np.empty((nv, 2))
-    ok = np.zeros(nv, np.bool_)
-    oidx = np.empty(nv, np.int64)
-    for c in range(nc):
+    for c in prange(nc):  # cameras in parallel: each has its own scratch and its own output slot
+        J3 = np.zeros((3, mcol))
+        P = np.zeros((2, 3))
+        uv = np.zeros(2)
+        grad = np.zeros(2)
+        puv = np.empty((nv, 2))
+        ok = np.zeros(nv, np.bool_)
+        oidx = np.empty(nv, np.int64)
         s = mm_per_px[c]
         h = f_size[c, 0]
         w = f_size[c, 1]
