@@ -114,7 +114,7 @@ SEARCH_SEPARATION_DEG = 45.0
 #: The fixed rotation set of the search: long-axis directions (Fibonacci sphere) x rolls about it
 #: (about 40 deg apart), scored on every SEARCH_VERTEX_STRIDE-th vertex (7: coprime with the
 #: 20 vertices of a ring, so the subset covers every side of every capsule).
-SEARCH_DIRECTIONS, SEARCH_ROLLS, SEARCH_VERTEX_STRIDE = 24, 6, 17
+SEARCH_DIRECTIONS, SEARCH_ROLLS, SEARCH_VERTEX_STRIDE = 24, 6, 11
 #: The finger starts (indices: the init's fingers, CURLED, FIST, THUMB_IN, POINTING) that are
 #: scored at every fixed rotation; the others only at the hull's principal axes. The finger search
 #: corrects fingers once the orientation is right, so the extremes suffice.
@@ -355,6 +355,29 @@ def digit_shapes(rig: Rig):
                 if key in names:
                     shapes[h, names.index(key)] = v
         out.append((np.array(dofs, np.int64), shapes))
+    return out
+
+
+def digit_pairs(rig: Rig):
+    """Neighbouring fingers (consecutive digits in the rig's order, the thumb excepted) as
+    (DOFs of the first (k,), the matching DOFs of the second (k,), both fingers' abduction DOFs):
+    the finger search's swap moves. Matching DOFs share a name after the digit (``mp.flex``)."""
+    digits = [
+        d for d in dict.fromkeys(n.split(".")[0] for n in rig.dof_names) if d not in ("global", "thumb")
+    ]
+    out = []
+    for d1, d2 in zip(digits, digits[1:]):
+        a, b, abd = [], [], []
+        for k, n in enumerate(rig.dof_names):
+            digit, rest = n.split(".", 1)
+            if digit == d1 and f"{d2}.{rest}" in rig.dof_names:
+                if rest.endswith(".abd"):
+                    abd += [k, rig.dof_names.index(f"{d2}.{rest}")]
+                else:
+                    a.append(k)
+                    b.append(rig.dof_names.index(f"{d2}.{rest}"))
+        if a:
+            out.append((np.array(a, np.int64), np.array(b, np.int64), np.array(abd, np.int64)))
     return out
 
 
@@ -678,6 +701,7 @@ class LMFit:
             n_contour = int(self._levels[self.stages[-1].factor]["c_off"][-1])
             self._final_gate = FINAL_GATE * max(n_contour, 1)
         self._digit_shapes = digit_shapes(rig)
+        self._digit_pairs = digit_pairs(rig)
         self.iteration = 0
         self.elapsed = 0.0
         self.done = False
@@ -1204,6 +1228,18 @@ class LMFit:
                     c2, q3, _ = yield from self._short_fit(q2, fst, free=free, iters=FINGER_ITERS, s=s)
                     if c2 < cost:
                         cost, q, improved = c2, q3, True
+            # neighbouring fingers that took each other's place: swap their flexions
+            for a, b, abd in self._digit_pairs:
+                q2 = q.copy()
+                q2[a], q2[b] = q[b], q[a]
+                q2[abd] = 0.0
+                free = np.zeros(self.P, bool)
+                free[a] = free[b] = free[abd] = True
+                c2, q3, _ = yield from self._short_fit(
+                    self.rig.clamp(q2), fst, free=free, iters=FINGER_ITERS, s=s
+                )
+                if c2 < cost:
+                    cost, q, improved = c2, q3, True
             if not improved or (gate is not None and cost < gate):
                 break
         held = np.ones(self.P, bool)
