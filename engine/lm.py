@@ -158,13 +158,16 @@ POINTING = {
     "thumb.mp.flex": 30.0,
 }
 #: The search's quality gate (silhouette mode): a candidate whose coarse objective per observed
-#: contour point is below this (mm^2) is taken as found and ends the search. With exact masks it is
-#: 0.3-0.5 at the true pose and 4 or more when a finger or the orientation is wrong (measured on
-#: the benchmark's poses, 8 cameras); noise raises the first, which only costs search time.
-SEARCH_GATE = 1.5
-#: The same gate on the final objective (full resolution, mm^2 per contour point): 0.08-0.15 at
-#: the true pose with exact masks, 1 or more with a digit wrong. Above it the finger search runs
-#: once more at the next coarser level and the better of the two refined fits is kept.
+#: contour point is below this (mm^2) is taken as found and ends the search. At the true pose it
+#: is 0.5-0.7 with exact masks (4, 6 or 8 cameras), 0.9-1.1 with the benchmark's calibration
+#: error and 1.1-1.7 with its mask noise; a wrong finger or orientation gives 4 or more. A gate
+#: that is not met only costs search time.
+SEARCH_GATE = 2.0
+#: The same gate on the final objective (full resolution, mm^2 per contour point): 0.07-0.11 at
+#: the true pose with exact masks, 0.3-0.4 with calibration error, 0.5-0.8 with mask noise, and
+#: 0.35-0.75 with one digit wrong by 5-10 mm on exact masks. Above it the finger search runs once
+#: more at the next coarser level and the better of the two refined fits is kept (so noisy data
+#: pays that search; exact data with a wrong digit gets it).
 FINAL_GATE = 0.4
 #: Finger search (module doc): per-digit shape hypotheses, a coarse grid over each digit's range.
 #: Fingers: MP flexion {0, 45, 85} x (PIP, DIP) {(0, 0), (50, 30), (100, 60)}, and the straight
@@ -540,6 +543,11 @@ class LMFit:
     step_deg, adaptive
         The torque solver's options; accepted (so the command line and the add-on can pass them)
         and ignored.
+    pyramid : tuple of int
+        Pyramid factors of the silhouette mode, coarse to fine, ending in 1 (default PYRAMID).
+    tracking_iters, rest_iters : dict, optional
+        LM iterations per pyramid factor with an init pose / from the rest pose (defaults
+        ITERS_TRACK, ITERS_REST); a factor not named gets none.
     """
 
     solver = "lm"
@@ -677,9 +685,14 @@ class LMFit:
         self.searching = search == "always" or (search == "auto" and q_is_rest)
         tr = dict(ITERS_TRACK if tracking_iters is None else tracking_iters)
         rs = dict(ITERS_REST if rest_iters is None else rest_iters)
+        for name, d in (("tracking_iters", tr), ("rest_iters", rs)):
+            if not all(
+                isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 0 for v in d.values()
+            ):
+                raise HandHullError(f"{name} must map pyramid factors to iteration counts >= 0, got {d!r}")
         iters = rs if self.searching else tr
         if self.mode == "silhouette":
-            self.stages = [_stage(f, int(iters.get(f, 6))) for f in factors if int(iters.get(f, 6)) > 0]
+            self.stages = [_stage(f, int(iters.get(f, 0))) for f in factors if int(iters.get(f, 0)) > 0]
             self._search_stage = _stage(factors[0], 0)
             used = {st[0] for st in self.stages} | ({factors[0]} if self.searching else set())
             self._levels = prepare_silhouettes(masks, cameras, centre, tuple(f for f in factors if f in used))
@@ -1103,7 +1116,7 @@ class LMFit:
         M[:3, 3] = A @ (M[:3, 3] - c) + c
         return set_root(self.rig, q, self.base, M, self._root_parent_inv)
 
-    def _subset_cost(self, verts, normals, vlink, stage=None):
+    def _subset_cost(self, verts, normals, vlink, stage=None, vstride=1):
         """Objective of posed vertices alone at a stage (default the search's); no Jacobian."""
         stage = self._search_stage if stage is None else stage
         if self.mode == "silhouette":
@@ -1111,7 +1124,7 @@ class LMFit:
                 verts,
                 normals,
                 np.ones(len(verts)),
-                1,
+                vstride,
                 *self._silhouette_data(self._levels[stage[0]]),
                 1.0,
                 W_PULL,
@@ -1169,9 +1182,13 @@ class LMFit:
         rot = frames.copy()
         rot[:, :3, 3] = 0.0
         normals = pose_points_nb(rot, self._nloc, self._vlink)
-        k = stage[4]  # the stage's model subset: the same rows as _normal_equations
+        k = stage.subset  # the stage's model subset and push stride: the rows of _normal_equations
         c = self._subset_cost(
-            np.ascontiguousarray(verts[::k]), np.ascontiguousarray(normals[::k]), self._vlink_sub[k], stage
+            np.ascontiguousarray(verts[::k]),
+            np.ascontiguousarray(normals[::k]),
+            self._vlink_sub[k],
+            stage,
+            max(1, stage.stride // k),
         )
         pr, _ = self._prior_terms(q)
         return c + 0.5 * float(pr @ pr)

@@ -10,11 +10,12 @@ from engine.cameras import make_layout
 from engine.carve import carve
 from engine.errors import HandHullError
 from engine.fitting import fit, make_fit, run_to_end
+from engine.kinematics import forward_nb
 from engine.lm import LMFit
 from engine.poses import make_pose
 from engine.raster import simulate
 from engine.rig import load_rig
-from engine.surface import build_surface
+from engine.surface import build_surface, posed_keypoints
 
 RIG = load_rig()
 SURF = build_surface(RIG)
@@ -182,7 +183,7 @@ def test_hand_size_estimation(length):
         masks=masks,
         cameras=CAMS,
         estimate_scale=True,
-        tracking_iters={2: 10, 1: 10},
+        tracking_iters={4: 6, 2: 10, 1: 10},
     )
     assert abs(res.hand_length_mm - length) < 3.0
     fixed = fit(hull, RIG, init=q0, surface=SURF, masks=masks, cameras=CAMS)
@@ -232,3 +233,105 @@ def test_priors_pull_towards_their_targets():
     k, p = RIG.dof_index("index.dip.flex"), RIG.dof_index("index.pip.flex")
     assert abs(dip.pose[k] - 2 / 3 * dip.pose[p]) < abs(free.pose[k] - 2 / 3 * free.pose[p]) + 1e-6
     assert abs(dip.pose[k] - 2 / 3 * dip.pose[p]) < 1.0
+
+
+def test_cost_kernel_matches_the_rows():
+    # the search's Jacobian-free score is the same objective as the LM's rows, at every stage
+    from engine import lm_kernels as K
+
+    q, masks, hull = _scene("pinch", 2, level=7)
+    job = LMFit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS, search="always", max_iter=1)
+    for qq in (q, tracking_init(RIG, q, np.random.default_rng(7), deg=15.0, mm=8.0)):
+        for st in [job._search_stage, *job.stages]:
+            rows = job._normal_equations(qq, 1.0, st)[0]
+            assert job._pose_cost(qq, st) == pytest.approx(rows, rel=1e-9)
+    # the batched candidate scores: the same cost, rotation by rotation
+    st = job._search_stage
+    v, n = job._geometry(q, 1.0)[1:3]
+    sub = slice(None, None, 11)
+    vs, ns = np.ascontiguousarray(v[sub]), np.ascontiguousarray(n[sub])
+    cm, centre = vs.mean(axis=0), vs.mean(axis=0) + np.array([3.0, -2.0, 1.0])
+    rots = np.ascontiguousarray([np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0])])
+    out = np.empty(len(rots))
+    data = job._silhouette_data(job._levels[st.factor])
+    K.score_rotations(
+        vs, ns, np.ones(len(vs)), cm, centre, rots, *data, 1.0, 1.0, st.cauchy, st.cauchy_push, out
+    )
+    for A, o in zip(rots, out):
+        alone = K.silhouette_cost(
+            np.ascontiguousarray((vs - cm) @ A.T + centre),
+            np.ascontiguousarray(ns @ A.T),
+            np.ones(len(vs)),
+            1,
+            *data,
+            1.0,
+            1.0,
+            st.cauchy,
+            st.cauchy_push,
+        )
+        assert o == pytest.approx(alone, rel=1e-12)
+    assert out[0] < out[1] and out[0] < out[2]  # turned away from the truth costs more
+
+
+def test_contour_normals_match_opencv():
+    import cv2
+
+    from engine.lm import _smoothed_gradient
+
+    rng = np.random.default_rng(0)
+    img = (rng.random((40, 57)) > 0.6).astype(np.uint8)
+    sm = cv2.GaussianBlur(img.astype(np.float32), (0, 0), 1.0)
+    gx, gy = cv2.Sobel(sm, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(sm, cv2.CV_32F, 0, 1, ksize=3)
+    iy, ix = np.mgrid[0:40, 0:57]
+    g = _smoothed_gradient(img, ix.ravel(), iy.ravel())  # borders included
+    assert np.allclose(g[:, 0], gx.ravel(), atol=1e-5) and np.allclose(g[:, 1], gy.ravel(), atol=1e-5)
+
+
+@pytest.mark.parametrize("cls,index", [("spread", 0), ("thumb_across", 0), ("pinch", 1)])
+def test_from_rest_finds_poses_far_from_every_start(cls, index):
+    # classes whose fingers none of the search's starts has: found by the finger search
+    q, masks, hull = _scene(cls, index, level=8)
+    res = fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS)
+    kp = np.linalg.norm(
+        posed_keypoints(SURF, forward_nb(RIG, res.pose)) - posed_keypoints(SURF, forward_nb(RIG, q)), axis=1
+    )
+    assert kp.mean() < 3.0 and np.median(np.abs(res.pose - q)[FINGER]) < 2.0
+
+
+def test_search_gate_only_saves_time(monkeypatch):
+    import engine.lm as lm
+
+    q, masks, hull = _scene("open", 1, level=8)
+    gated = run_to_end(make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS))
+    monkeypatch.setattr(lm, "SEARCH_GATE", 0.0)  # never satisfied: every candidate is tried
+    full = run_to_end(make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS))
+    assert gated.iterations < full.iterations / 2
+    for r in (gated, full):
+        assert np.median(np.abs(r.pose - q)[FINGER]) < 2.0
+
+
+def test_finger_search_moves():
+    from engine.lm import FINGER_SHAPES, THUMB_SHAPES, digit_pairs, digit_shapes
+
+    shapes = digit_shapes(RIG)
+    assert [RIG.dof_names[d[0]].split(".")[0] for d, _ in shapes] == [
+        "thumb",
+        "index",
+        "middle",
+        "ring",
+        "little",
+    ]
+    for dofs, table in shapes:
+        assert len(table) == (
+            len(THUMB_SHAPES) if RIG.dof_names[dofs[0]].startswith("thumb") else len(FINGER_SHAPES)
+        )
+        covered = set(dofs.tolist())
+        assert covered == {
+            k for k, n in enumerate(RIG.dof_names) if n.split(".")[0] == RIG.dof_names[dofs[0]].split(".")[0]
+        }
+    pairs = digit_pairs(RIG)
+    assert len(pairs) == 3  # index-middle, middle-ring, ring-little
+    for a, b, abd in pairs:
+        for ka, kb in zip(a, b):
+            assert RIG.dof_names[ka].split(".", 1)[1] == RIG.dof_names[kb].split(".", 1)[1]
+        assert all(RIG.dof_names[k].endswith(".abd") for k in abd)
