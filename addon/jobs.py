@@ -119,7 +119,7 @@ class EstimateRangeJob(_Job):
         frames,
         level=7,
         solver="torque",
-        max_iter=400,
+        max_iter=1500,
         step_deg=1.0,
         partial="keep",
         init=None,

@@ -130,7 +130,11 @@ class HandHullSettings(bpy.types.PropertyGroup):
     )
     solver: EnumProperty(name="Solver", items=SOLVERS, default="lm")
     max_iter: IntProperty(
-        name="Iterations", description="Iteration cap per frame", default=400, min=1, max=100000
+        name="Iterations",
+        description="Iteration cap per frame (a search from the rest pose can take about 1000)",
+        default=1500,
+        min=1,
+        max=100000,
     )
     step_deg: FloatProperty(
         name="Step", description="Angle step per iteration, degrees", default=1.0, min=0.01, max=20.0

@@ -139,7 +139,9 @@ def cmd_fit(args):
     t0 = time.perf_counter()
     hull = carve(masks, cams, level=args.level, partial=args.partial)
     t_carve = time.perf_counter() - t0
-    options = {"max_iter": args.max_iter, "step_deg": args.step}
+    options = {"step_deg": args.step}
+    if args.max_iter is not None:
+        options["max_iter"] = args.max_iter
     if args.adaptive:
         options["adaptive"] = True
     res = fit(hull, rig, init=init, solver=args.solver, masks=masks, cameras=cams, **options)
@@ -276,7 +278,12 @@ def build_parser() -> argparse.ArgumentParser:
         default="lm",
         help="fitting method: lm (two-sided Levenberg-Marquardt, default) or torque (the paper's)",
     )
-    s.add_argument("--max-iter", type=int, default=400, help="iteration cap")
+    s.add_argument(
+        "--max-iter",
+        type=int,
+        default=None,
+        help="iteration cap (default: the solver's, torque 400, lm 1500)",
+    )
     s.add_argument("--step", type=float, default=1.0, metavar="DEG", help="torque step delta alpha (deg)")
     s.add_argument("--adaptive", action="store_true", help="halve a joint's step when it oscillates")
     s.add_argument("--out", required=True, help="estimated pose file (JSON, with fit statistics)")

@@ -34,19 +34,33 @@ Cauchy kernel, coarse-to-fine over an image pyramid (1/4, 1/2, full resolution: 
 precision last, with the Cauchy scale shrinking from level to level). Optional priors: DIP close to
 2/3 of PIP (``dip_prior``) and the previous frame (``prior_pose``, ``prior_weight``).
 
-Initialisation. From the rest pose (``init`` None or all zeros, ``search="auto"``) the global pose
-is searched: for five finger starts (the init's fingers, a half-curled hand, a fist, the thumb
-folded in, a pointing hand), the hull's principal axes against the model's (8 proper sign/axis
-choices) and a fixed quasi-uniform set of 144 rotations (24 long-axis directions x 6 rolls),
-each centred on the hull's centroid, are scored by the objective on a vertex subset at the
-coarsest level. The best SEARCH_KEEP that differ by at least 45 deg (silhouettes make
-near-duplicates score alike), plus the best of every finger start not among them (the cheap
-score ranks a right orientation with wrong fingers low), run a short coarse LM (global DOFs
-first, then all); the best of those is also tried turned 180 deg about each of its own axes (a
-hand turned palm-for-back has nearly the same outline), and the lowest objective is refined.
-With an init pose (tracking) no search is made. The search is still the weak point: poses whose
-fingers are far from every start can settle in the wrong silhouette; the benchmark reports how
-often (``failed_gt20mm``).
+Initialisation. From the rest pose (``init`` None or all zeros, ``search="auto"``) the pose is
+searched, in this order, each step ending the search as soon as a candidate passes the quality
+gate (SEARCH_GATE: the coarse objective per observed contour point, which separates a found hand
+from a wrong one by a factor of 4 or more on exact masks):
+
+1. *candidates*: for five finger starts (the init's fingers, a half-curled hand, a fist, the thumb
+   folded in, a pointing hand), the hull's principal axes against the model's (8 proper sign/axis
+   choices) and a fixed quasi-uniform set of 144 rotations (24 long-axis directions x 6 rolls),
+   each centred on the hull's centroid, are scored by the objective without its Jacobian
+   (``lm_kernels.score_rotations``) on every 11th vertex at the coarsest level. Per finger start
+   the best SEARCH_PER_START that differ by 45 deg are kept: ranked together, a compact start (the
+   fist) fits inside any silhouette at any orientation and would crowd out the others;
+2. each candidate, in score order, gets a short coarse LM (global DOFs first, then all);
+3. the best so far is tried turned 180 deg about each of its own axes (a hand turned
+   palm-for-back has nearly the same outline);
+4. *finger search* on the FINGER_CANDIDATES best distinct orientations: per digit, a coarse grid
+   of shapes over its range (FINGER_SHAPES, THUMB_SHAPES) replaces that digit's DOFs, the best two
+   get a short LM on that digit alone, and the lowest objective is kept; neighbouring fingers are
+   also tried swapped (two fingers that took each other's place cannot be undone one at a time).
+   Up to two sweeps over the digits, then a short LM on everything.
+
+The lowest objective is refined coarse to fine. If the final objective is still above
+FINAL_GATE the finger search runs once more at the next coarser level from the refined pose,
+and the better of the two refined fits is kept. The gates only end work early: a fit that never
+meets them runs every step (noisy masks do; the search then costs more time, not accuracy).
+With an init pose (tracking) no search is made. The benchmark reports how often the search still
+fails (``failed_gt20mm``): mostly random poses whose fingers cross each other.
 
 Hand size (``estimate_scale=True``): one extra parameter scales every bone length, position and
 radius about the wrist, which is exactly the rig loaded with ``hand_length_mm = scale *
@@ -106,24 +120,17 @@ CROP_MARGIN_PX = 12
 #: Weight of the pull rows relative to the push rows (squares): push rows are per vertex and
 #: only exist where the model sticks out; pull rows are a fixed sample of the outline.
 W_PULL = 1.0
-#: Global-pose search: iterations per candidate with the fingers held; the best SEARCH_KEEP of
-#: them then run SEARCH_ALL_ITERS iterations with everything free, and the best of those is refined.
-SEARCH_GLOBAL_ITERS, SEARCH_KEEP, SEARCH_ALL_ITERS = 2, 4, 8
+#: Global-pose search (module doc): per candidate SEARCH_GLOBAL_ITERS iterations with the fingers
+#: held, then SEARCH_ALL_ITERS with everything free.
+SEARCH_GLOBAL_ITERS, SEARCH_ALL_ITERS = 2, 8
 #: Kept candidates differ by at least this rotation (silhouettes make near-duplicates score alike).
 SEARCH_SEPARATION_DEG = 45.0
 #: The fixed rotation set of the search: long-axis directions (Fibonacci sphere) x rolls about it
-#: (about 40 deg apart), scored on every SEARCH_VERTEX_STRIDE-th vertex (7: coprime with the
-#: 20 vertices of a ring, so the subset covers every side of every capsule).
+#: (about 40 deg apart), scored on every SEARCH_VERTEX_STRIDE-th vertex (11: coprime with the
+#: 20 vertices of a ring, so the subset covers every side of every capsule; 438 vertices).
 SEARCH_DIRECTIONS, SEARCH_ROLLS, SEARCH_VERTEX_STRIDE = 24, 6, 11
-#: The finger starts (indices: the init's fingers, CURLED, FIST, THUMB_IN, POINTING) that are
-#: scored at every fixed rotation; the others only at the hull's principal axes. The finger search
-#: corrects fingers once the orientation is right, so the extremes suffice.
-SEARCH_ROTATION_STARTS = (0, 1, 2, 3, 4)
 #: Candidates kept per finger start (the best that differ by SEARCH_SEPARATION_DEG).
 SEARCH_PER_START = 5
-#: Weight of the finger vertices' push rows in the candidates' score (the palm's is 1): a start's
-#: fingers are rarely the observed ones, and their push would rank the right orientation low.
-SEARCH_FINGER_PUSH = 1.0
 #: Finger starts of the search: the init's fingers, a half-curled hand and a fist (and THUMB_IN,
 #: POINTING below).
 CURLED = {
@@ -1057,8 +1064,7 @@ class LMFit:
                         A = Ep @ S @ Em.T
                     cands.append(A)
             R0 = frames[0, :3, :3]
-            if si in SEARCH_ROTATION_STARTS:  # absolute orientations of the hand
-                cands += [Rw @ R0.T for Rw in rots]
+            cands += [Rw @ R0.T for Rw in rots]  # absolute orientations of the hand
             _, _, nrm, _ = self._geometry(qz, 1.0)
             vs, ns, ls = v[sub], nrm[sub], self._vlink[sub]
             cands = np.ascontiguousarray(cands)
@@ -1067,7 +1073,6 @@ class LMFit:
                 K.score_rotations(
                     np.ascontiguousarray(vs),
                     np.ascontiguousarray(ns),
-                    np.where(rig.palm[ls], 1.0, SEARCH_FINGER_PUSH),
                     cm,
                     np.ascontiguousarray(centre, np.float64),
                     cands,
@@ -1123,7 +1128,6 @@ class LMFit:
             return K.silhouette_cost(
                 verts,
                 normals,
-                np.ones(len(verts)),
                 vstride,
                 *self._silhouette_data(self._levels[stage[0]]),
                 1.0,

@@ -263,7 +263,6 @@ def _project_model(
 def silhouette_cost(
     verts,
     normals,
-    push_w,
     vstride,
     Rc,
     tc,
@@ -287,8 +286,8 @@ def silhouette_cost(
     c_push,
 ):
     """The objective of :func:`silhouette_rows` + :func:`normal_equations` (same rows, same
-    kernels) without any Jacobian: the search's cheap score; vertex ``v``'s push row is weighted
-    by ``push_w[v]`` (ones: the same objective). Returns the cost (cameras summed in order)."""
+    kernels) without any Jacobian: the search's cheap score. Returns the cost (cameras summed in
+    order)."""
     nc = Rc.shape[0]
     nv = verts.shape[0]
     grad = np.zeros(2)
@@ -330,7 +329,7 @@ def silhouette_cost(
                 fields, f_off[c], h, w, puv[v, 0] - f_org[c, 0], puv[v, 1] - f_org[c, 1], grad
             )
             if val > 0.5:
-                acc += w_push * push_w[v] * _rho(s * (val - 0.5), c2p)[0]
+                acc += w_push * _rho(s * (val - 0.5), c2p)[0]
         for i in range(c_off[c], c_off[c + 1]):
             bv = _nearest_in_grid(cpts[i, 0], cpts[i, 1], puv, oidx, head, nxt, gx0, gy0, gw, gh)
             if bv < 0:
@@ -706,7 +705,6 @@ def contains_serial(points, g0, h, occ, out):
 def score_rotations(
     vs,
     ns,
-    push_w,
     cm,
     centre,
     rots,
@@ -734,7 +732,7 @@ def score_rotations(
 ):
     """:func:`silhouette_cost` of the model points ``vs`` / normals ``ns`` (v, 3) turned by each
     rotation ``rots[k]`` (3, 3) about their centroid ``cm`` and moved to ``centre``: the search's
-    candidate scores in one call, into ``out`` (k,); ``push_w`` as in :func:`silhouette_cost`.
+    candidate scores in one call, into ``out`` (k,).
     Candidates run in parallel; each is computed alone into its own slot, so the scores do not
     depend on the thread count."""
     nv = vs.shape[0]
@@ -752,7 +750,6 @@ def score_rotations(
         out[k] = silhouette_cost(
             vt,
             nt,
-            push_w,
             1,
             Rc,
             tc,

@@ -16,12 +16,16 @@ def test_reduced_benchmark(tmp_path):
         cameras=(8,),
         levels=(7,),
         noises=("clean",),
-        inits=("track",),
+        inits=("track", "rest"),
         out=tmp_path,
         verbose=False,
         plots=True,
     )
-    by = {r["solver"]: r for r in rows}
+    rest = {r["solver"]: r for r in rows if r["init"] == "rest"}
+    # from rest (open, fist, pinch): the search finds them; the paper's method does not
+    assert rest["lm"]["failed_gt20mm"] == 0 and rest["lm"]["mpjpe_median"] < 5.0
+    assert rest["lm"]["mpjpe_median"] < rest["torque"]["mpjpe_median"]
+    by = {r["solver"]: r for r in rows if r["init"] == "track"}
     assert set(by) == {"lm", "torque"}
     lm, tq = by["lm"], by["torque"]
     assert lm["n"] == tq["n"] == 3
@@ -30,7 +34,7 @@ def test_reduced_benchmark(tmp_path):
     assert lm["angle_median"] < tq["angle_median"]
     header = (tmp_path / "results.csv").read_text().splitlines()[0].split(",")
     assert header == COLUMNS
-    assert len((tmp_path / "fits.csv").read_text().splitlines()) == 1 + 6
+    assert len((tmp_path / "fits.csv").read_text().splitlines()) == 1 + 12
     assert (tmp_path / "pck_8cams_level7_clean.png").stat().st_size > 1000
 
 

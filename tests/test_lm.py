@@ -128,9 +128,11 @@ def test_limits_never_exceeded():
     RIG.check_limits(res.pose)
 
 
-def test_deterministic_across_thread_counts():
+@pytest.mark.parametrize("start", ["track", "rest"])
+def test_deterministic_across_thread_counts(start):
+    # the row kernel runs the cameras in parallel and the search scores candidates in parallel
     q, masks, hull = _scene("pinch", 0, level=6)
-    q0 = tracking_init(RIG, q, np.random.default_rng(5))
+    q0 = tracking_init(RIG, q, np.random.default_rng(5)) if start == "track" else None
     old = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
@@ -140,7 +142,7 @@ def test_deterministic_across_thread_counts():
     finally:
         numba.set_num_threads(old)
     assert np.array_equal(a.pose, b.pose)
-    assert a.iterations == b.iterations
+    assert a.iterations == b.iterations and a.cost == b.cost
 
 
 def test_steppable_job_and_history():
@@ -254,14 +256,11 @@ def test_cost_kernel_matches_the_rows():
     rots = np.ascontiguousarray([np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0])])
     out = np.empty(len(rots))
     data = job._silhouette_data(job._levels[st.factor])
-    K.score_rotations(
-        vs, ns, np.ones(len(vs)), cm, centre, rots, *data, 1.0, 1.0, st.cauchy, st.cauchy_push, out
-    )
+    K.score_rotations(vs, ns, cm, centre, rots, *data, 1.0, 1.0, st.cauchy, st.cauchy_push, out)
     for A, o in zip(rots, out):
         alone = K.silhouette_cost(
             np.ascontiguousarray((vs - cm) @ A.T + centre),
             np.ascontiguousarray(ns @ A.T),
-            np.ones(len(vs)),
             1,
             *data,
             1.0,
