@@ -106,6 +106,11 @@ class EstimateRangeJob(_Job):
         Carving and fitting settings (``engine.carve.carve``, ``engine.fitting.make_fit``).
     init : (d,) float64, optional
         The first frame's start pose (default: the rig's current pose, clamped to the limits).
+    recover : bool
+        A frame whose fit looks lost (``engine.track``'s rule: too much of the surface outside the
+        hull, or too large a residual) is fitted again, by the LM's global search from the rest
+        pose (the torque method: from the rest fingers at the tracked global pose), and the better
+        of the two fits is keyed. ``recovered_frames`` lists the frames where the second won.
 
     All inputs are checked when the job is made (``HandHullError``), before anything changes.
     """
@@ -123,6 +128,7 @@ class EstimateRangeJob(_Job):
         step_deg=1.0,
         partial="keep",
         init=None,
+        recover=True,
     ):
         super().__init__(frames)
         from .inputs import engine_cameras
@@ -149,6 +155,10 @@ class EstimateRangeJob(_Job):
         self._fit = None
         self._frame_index = 0
         self._threads_set = False
+        self.recover = bool(recover)
+        self.recovered_frames: list = []
+        self._masks = None
+        self._tracked = None  # (result, quality) of a frame's tracked fit while it is re-fitted
 
     @property
     def progress(self) -> float:
@@ -178,18 +188,28 @@ class EstimateRangeJob(_Job):
                 "masks show the hand in every camera and the cameras match the masks"
             )
         self.last_hull = hull
-        self._fit = engine_module("fitting").make_fit(
-            hull,
+        self._masks = masks
+        self._fit = self._make_fit(self.init)
+
+    def _make_fit(self, init):
+        return engine_module("fitting").make_fit(
+            self.last_hull,
             self.rig,
-            init=self.init,
+            init=init,
             solver=self.solver,
             surface=self.surface,
             base=self.base,
-            masks=masks,
+            masks=self._masks,
             cameras=self.cameras,
             max_iter=self.max_iter,
             step_deg=self.step_deg,
         )
+
+    def _quality(self, res):
+        """(outside fraction, residual mm) of a fit against the frame's hull (engine.track)."""
+        track = engine_module("track")
+        frames = engine_module("kinematics").forward_nb(self.rig, res.pose, self.base)
+        return track.fit_quality(self.last_hull, self.surface, frames)
 
     def _end_frame(self):
         from .keyframes import key_pose, key_property
@@ -197,6 +217,26 @@ class EstimateRangeJob(_Job):
         frame = self.frames[self._frame_index]
         res = self._fit.result()
         self._fit = None
+        track = engine_module("track")
+        if self.recover:
+            quality = self._quality(res)
+            if self._tracked is None:
+                if quality[0] > track.LOST_OUTSIDE or quality[1] > track.LOST_RESIDUAL_MM:
+                    self._tracked = (res, quality)  # looks lost: fit this frame again
+                    if self.solver == "lm":
+                        start = None  # the global search from the rest pose
+                    else:
+                        start = self.rig.zero_pose()
+                        glob = self.rig.dof_link == 0
+                        start[glob] = res.pose[glob]
+                    self._fit = self._make_fit(start)
+                    return
+            else:
+                tracked, self._tracked = self._tracked, None
+                if (round(quality[0], 9), quality[1]) < (round(tracked[1][0], 9), tracked[1][1]):
+                    self.recovered_frames.append(frame)
+                else:
+                    res = tracked[0]
         key_pose(self.arm, self.rig, [frame], res.pose[None])
         key_property(self.arm, OUTSIDE_PROP, [frame], [res.outside_fraction])
         self.results[frame] = res

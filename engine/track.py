@@ -25,8 +25,9 @@ wrong pose (a fist's start for an open hand, the open hand's for pointing) ended
 outside and 0.2-4.8 mm. A finger folded into phantom volume can stay inside the hull and is
 not caught by either measure. A lost frame is re-fitted from
 the other starts ``recovery`` allows (``"last_good"``: the last frame that was not lost, then
-the rest fingers at the previous global pose; ``"rest"``: only the latter; ``"none"``), and the
-best fit (fewest vertices outside, then the smaller residual) is kept. The record says whether
+the rest fingers at the previous global pose; ``"rest"``: only the latter; ``"none"``), and
+with the LM on silhouettes last its global search from the rest pose (:mod:`engine.lm`), until
+one is not lost; the best fit (fewest vertices outside, then the smaller residual) is kept. The record says whether
 the frame was ``lost`` after that and whether a re-fit ``recovered`` it.
 
 Filtering (:mod:`engine.filters`, off by default) smooths the output poses only; records keep
@@ -449,8 +450,10 @@ class SequenceJob:
             if self.recovery == "last_good" and self._last_good is not None:
                 candidates.append(("last_good", self._last_good))
             candidates.append(("rest", self._rest_at(start[1])))
+            if (self.solver or "lm") == "lm" and self.silhouettes is not False:
+                candidates.append(("search", None))  # the LM's global search from the rest pose
             for name, q in candidates:
-                if any(np.array_equal(q, t) for t in tried):
+                if q is not None and any(np.array_equal(q, t) for t in tried):
                     continue
                 tried.append(q)
                 try:

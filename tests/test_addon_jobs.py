@@ -185,3 +185,35 @@ def test_key_pose_round_trip(tmp_path):
         assert np.abs(read_pose(arm, rig) - p).max() < 1e-3  # Blender evaluates the keys
     keyframes.key_property(arm, "handhull_outside", [1, 5], [0.1, 0.2])
     assert np.allclose(keyframes.fcurve_keys(arm, '["handhull_outside"]'), [[1, 0.1], [5, 0.2]])
+
+
+def test_a_lost_frame_is_fitted_again_from_rest(tmp_path):
+    from addon.posing import read_pose
+
+    arm, rig, q = make_scene(tmp_path, count=6, render=False)
+    ctx = bpy.context
+    run_job(RenderRangeJob(ctx, camera_objects(ctx), hand_mesh(arm), masks_folder(ctx), [1]))
+    turned = q.copy()  # a start turned 180 deg: tracking from it cannot find the hand
+    k = rig.dof_index("global.rz")
+    turned[k] = turned[k] + 180.0 if turned[k] < 0 else turned[k] - 180.0
+    jobs = {}
+    for recover in (False, True):
+        jobs[recover] = EstimateRangeJob(
+            ctx,
+            arm,
+            camera_objects(ctx),
+            masks_folder(ctx),
+            [1],
+            level=7,
+            solver="lm",
+            init=turned,
+            recover=recover,
+        )
+        run_job(jobs[recover])
+        assert jobs[recover].error is None
+    finger = rig.dof_link != 0
+    lost, found = jobs[False].result()[1], jobs[True].result()[1]
+    assert jobs[False].recovered_frames == [] and jobs[True].recovered_frames == [1]
+    assert np.median(np.abs(found.pose - q)[finger]) < 3.0 < np.median(np.abs(lost.pose - q)[finger])
+    bpy.context.scene.frame_set(1)
+    assert np.allclose(read_pose(arm, rig), found.pose, atol=1e-3)  # the keyed pose is the recovered one

@@ -354,3 +354,19 @@ def test_ctrl_c_leaves_a_valid_file(sequence_dir, tmp_path):
     assert 3 <= len(lines) < 30 and f"interrupted: {len(lines)} frames written" in err
     frames, poses, _ = load_poses(out, load_rig())
     assert frames.tolist() == list(range(1, len(lines) + 1))
+
+
+def test_a_frame_lost_in_orientation_is_recovered_by_the_search(rig, cams, short):
+    # the start is turned 180 deg: neither it nor the rest fingers at its global pose fit; the
+    # LM's global search from the rest pose does
+    truth, masks = short
+    start = truth[0].copy()
+    k = rig.dof_index("global.rz")
+    start[k] = start[k] + 180.0 if start[k] < 0 else start[k] - 180.0
+    job = SequenceJob(rig, cams, lambda f: masks[0], [1], level=7, init=start, recovery="rest")
+    while job.step():
+        pass
+    rec = job.result().records[0]
+    assert rec.recovered and not rec.lost and rec.init == "search"
+    err = np.abs(rec.pose - truth[0])[rig.dof_link != 0]
+    assert np.median(err) < 3.0
