@@ -338,6 +338,12 @@ def format_table(rows) -> str:
     return "\n".join(lines)
 
 
+def _color(solver, init) -> str:
+    """One colour per (solver, start) in every plot."""
+    order = [(s, i) for s in SOLVERS for i in INITS]
+    return f"C{order.index((solver, init)) if (solver, init) in order else len(order)}"
+
+
 def write_outputs(rows, per_fit, out: Path, plots=True):
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "results.csv", "w", newline="", encoding="utf-8") as fh:
@@ -364,7 +370,10 @@ def write_outputs(rows, per_fit, out: Path, plots=True):
         fig, ax = plt.subplots(figsize=(5.5, 4))
         for r in sel:
             ax.plot(
-                PCK_THRESHOLDS_MM, r["_pck"], label=f"{r['solver']} from {r['init']} (AUC {r['pck_auc']:.2f})"
+                PCK_THRESHOLDS_MM,
+                r["_pck"],
+                color=_color(r["solver"], r["init"]),
+                label=f"{r['solver']} from {r['init']} (AUC {r['pck_auc']:.2f})",
             )
         ax.set_xlabel("threshold (mm)")
         ax.set_ylabel("3D PCK (21 keypoints)")
@@ -381,12 +390,14 @@ def write_outputs(rows, per_fit, out: Path, plots=True):
         for s, init in sorted({(r["solver"], r["init"]) for r in sweep}):
             rr = sorted([r for r in sweep if (r["solver"], r["init"]) == (s, init)], key=lambda r: r["level"])
             lv = [r["level"] for r in rr]
-            axes[0].plot(lv, [r["angle_median"] for r in rr], "o-", label=f"{s} from {init}")
-            axes[1].plot(lv, [r["mpjpe_median"] for r in rr], "o-", label=f"{s} from {init}")
+            style = dict(color=_color(s, init), label=f"{s} from {init}")
+            axes[0].plot(lv, [r["angle_median"] for r in rr], "o-", **style)
+            axes[1].plot(lv, [r["mpjpe_median"] for r in rr], "o-", **style)
         axes[0].set_ylabel("median finger joint-angle error (deg)")
         axes[1].set_ylabel("median MPJPE (mm)")
         for ax in axes:
             ax.set_xlabel("octree level (6 = 8 mm ... 9 = 1 mm voxels)")
+            ax.set_xticks(sorted({r["level"] for r in sweep}))
             ax.set_yscale("log")
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)

@@ -27,8 +27,8 @@ not caught by either measure. A lost frame is re-fitted from
 the other starts ``recovery`` allows (``"last_good"``: the last frame that was not lost, then
 the rest fingers at the previous global pose; ``"rest"``: only the latter; ``"none"``), and
 with the LM on silhouettes last its global search from the rest pose (:mod:`engine.lm`), until
-one is not lost; the best fit (fewest vertices outside, then the smaller residual) is kept. The record says whether
-the frame was ``lost`` after that and whether a re-fit ``recovered`` it.
+one is not lost; the best fit (fewest vertices outside, then the smaller residual) is kept. The
+record says whether the frame was ``lost`` after that and whether a re-fit ``recovered`` it.
 
 Filtering (:mod:`engine.filters`, off by default) smooths the output poses only; records keep
 the unfiltered estimate as ``raw_pose``.
