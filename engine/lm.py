@@ -43,7 +43,7 @@ from a wrong one by a factor of 4 or more on exact masks):
    folded in, a pointing hand), the hull's principal axes against the model's (8 proper sign/axis
    choices) and a fixed quasi-uniform set of 144 rotations (24 long-axis directions x 6 rolls),
    each centred on the hull's centroid, are scored by the objective without its Jacobian
-   (``lm_kernels.score_rotations``) on every 11th vertex at the coarsest level. Per finger start
+   (``lm_kernels.score_rotations``) on every 23rd vertex at the coarsest level. Per finger start
    the best SEARCH_PER_START that differ by 45 deg are kept: ranked together, a compact start (the
    fist) fits inside any silhouette at any orientation and would crowd out the others;
 2. each candidate, in score order, gets a short coarse LM (global DOFs first, then all);
@@ -126,9 +126,9 @@ SEARCH_GLOBAL_ITERS, SEARCH_ALL_ITERS = 2, 8
 #: Kept candidates differ by at least this rotation (silhouettes make near-duplicates score alike).
 SEARCH_SEPARATION_DEG = 45.0
 #: The fixed rotation set of the search: long-axis directions (Fibonacci sphere) x rolls about it
-#: (about 40 deg apart), scored on every SEARCH_VERTEX_STRIDE-th vertex (11: coprime with the
-#: 20 vertices of a ring, so the subset covers every side of every capsule; 438 vertices).
-SEARCH_DIRECTIONS, SEARCH_ROLLS, SEARCH_VERTEX_STRIDE = 24, 6, 11
+#: (about 40 deg apart), scored on every SEARCH_VERTEX_STRIDE-th vertex (23: coprime with the
+#: 20 vertices of a ring, so the subset covers every side of every capsule; 210 vertices).
+SEARCH_DIRECTIONS, SEARCH_ROLLS, SEARCH_VERTEX_STRIDE = 24, 6, 23
 #: Candidates kept per finger start (the best that differ by SEARCH_SEPARATION_DEG).
 SEARCH_PER_START = 5
 #: Finger starts of the search: the init's fingers, a half-curled hand and a fist (and THUMB_IN,
