@@ -25,6 +25,8 @@ from .engine_link import apply_threads, engine_module
 from .inputs import SINGLE, check_frames, mask_layout
 
 OUTSIDE_PROP = "handhull_outside"
+#: Iterations a lost frame's re-fit gets at least (engine.lm's default cap).
+RECOVERY_MIN_ITER = 1500
 
 
 class _Job:
@@ -109,8 +111,9 @@ class EstimateRangeJob(_Job):
     recover : bool
         A frame whose fit looks lost (``engine.track``'s rule: too much of the surface outside the
         hull, or too large a residual) is fitted again, by the LM's global search from the rest
-        pose (the torque method: from the rest fingers at the tracked global pose), and the better
-        of the two fits is keyed. ``recovered_frames`` lists the frames where the second won.
+        pose (the torque method: from the rest fingers at the tracked global pose) with at least
+        RECOVERY_MIN_ITER iterations, and the better of the two fits is keyed.
+        ``recovered_frames`` lists the frames where the second won.
 
     All inputs are checked when the job is made (``HandHullError``), before anything changes.
     """
@@ -191,7 +194,7 @@ class EstimateRangeJob(_Job):
         self._masks = masks
         self._fit = self._make_fit(self.init)
 
-    def _make_fit(self, init):
+    def _make_fit(self, init, max_iter=None):
         return engine_module("fitting").make_fit(
             self.last_hull,
             self.rig,
@@ -201,7 +204,7 @@ class EstimateRangeJob(_Job):
             base=self.base,
             masks=self._masks,
             cameras=self.cameras,
-            max_iter=self.max_iter,
+            max_iter=self.max_iter if max_iter is None else max_iter,
             step_deg=self.step_deg,
         )
 
@@ -229,7 +232,8 @@ class EstimateRangeJob(_Job):
                         start = self.rig.zero_pose()
                         glob = self.rig.dof_link == 0
                         start[glob] = res.pose[glob]
-                    self._fit = self._make_fit(start)
+                    # the search needs about 1000 iterations: a lower cap would cut it short
+                    self._fit = self._make_fit(start, max(self.max_iter, RECOVERY_MIN_ITER))
                     return
             else:
                 tracked, self._tracked = self._tracked, None
