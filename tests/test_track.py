@@ -318,7 +318,19 @@ def test_track_command_refusals(sequence_dir, tmp_path, capsys, args, msg):
     assert msg in err and "Traceback" not in err
 
 
-def test_ctrl_c_leaves_a_valid_file(sequence_dir, tmp_path):
+@pytest.fixture(scope="module")
+def long_sequence_dir(rig, tmp_path_factory):
+    """120 frames: long enough that the tracker (about 20 ms a frame here) is still running when
+    the interrupt arrives, even on a loaded machine."""
+    d = tmp_path_factory.mktemp("longseq")
+    cams = make_layout("sphere", 5, 500.0, 240, 180)
+    save_cameras(d / "cameras.json", cams)
+    render_sequence(rig, motion(rig, 120), cams, d / "masks")
+    return d
+
+
+def test_ctrl_c_leaves_a_valid_file(long_sequence_dir, tmp_path):
+    sequence_dir = long_sequence_dir
     out = tmp_path / "poses.jsonl"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(
@@ -332,7 +344,7 @@ def test_ctrl_c_leaves_a_valid_file(sequence_dir, tmp_path):
             "--masks",
             str(sequence_dir / "masks"),
             "--frames",
-            "1-30",
+            "1-120",
             "--level",
             "7",
             "--out",
@@ -351,7 +363,7 @@ def test_ctrl_c_leaves_a_valid_file(sequence_dir, tmp_path):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     lines = out.read_text().splitlines()
-    assert 3 <= len(lines) < 30 and f"interrupted: {len(lines)} frames written" in err
+    assert 3 <= len(lines) < 120 and f"interrupted: {len(lines)} frames written" in err
     frames, poses, _ = load_poses(out, load_rig())
     assert frames.tolist() == list(range(1, len(lines) + 1))
 
