@@ -318,6 +318,14 @@ def test_track_command_refusals(sequence_dir, tmp_path, capsys, args, msg):
     assert msg in err and "Traceback" not in err
 
 
+def _deliverable_sigint():
+    """In the child before exec: Ctrl-C as a terminal delivers it. A blocked signal mask is
+    inherited through exec, and a test before this one (Blender's render threads) can leave SIGINT
+    blocked in the test process; the tracker then never sees the interrupt."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.fixture(scope="module")
 def long_sequence_dir(rig, tmp_path_factory):
     """120 frames: long enough that the tracker (about 20 ms a frame here) is still running when
@@ -355,6 +363,7 @@ def test_ctrl_c_leaves_a_valid_file(long_sequence_dir, tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=_deliverable_sigint,
     )
     deadline = time.time() + 120
     while time.time() < deadline and (not out.exists() or len(out.read_text().splitlines()) < 3):
