@@ -751,18 +751,23 @@ class LMFit:
             verts = root + s * (verts - root)
         return verts
 
+    def _posed(self, q, s):
+        """Link frames, posed vertices and unit normals (v, 3) at (q, s)."""
+        frames = forward_nb(self.rig, q, self.base)
+        verts = pose_points_nb(frames, self.surface.local, self._vlink)
+        if self.estimate_scale:
+            verts = frames[0, :3, 3] + s * (verts - frames[0, :3, 3])
+        rot = frames.copy()
+        rot[:, :3, 3] = 0.0
+        return frames, verts, pose_points_nb(rot, self._nloc, self._vlink)
+
     def _geometry(self, q, s):
         """Posed vertices, normals (v, 3) and the parameter columns at (q, s)."""
         rig = self.rig
-        frames = forward_nb(rig, q, self.base)
-        verts = pose_points_nb(frames, self.surface.local, self._vlink)
-        rot = frames.copy()
-        rot[:, :3, 3] = 0.0
-        normals = pose_points_nb(rot, self._nloc, self._vlink)
+        frames, verts, normals = self._posed(q, s)
         axes, pivots = dof_axes_nb(rig, q, frames, self.base)
         root = frames[0, :3, 3].copy()
         if self.estimate_scale:
-            verts = root + s * (verts - root)
             pivots = root + s * (pivots - root)
         kind = np.where(rig.dof_kind == KIND_LOCATION, K.LOC, K.ROT).astype(np.int64)
         for k in self._root_rot:  # world-frame rotation increments about the wrist
@@ -1179,13 +1184,7 @@ class LMFit:
 
     def _pose_cost(self, q, stage, s=1.0):
         """Objective at (q, s) for a stage, without the Jacobian (the search's quick score)."""
-        frames = forward_nb(self.rig, q, self.base)
-        verts = pose_points_nb(frames, self.surface.local, self._vlink)
-        if self.estimate_scale:
-            verts = frames[0, :3, 3] + s * (verts - frames[0, :3, 3])
-        rot = frames.copy()
-        rot[:, :3, 3] = 0.0
-        normals = pose_points_nb(rot, self._nloc, self._vlink)
+        _, verts, normals = self._posed(q, s)
         k = stage.subset  # the stage's model subset and push stride: the rows of _normal_equations
         c = self._subset_cost(
             np.ascontiguousarray(verts[::k]),
