@@ -417,6 +417,27 @@ def _smoothed_gradient(img, ix, iy) -> np.ndarray:
     return out
 
 
+def _hand_box(m8) -> tuple:
+    """(x, y, w, h) full-resolution box of a 0/1 mask's hand, ignoring speckle: the box of the
+    mask at 1/4 resolution (area-averaged, half covered or more), grown by one coarse pixel. A
+    lone pixel of noise far from the hand would otherwise stretch every crop to the image."""
+    import cv2
+
+    h, w = m8.shape
+    f = 4
+    if h < 2 * f or w < 2 * f:
+        return cv2.boundingRect(m8)
+    small = cv2.resize(
+        m8[: h // f * f, : w // f * f] * np.uint8(255), (w // f, h // f), interpolation=cv2.INTER_AREA
+    )
+    x, y, bw, bh = cv2.boundingRect((small >= 128).astype(np.uint8))
+    if bw == 0:
+        return cv2.boundingRect(m8)  # a hand smaller than a coarse pixel: the plain box
+    x0, y0 = max((x - 1) * f, 0), max((y - 1) * f, 0)
+    x1, y1 = min((x + bw + 1) * f, w), min((y + bh + 1) * f, h)
+    return x0, y0, x1 - x0, y1 - y0
+
+
 def prepare_silhouettes(masks, cameras, centre_mm, factors=PYRAMID):
     """Per pyramid factor the arrays of :func:`engine.lm_kernels.silhouette_rows`.
 
@@ -433,7 +454,7 @@ def prepare_silhouettes(masks, cameras, centre_mm, factors=PYRAMID):
     for m in masks:
         m = np.ascontiguousarray(m)
         m8 = m.view(np.uint8) if m.dtype == np.bool_ else (m > 0).astype(np.uint8)  # 0/1, no copy
-        full.append((m8, cv2.boundingRect(m8)))
+        full.append((m8, _hand_box(m8)))
     levels = {}
     for f in factors:
         fields, offs, sizes, orgs, pts, nrms, coff, mmpp, isz = [], [], [], [], [], [], [0], [], []

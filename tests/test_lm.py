@@ -334,3 +334,19 @@ def test_finger_search_moves():
         for ka, kb in zip(a, b):
             assert RIG.dof_names[ka].split(".", 1)[1] == RIG.dof_names[kb].split(".", 1)[1]
         assert all(RIG.dof_names[k].endswith(".abd") for k in abd)
+
+
+def test_hand_box_ignores_speckle():
+    # a lone noise pixel far from the hand must not stretch the crops to the whole image
+    import cv2
+
+    from engine.lm import _hand_box
+
+    q, masks, _ = _scene("fist", 0, level=5)
+    m8 = (np.asarray(masks[0]) > 0).astype(np.uint8)
+    x, y, w, h = cv2.boundingRect(m8)
+    noisy = m8.copy()
+    noisy[2, 3] = noisy[470, 630] = 1
+    bx, by, bw, bh = _hand_box(noisy)
+    assert bx <= x and by <= y and bx + bw >= x + w and by + bh >= y + h  # the hand is inside
+    assert bw <= w + 16 and bh <= h + 16  # and the box is the hand's, not the image's
