@@ -735,7 +735,7 @@ class LMFit:
         # the search's gate, per observed contour point at the search level (none in hull mode)
         self._gate = None
         if self.mode == "silhouette" and self.searching:
-            n_contour = int(self._levels[self._search_stage[0]]["c_off"][-1])
+            n_contour = int(self._levels[self._search_stage.factor]["c_off"][-1])
             self._gate = SEARCH_GATE * max(n_contour, 1)
         self._final_gate = None
         if self.mode == "silhouette" and self.searching:
@@ -916,9 +916,8 @@ class LMFit:
             return np.zeros(0), np.zeros((0, self.P))
         return np.array(rows), np.array(jac)
 
-    def _normal_equations(self, q, s, stage):
-        """(cost, JtJ (P, P), g (P,)) at (q, s) for a stage."""
-        self._rows_at(q, s, stage)
+    def _reduce_rows(self, stage):
+        """Per camera slot (JtJ, g, cost) of the rows in ``self._rows``, with the stage's kernels."""
         R = self._rows
         JtJ, g, cost = self._ne
         K.normal_equations(
@@ -929,12 +928,18 @@ class LMFit:
             R["n"],
             1.0,
             W_PULL,
-            float(stage[2]),
-            float(stage[5]),
+            float(stage.cauchy),
+            float(stage.cauchy_push),
             JtJ,
             g,
             cost,
         )
+        return JtJ, g, cost
+
+    def _normal_equations(self, q, s, stage):
+        """(cost, JtJ (P, P), g (P,)) at (q, s) for a stage."""
+        self._rows_at(q, s, stage)
+        JtJ, g, cost = self._reduce_rows(stage)
         A, b, c = JtJ.sum(axis=0), g.sum(axis=0), float(cost.sum())
         pr, pj = self._prior_terms(q)
         if len(pr):
@@ -1102,11 +1107,11 @@ class LMFit:
                     cm,
                     np.ascontiguousarray(centre, np.float64),
                     cands,
-                    *self._silhouette_data(self._levels[self._search_stage[0]]),
+                    *self._silhouette_data(self._levels[self._search_stage.factor]),
                     1.0,
                     W_PULL,
-                    float(self._search_stage[2]),
-                    float(self._search_stage[5]),
+                    float(self._search_stage.cauchy),
+                    float(self._search_stage.cauchy_push),
                     costs,
                 )
             else:
@@ -1155,7 +1160,7 @@ class LMFit:
                 verts,
                 normals,
                 vstride,
-                *self._silhouette_data(self._levels[stage[0]]),
+                *self._silhouette_data(self._levels[stage.factor]),
                 1.0,
                 W_PULL,
                 float(stage.cauchy),
@@ -1186,22 +1191,7 @@ class LMFit:
             R["id"],
             R["n"],
         )
-        JtJ, g, cost = self._ne
-        K.normal_equations(
-            R["r"],
-            R["k"],
-            R["cols"],
-            R["J"],
-            R["n"],
-            1.0,
-            W_PULL,
-            float(stage[2]),
-            float(stage[5]),
-            JtJ,
-            g,
-            cost,
-        )
-        return float(cost.sum())
+        return float(self._reduce_rows(stage)[2].sum())
 
     def _pose_cost(self, q, stage, s=1.0):
         """Objective at (q, s) for a stage, without the Jacobian (the search's quick score)."""
@@ -1291,7 +1281,7 @@ class LMFit:
     def _search(self):
         """Generator: the global search from the hull (module doc); returns the pose to refine."""
         stage = self._search_stage
-        finals = self._search_log = []  # (coarse cost, order, pose): kept for diagnostics
+        finals = []  # (coarse cost, order, pose)
 
         def best():
             return min(finals, key=lambda t: (t[0], t[1]))
