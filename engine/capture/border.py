@@ -15,6 +15,10 @@ and over 0.2 in 6-8 of the 8 views. Failure modes, documented for the user: a ha
 palm or closed fingers leave two pictures (a camera too close, or framed tightly) reads as an arm
 and turns the forearm on (the fit then pays for a forearm it cannot see: ``--forearm off`` is the
 answer); an arm hidden in a sleeve of the background's colour leaves it off, as it should.
+
+The rule decides once per capture, on its first frame's masks: :func:`resolve_forearm` (a mode
+to on/off) and :func:`forearm_rig` (a rig to the rig of that mode) are what the command line,
+the tracker (:class:`engine.tracking.sequence.SequenceJob`'s ``forearm``) and Blender all use.
 """
 
 from __future__ import annotations
@@ -84,3 +88,12 @@ def resolve_forearm(mode, masks=None) -> bool:
             raise HandHullError("forearm 'auto' decides on the masks: give at least one")
         return arm_in_view(masks)
     return mode == "on"
+
+
+def forearm_rig(rig, mode, masks=None):
+    """The rig a forearm mode asks for: ``rig`` with its forearm when :func:`resolve_forearm`
+    of ``mode`` and ``masks`` says on, as the hand alone when it says off
+    (:func:`engine.model.forearm.with_forearm`). ``masks`` are one frame's, in camera order."""
+    from ..model.forearm import with_forearm
+
+    return with_forearm(rig, resolve_forearm(mode, masks))

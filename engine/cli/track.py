@@ -109,21 +109,21 @@ def filter_params(args) -> dict:
 def run(args) -> None:
     from ..cameras.camera import load_cameras
     from ..capture.frames import parse_frame_range
+    from ..model.forearm import with_forearm
     from ..model.pose import load_pose
     from ..tracking.records import PosesWriter
     from ..tracking.sequence import SequenceJob
 
     cams = load_cameras(args.cameras)
     frames = parse_frame_range(args.frames)
-    first = None
-    if args.forearm == "auto":  # decided once, on the first frame's masks
-        from ..capture.masks import load_masks
-
-        first = load_masks(args.masks, cams, frame=frames[0])
-    rig = load_rig(args, first)
-    init = None if args.init is None else load_pose(args.init, rig)
+    rig = load_rig(args, mode="off")  # the job applies --forearm, decided on the first frame's masks
+    init = None
+    if args.init is not None:
+        if rig.optional_links:  # read the start's wrist too; the job drops it if the forearm is off
+            rig = with_forearm(rig, True)
+        init = load_pose(args.init, rig)
     options = dict(solver_option(o) for o in args.option)
-    writer = PosesWriter(args.out, rig)
+    writer = None
     job = None
     bar = None
 
@@ -152,7 +152,10 @@ def run(args) -> None:
             filter=None if args.filter == "none" else args.filter,
             filter_params=filter_params(args),
             on_record=on_record,
+            forearm=args.forearm,
         )
+        rig = job.rig
+        writer = PosesWriter(args.out, rig)
         if not args.no_progress:
             from tqdm import tqdm
 
@@ -177,13 +180,15 @@ def run(args) -> None:
         if bar is not None:
             bar.close()
             bar = None
-        writer.close()
-        print(f"interrupted: {writer.count} frames written to {args.out}", file=sys.stderr)
+        if writer is not None:
+            writer.close()
+        print(f"interrupted: {writer.count if writer else 0} frames written to {args.out}", file=sys.stderr)
         raise
     finally:
         if bar is not None:
             bar.close()
-        writer.close()
+        if writer is not None:
+            writer.close()
     res = job.result()
     n_lost, n_rec = int(res.lost.sum()), int(res.recovered.sum())
     print(

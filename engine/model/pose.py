@@ -72,3 +72,15 @@ def save_pose(path, rig: Rig, q, name=None, stats=None, lost=None) -> None:
     """Write a pose file (module doc); ``lost`` (a fit's verdict) is written when given."""
     text = json.dumps(pose_to_dict(rig, q, name, stats, lost), indent=1) + "\n"
     Path(path).write_text(text, encoding="utf-8")
+
+
+def convert_pose(q, source: Rig, target: Rig) -> np.ndarray:
+    """A pose vector of ``source`` as one of ``target`` (e.g. the same rig with and without its
+    forearm, :func:`engine.model.forearm.with_forearm`), matched by DOF name.
+
+    DOFs that ``target`` has and ``source`` lacks are 0; the DOFs of ``source`` that ``target``
+    lacks must be ``target``'s optional ones (the forearm's: they are dropped). Raises
+    :class:`PoseError` for another rig's DOF, a vector of the wrong shape, NaN or values outside
+    ``target``'s limits.
+    """
+    return pose_from_dict({"dofs": source.pose_dict(q)}, target, f"pose of rig {source.name}")

@@ -99,6 +99,8 @@ class Rig:
     optional_dofs : tuple of str
         The DOFs of the file's optional links, loaded or not (``wrist.flex``, ``wrist.dev``): a
         pose file may name them for a rig loaded without them (they are then ignored).
+    optional_links : tuple of str
+        The file's optional link names (``("forearm",)``), loaded or not (see :attr:`arm`).
     dof_names : tuple of str
         Stable DOF names (``"index.mp.flex"``) in vector order.
     dof_link, dof_kind, dof_axis : (d,) int64
@@ -139,6 +141,7 @@ class Rig:
     ring_spacing: np.ndarray = None
     arm: np.ndarray = None
     optional_dofs: tuple = ()
+    optional_links: tuple = ()
 
     def __post_init__(self):
         n = len(self.link_names)
@@ -346,6 +349,7 @@ def parse_rig(data: dict, side="R", hand_length_mm=None, source="<dict>", forear
         for d in lk["dofs"]
         if isinstance(d, dict) and isinstance(d.get("name"), str)
     )
+    optional_links = tuple(lk["name"] for lk in links if lk.get("optional", False))
     if not forearm:
         links = [lk for lk in links if not lk.get("optional", False)]
     names = [lk["name"] for lk in links]
@@ -477,6 +481,7 @@ def parse_rig(data: dict, side="R", hand_length_mm=None, source="<dict>", forear
         rotation_modes=tuple(modes),
         dof_names=tuple(dnames),
         optional_dofs=optional_dofs,
+        optional_links=optional_links,
         surface=surface,
         source=source,
         **arrays,

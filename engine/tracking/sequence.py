@@ -34,6 +34,13 @@ already if it looked lost), until one is not lost; the best fit is kept (one tha
 :func:`engine.tracking.quality.better`). The record says whether the frame was ``lost`` after
 that and whether a re-fit ``recovered`` it.
 
+The forearm (``forearm``): None tracks ``rig`` as given; ``"on"``, ``"off"`` or ``"auto"``
+make the job's rig (:attr:`SequenceJob.rig`) ``rig`` with or without its forearm by the rule of
+:func:`engine.capture.border.forearm_rig`, decided once on the first frame's masks (``auto``:
+on when they run out of the pictures as an arm does), as ``python -m engine track --forearm``
+and Blender's *Estimate* do. ``init`` is then moved onto that rig by DOF name
+(:func:`engine.model.pose.convert_pose`: wrist DOFs it lacks are 0).
+
 Filtering (:mod:`engine.filters`, off by default) smooths the output poses only; records keep
 the unfiltered estimate as ``raw_pose``.
 
@@ -126,6 +133,9 @@ class SequenceJob:
         Called with every output :class:`FrameRecord` as soon as it is final (filters may delay it).
     silhouettes : {"auto", True, False}
         Give the solver the frame's masks and cameras too (see the module doc).
+    forearm : {None, "on", "off", "auto"}
+        Model the forearm (module doc); None (default) keeps ``rig`` as it is. A ``surface``
+        given for ``rig`` is rebuilt when the mode changes the rig.
     """
 
     def __init__(
@@ -149,11 +159,12 @@ class SequenceJob:
         filter_params=None,
         on_record=None,
         silhouettes="auto",
+        forearm=None,
     ):
         from ..model.surface import build_surface, hand_only
         from .filters import make_filter
 
-        self.rig, self.cameras = rig, list(cameras)
+        self.cameras = list(cameras)
         if not self.cameras:
             raise HandHullError("no cameras given: pass the list from engine.load_cameras(path)")
         self.frames = [int(f) for f in frames]
@@ -166,6 +177,11 @@ class SequenceJob:
             if not folder.is_dir():
                 raise HandHullError(f"masks folder {folder} not found")
             self._masks = self._folder_reader(folder)
+        self._first = {}  # the first frame's masks when the forearm's rule read them
+        if forearm is not None:
+            rig, init, changed = self._forearm_rig(rig, forearm, init)
+            surface = None if changed else surface
+        self.rig = rig
         if recovery not in RECOVERY:
             raise HandHullError(f"recovery {recovery!r} is not one of {', '.join(RECOVERY)}")
         for name, v in (("lost_outside", lost_outside), ("lost_residual_mm", lost_residual_mm)):
@@ -204,6 +220,23 @@ class SequenceJob:
         self.started = None
         self.elapsed = 0.0
         self.last_hull = None
+
+    def _forearm_rig(self, rig, mode, init):
+        """(the rig of forearm ``mode``, ``init`` on it, whether the rig changed): the module doc."""
+        from ..capture.border import FOREARM_MODES, forearm_rig
+        from ..model.pose import convert_pose
+
+        if mode not in FOREARM_MODES:
+            raise HandHullError(f"forearm must be one of {', '.join(FOREARM_MODES)} or None, not {mode!r}")
+        masks = None
+        if mode == "auto":
+            masks = self._first[self.frames[0]] = self._masks(self.frames[0])
+        new = forearm_rig(rig, mode, masks)
+        if new is rig:
+            return rig, init, False
+        if init is not None:
+            init = convert_pose(np.asarray(init, dtype=np.float64), rig, new)
+        return new, init, True
 
     def _folder_reader(self, folder):
         from ..capture.masks import load_masks
@@ -283,7 +316,7 @@ class SequenceJob:
         from ..voxels.carve import carve
 
         t0 = time.perf_counter()
-        masks = self._masks(frame)
+        masks = self._first.pop(frame) if frame in self._first else self._masks(frame)
         hull = carve(masks, self.cameras, level=self.level, partial=self.partial)
         if hull.is_empty:
             raise HandHullError(

@@ -299,3 +299,22 @@ def test_track_warns_once_per_lost_frame_and_marks_the_record(lost_case, capsys)
     assert err[0].endswith("; check the masks and cameras")
     _, _, quality = load_poses(tmp / "poses.jsonl", load_rig())
     assert quality[0]["lost"] is True
+
+
+@pytest.mark.parametrize(
+    "folder, mode, wrist", [("arm", "auto", True), ("hand", "auto", False), ("hand", "on", True)]
+)
+def test_track_forearm_is_the_trackers_mode(forearm_scene, capsys, folder, mode, wrist):
+    """``track --forearm`` is SequenceJob's forearm mode, decided on the first frame's masks."""
+    d = forearm_scene
+    seq = d / f"seq_{folder}"
+    for png in (d / folder).glob("*.png"):
+        (seq / png.stem).mkdir(parents=True, exist_ok=True)
+        (seq / png.stem / "000001.png").write_bytes(png.read_bytes())
+    out = d / f"track_{folder}_{mode}.jsonl"
+    args = ["track", "--cameras", d / "cameras.json", "--masks", seq, "--frames", "1-1", "--level", "6"]
+    args += ["--init", d / "init.json", "--recover", "none", "--option", "max_iter=2", "--no-progress"]
+    assert cli(*args, "--forearm", mode, "--out", out) == 0
+    line = json.loads(out.read_text().splitlines()[0])
+    assert ("wrist.flex" in line["dofs"]) is wrist
+    assert f"forearm {'on' if wrist else 'off'}" in capsys.readouterr().out
