@@ -3,7 +3,7 @@
 From the repository root with the PyPI ``bpy``::
 
     python -m addon.batch --blend scene.blend --masks DIR --frames 1-100 [--level 8] --out result.blend \\
-        [--bvh out.bvh] [--fbx out.fbx] [--retarget ARMATURE [--bonemap mixamo]]
+        [--forearm on|off|auto] [--bvh out.bvh] [--fbx out.fbx] [--retarget ARMATURE [--bonemap mixamo]]
 
 With a Blender binary and the extension installed (id ``handhull``), the same job::
 
@@ -14,10 +14,12 @@ With a Blender binary and the extension installed (id ``handhull``), the same jo
 The scene's cameras (all of them, or the panel's camera collection) and its HandHull rig (the
 panel's rig, else the only one; ``--rig NAME`` to choose) are used; masks are
 ``DIR/<camera>/<frame:06d>.png``. ``--retarget`` bakes the estimate onto another armature of
-the scene (``addon/retarget.py``); ``--bvh`` / ``--fbx`` export the frame range of the rig, or of
-that armature when retargeting (``addon/export.py``). Progress goes to stderr (frame n of N,
-fps). Exit code 0 when every frame was estimated, 2 on bad input or when a frame failed (the
-frames done are saved).
+the scene (``addon/retarget.py``); ``--forearm`` is the panel's Forearm setting (default: the
+scene's; ``auto`` models the forearm when the first frame's masks run out of the pictures as a
+bare arm does, as ``python -m engine track --forearm``); ``--bvh`` / ``--fbx`` export the frame
+range of the rig, or of that armature when retargeting (``addon/export.py``). Progress goes to
+stderr (frame n of N, fps). Exit code 0 when every frame was estimated, 2 on bad input or when a
+frame failed (the frames done are saved).
 """
 
 from __future__ import annotations
@@ -46,6 +48,13 @@ def main(argv=None) -> int:
     ap.add_argument("--max-iter", type=int, default=None, help="iteration cap per frame")
     ap.add_argument("--step", type=float, default=None, help="angle step, degrees")
     ap.add_argument("--rig", default=None, help="armature object name (default: the scene's rig)")
+    ap.add_argument(
+        "--forearm",
+        choices=("on", "off", "auto"),
+        default=None,
+        help="model the forearm too: on, off, or auto (on when the masks run out of the pictures "
+        "as a bare arm does); default: the scene's Forearm setting",
+    )
     ap.add_argument(
         "--retarget",
         default=None,
@@ -84,6 +93,8 @@ def main(argv=None) -> int:
     for attr, value in (("level", args.level), ("max_iter", args.max_iter), ("step_deg", args.step)):
         if value is not None:
             setattr(s, attr, value)
+    if args.forearm is not None:
+        s.forearm = args.forearm.upper()
     if args.rig is not None:
         obj = scene.objects.get(args.rig)
         if obj is None or "handhull_rig" not in obj:

@@ -7,6 +7,12 @@ locations) in the rig frame, i.e. relative to the armature object. A rotation DO
 frame; only the root has location DOFs and its rest frame is the identity at the origin, so they
 map directly to the rig frame. The engine's ``forward(rig, q, base)`` then matches Blender with
 ``base = armature_base_mm(armature_object)``.
+
+A rig with its forearm (``forearm.<side>``, a child of the hand bone) is posed by the same rule:
+``wrist.flex`` and ``wrist.dev`` are rotation DOFs of that bone (about its X and Z), so
+:func:`apply_pose` sets them, :func:`read_pose` reads them back and the keyframes key them. The
+rig given must be the armature's (:func:`addon.convert.rig.rig_from_object`): a hand-only rig
+reads an armature with a forearm by ignoring that bone.
 """
 
 from __future__ import annotations

@@ -10,6 +10,17 @@ becomes ``R``/``L`` and ``{Side}`` ``Right``/``Left`` (the source rig's side). L
 not transferred (Mixamo has no finger metacarpals: their motion reaches the proximal bones,
 which are placed in the world as the source's are).
 
+The forearm: a map may name the rig file's optional link ``forearm`` (the presets do:
+``forearm.{side}``, ``forearm_fk.{side}``, ``mixamorig:{Side}ForeArm``). When the source rig has
+its forearm (``forearm.<side>``, driven by wrist.flex and wrist.dev) and the target has that bone,
+the target's forearm turns as the source's does and the hand on it follows. HandHull's forearm
+bone runs from the wrist back towards the elbow (its head is the wrist pivot), an armature's from
+the elbow to the wrist: the forearm's offset lays the target's Y on the *reversed* source axis, so
+the target's forearm points opposite to the source's bone, along the same arm, and keeps its
+elbow (its head), and the angle between forearm and hand is the source's. When the source was
+built without its forearm, or the target has no such bone, the pair is left out and everything
+maps as before (the target's forearm keeps its own pose).
+
 What is preserved: every mapped target bone points the way its source bone points, in world
 space, on every frame, whatever the two rigs' rest poses, bone rolls, axes, lengths and object
 transforms. Per mapped pair a constant offset ``O`` is found at rest: the target's rest frame
@@ -93,12 +104,16 @@ def save_bonemap(path, bonemap) -> Path:
 def resolve_bonemap(bonemap, rig, target) -> list:
     """``[(source bone, target bone), ...]`` for ``rig`` (source side) and the target armature.
 
-    Raises ``RigError`` naming the links the rig lacks or the bones the target lacks.
+    Raises ``RigError`` naming the links the rig lacks or the bones the target lacks. The rig
+    file's optional links (the forearm) are left out when the rig or the target lacks them.
     """
     check_bonemap(bonemap)
     subs = {"side": rig.side, "Side": "Right" if rig.side == "R" else "Left"}
     pairs, missing = [], []
+    optional = set(getattr(rig, "optional_links", ()))
     for link, pattern in bonemap["bones"].items():
+        if link in optional and link not in rig.link_names:
+            continue  # the rig was loaded without its forearm: nothing to transfer
         try:
             i = rig.link_index(link)
         except _errors().RigError:
@@ -113,6 +128,8 @@ def resolve_bonemap(bonemap, rig, target) -> list:
                 f"bone map value {pattern!r}: only {{side}} and {{Side}} may be substituted"
             ) from None
         if name not in target.data.bones:
+            if link in optional:
+                continue  # the target has no forearm of that name: the hand maps as before
             missing.append(name)
         pairs.append((rig.bone_names[i], name))
     if missing:
@@ -149,14 +166,19 @@ def swing(a, b) -> np.ndarray:
     return np.eye(3) + k + k @ k / (1.0 + c)
 
 
-def rest_offsets(source, target, pairs) -> dict:
-    """Per target bone the constant offset ``O`` (3, 3) of the module doc (rest poses, world)."""
+def rest_offsets(source, target, pairs, reversed_bones=()) -> dict:
+    """Per target bone the constant offset ``O`` (3, 3) of the module doc (rest poses, world).
+
+    ``reversed_bones``: source bones that point against their target (HandHull's forearm, from
+    the wrist to the elbow): the target's Y is laid on the reversed source axis.
+    """
     s_obj, t_obj = _rot(source.matrix_world), _rot(target.matrix_world)
     out = {}
     for s_name, t_name in pairs:
         S0 = s_obj @ _rot(source.data.bones[s_name].matrix_local)
         T0 = t_obj @ _rot(target.data.bones[t_name].matrix_local)
-        out[t_name] = S0.T @ swing(T0[:, 1], S0[:, 1]) @ T0
+        axis = -S0[:, 1] if s_name in reversed_bones else S0[:, 1]
+        out[t_name] = S0.T @ swing(T0[:, 1], axis) @ T0
     return out
 
 
@@ -265,7 +287,8 @@ def retarget(source, target, frames, bonemap="rigify_metarig", context=None, rig
     scene = ctx.scene
     original = scene.frame_current
     ctx.view_layer.update()
-    offsets = rest_offsets(source, target, pairs)
+    arm_bones = {rig.bone_names[i] for i in range(rig.n_links) if rig.arm[i]}  # the forearm
+    offsets = rest_offsets(source, target, pairs, arm_bones)
     values: dict = {}
     prev: dict = {}
     try:

@@ -8,8 +8,15 @@ vertex is bound with weight 1 to its link's bone, so the Armature modifier moves
 exactly as ``engine.surface.posed_vertices`` does.
 
 The armature object carries custom properties that identify it (see :func:`rig_from_object`):
-``handhull_rig`` (rig name), ``handhull_rig_file`` (the rig file), ``handhull_side`` ("R"/"L")
-and ``handhull_hand_length_mm``. The mesh object carries ``handhull_mesh`` = 1.
+``handhull_rig`` (rig name), ``handhull_rig_file`` (the rig file), ``handhull_side`` ("R"/"L"),
+``handhull_hand_length_mm`` and, on a rig with its forearm, ``handhull_forearm`` = 1. The mesh
+object carries ``handhull_mesh`` = 1.
+
+The forearm (a rig loaded with ``forearm=True``: the link ``forearm``, a child of ``hand``, with
+the DOFs ``wrist.flex`` and ``wrist.dev``) is one more bone, ``forearm.<side>``, built like every
+other, and its capsule is the last part of the mesh. A rig without it is built exactly as
+before. :func:`add_forearm` gives an armature built without it its forearm bone and mesh part
+(what *Estimate* does when the engine turns the forearm on).
 """
 
 from __future__ import annotations
@@ -28,6 +35,7 @@ PROP_RIG_FILE = "handhull_rig_file"
 PROP_SIDE = "handhull_side"
 PROP_HAND_LENGTH = "handhull_hand_length_mm"
 PROP_MESH = "handhull_mesh"
+PROP_FOREARM = "handhull_forearm"
 LIMIT_NAME = "HandHull limits"
 MODIFIER_NAME = "HandHull armature"
 
@@ -85,23 +93,67 @@ def build_rig(
     arm[PROP_RIG_FILE] = str(rig.source)
     arm[PROP_SIDE] = rig.side
     arm[PROP_HAND_LENGTH] = float(rig.hand_length_mm)
+    if rig.has_forearm:
+        arm[PROP_FOREARM] = 1
 
-    _build_bones(rig, arm, view_layer)
-    _setup_pose_bones(rig, arm)
+    links = range(rig.n_links)
+    _build_bones(rig, arm, view_layer, links)
+    _setup_pose_bones(rig, arm, links)
     mesh_obj = _build_mesh(rig, surface, arm, name + ".mesh", target)
     view_layer.update()
     return arm, mesh_obj
 
 
-def _build_bones(rig, arm, view_layer):
-    """Edit bones with rest matrix rig.rest[i] (m) and length rig.lengths[i]."""
+def add_forearm(arm, rig, surface=None, context=None):
+    """Give the HandHull armature ``arm``, built without its forearm, the forearm of ``rig`` (the
+    same rig loaded with ``forearm=True``): its bone(s), pose-bone limits and mesh part.
+
+    The hand's bones, their pose and keys are left as they are; the mesh gets the surface of
+    ``rig`` (the hand's vertices first, unchanged, then the forearm's) and its vertex groups
+    again. Returns ``rig``. Raises ``RigError`` when ``rig`` has no forearm or is not the
+    armature's rig, or the armature has a forearm already.
+    """
+    ctx = context or bpy.context
+    errors = engine_module("errors")
+    if not rig.has_forearm:
+        raise errors.RigError(f"rig {rig.name} has no forearm: load it with forearm=True")
+    if not is_rig_object(arm):
+        raise errors.RigError(f"{getattr(arm, 'name', arm)!r} is not a HandHull armature")
+    new = [i for i in range(rig.n_links) if rig.arm[i]]
+    hand = [n for i, n in enumerate(rig.bone_names) if not rig.arm[i]]
+    if any(rig.bone_names[i] in arm.data.bones for i in new):
+        raise errors.RigError(f"armature {arm.name!r} has its forearm already")
+    if {b.name for b in arm.data.bones} != set(hand) or (arm[PROP_RIG], arm[PROP_SIDE]) != (
+        rig.name,
+        rig.side,
+    ):
+        raise errors.RigError(f"armature {arm.name!r} is not a HandHull rig of {rig.name} side {rig.side}")
+    surface = engine_module("model.surface").build_surface(rig) if surface is None else surface
+    mesh_obj = hand_mesh(arm)
+    _build_bones(rig, arm, ctx.view_layer, new)
+    _setup_pose_bones(rig, arm, new)
+    old = mesh_obj.data
+    mesh_obj.data = _mesh_data(rig, surface, old.name)
+    mesh_obj.vertex_groups.clear()
+    if old.users == 0:
+        bpy.data.meshes.remove(old)
+    _bind(mesh_obj, rig, surface)
+    arm[PROP_FOREARM] = 1
+    ctx.view_layer.update()
+    return rig
+
+
+def _build_bones(rig, arm, view_layer, links):
+    """Edit bones of ``links`` with rest matrix rig.rest[i] (m) and length rig.lengths[i]
+    (their parents exist already or come earlier in ``links``)."""
     previous = view_layer.objects.active
     view_layer.objects.active = arm  # mode_set acts on the active object
     bpy.ops.object.mode_set(mode="EDIT")
     try:
         rest = to_blender(rig.rest)
-        ebs = []
-        for i, bone_name in enumerate(rig.bone_names):
+        ebs = arm.data.edit_bones
+        for i in links:
+            bone_name = rig.bone_names[i]
             eb = arm.data.edit_bones.new(bone_name)
             eb.head = (0.0, 0.0, 0.0)
             eb.tail = (0.0, 1.0, 0.0)  # any non-zero length; the matrix sets the frame
@@ -111,18 +163,17 @@ def _build_bones(rig, arm, view_layer):
             eb.use_deform = True
             p = int(rig.parents[i])
             if p >= 0:
-                eb.parent = ebs[p]
-            ebs.append(eb)
+                eb.parent = ebs[rig.bone_names[p]]
     finally:
         bpy.ops.object.mode_set(mode="OBJECT")
         view_layer.objects.active = previous if previous is not None else arm
     view_layer.update()  # obj.pose exists only after an update
 
 
-def _setup_pose_bones(rig, arm):
-    """Rotation modes, locks and LIMIT_ROTATION constraints from the rig's DOFs."""
-    for i, bone_name in enumerate(rig.bone_names):
-        pb = arm.pose.bones[bone_name]
+def _setup_pose_bones(rig, arm, links):
+    """Rotation modes, locks and LIMIT_ROTATION constraints of ``links`` from the rig's DOFs."""
+    for i in links:
+        pb = arm.pose.bones[rig.bone_names[i]]
         pb.rotation_mode = rig.rotation_modes[i]
         rot = _rot_dofs(rig, i)
         loc = _loc_axes(rig, i)
@@ -144,6 +195,21 @@ def _setup_pose_bones(rig, arm):
 
 def _build_mesh(rig, surface, arm, name, collection):
     """The rest surface (rig frame, m) as a mesh parented to ``arm`` with an Armature modifier."""
+    obj = bpy.data.objects.new(name, _mesh_data(rig, surface, name))
+    collection.objects.link(obj)
+    obj[PROP_MESH] = 1
+    obj.parent = arm
+    obj.matrix_parent_inverse = Matrix.Identity(4)
+    _bind(obj, rig, surface)
+    mod = obj.modifiers.new(MODIFIER_NAME, "ARMATURE")
+    mod.object = arm
+    mod.use_vertex_groups = True
+    mod.use_bone_envelopes = False
+    return obj
+
+
+def _mesh_data(rig, surface, name):
+    """The rest surface (rig frame, m) as mesh data."""
     verts = to_blender(engine_module("model.surface").pose_points(rig.rest, surface.local, surface.link))
     faces = np.asarray(surface.faces, dtype=np.int32)
     me = bpy.data.meshes.new(name)
@@ -155,20 +221,15 @@ def _build_mesh(rig, surface, arm, name, collection):
     me.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3, dtype=np.int32))
     me.update()
     me.validate()
-    obj = bpy.data.objects.new(name, me)
-    collection.objects.link(obj)
-    obj[PROP_MESH] = 1
-    obj.parent = arm
-    obj.matrix_parent_inverse = Matrix.Identity(4)
+    return me
+
+
+def _bind(obj, rig, surface):
+    """One vertex group per bone: every vertex with weight 1 in its link's group."""
     for i, bone_name in enumerate(rig.bone_names):
         vg = obj.vertex_groups.new(name=bone_name)
         idx = np.flatnonzero(surface.link == i)
         vg.add(idx.tolist(), 1.0, "REPLACE")
-    mod = obj.modifiers.new(MODIFIER_NAME, "ARMATURE")
-    mod.object = arm
-    mod.use_vertex_groups = True
-    mod.use_bone_envelopes = False
-    return obj
 
 
 def is_rig_object(obj) -> bool:
@@ -188,10 +249,16 @@ def rig_from_object(obj):
         )
     load_rig = engine_module("model.rig").load_rig
     side, length = str(obj[PROP_SIDE]), float(obj[PROP_HAND_LENGTH])
+    kw = dict(side=side, hand_length_mm=length, forearm=has_forearm(obj))
     try:
-        return load_rig(obj[PROP_RIG], side=side, hand_length_mm=length)
+        return load_rig(obj[PROP_RIG], **kw)
     except errors.RigError:
-        return load_rig(obj.get(PROP_RIG_FILE, obj[PROP_RIG]), side=side, hand_length_mm=length)
+        return load_rig(obj.get(PROP_RIG_FILE, obj[PROP_RIG]), **kw)
+
+
+def has_forearm(obj) -> bool:
+    """Whether a HandHull armature was built with (or given) its forearm."""
+    return bool(obj.get(PROP_FOREARM, 0))
 
 
 def find_rigs(scene) -> list:

@@ -11,6 +11,14 @@ once the property has keys, so a re-estimate clears an old mark) and listed in `
 for the operator's warning. A frame is keyed only once its fit has finished, so a cancelled
 or failed run keeps exactly the frames finished so far. Units: engine mm and degrees in, the
 armature's own channels (radians, metres) out.
+
+The forearm (``forearm``: ``"on"``, ``"off"``, ``"auto"``, the panel's setting in lower case) is
+the engine's: ``SequenceJob`` decides it on the first frame's masks by the same rule as
+``python -m engine fit/track --forearm``, and :attr:`EstimateRangeJob.rig` is its rig. When it
+turns the forearm on for an armature built without one, the armature gets its forearm bone and
+mesh part (:func:`addon.convert.rig.add_forearm`) as the first frame is keyed; an armature with
+a forearm estimated with the forearm off gets wrist.flex = wrist.dev = 0 keyed (the pose moved
+onto the armature's rig by name, ``engine.model.pose.convert_pose``).
 """
 
 from __future__ import annotations
@@ -49,6 +57,8 @@ class EstimateRangeJob(Job):
         None leaves the engine's default (``SequenceJob`` and the solver's).
     init : (d,) float64, optional
         The first frame's start pose (default: the rig's current pose), clamped to the limits.
+    forearm : {None, "on", "off", "auto"}
+        Model the forearm (module doc); None keeps the armature's rig as it is.
     recover : bool
         Re-fit a frame whose fit looks lost, the engine's way (``SequenceJob``'s default
         recovery: from the last good frame, then the rest fingers at the previous global pose,
@@ -73,6 +83,7 @@ class EstimateRangeJob(Job):
         partial=None,
         init=None,
         recover=True,
+        forearm=None,
     ):
         super().__init__(frames)
         from ..convert.inputs import engine_cameras
@@ -80,7 +91,7 @@ class EstimateRangeJob(Job):
         from ..convert.rig import rig_from_object
 
         self.context, self.scene, self.arm = context, context.scene, arm
-        self.rig = rig = rig_from_object(arm)
+        self.arm_rig = rig = rig_from_object(arm)  # the armature's; self.rig is the engine's
         self.cameras = engine_cameras(context, list(camera_objects))
         names = [c.name for c in self.cameras]
         self.layout = mask_layout(folder, names)
@@ -108,8 +119,10 @@ class EstimateRangeJob(Job):
             init=np.clip(q, rig.dof_min, rig.dof_max),
             base=armature_base_mm(arm),
             on_record=self._key,
+            forearm=forearm,
             **settings,
         )
+        self.rig = self.tracker.rig
         self.results: dict = {}
         self.recovered_frames: list = []
         self.lost_frames: list = []
@@ -138,9 +151,13 @@ class EstimateRangeJob(Job):
     def _key(self, rec):
         """Key one final frame record (the engine's ``on_record``)."""
         from ..convert.keyframes import OUTSIDE_PROP, fcurve_keys, key_pose, key_property
+        from ..convert.rig import add_forearm, has_forearm
         from ..convert.sequence import LOST_PROP
 
-        key_pose(self.arm, self.rig, [rec.frame], rec.pose[None])
+        if self.rig.has_forearm and not has_forearm(self.arm):
+            self.arm_rig = add_forearm(self.arm, self.rig, context=self.context)
+        q = engine_module("model.pose").convert_pose(rec.pose, self.rig, self.arm_rig)
+        key_pose(self.arm, self.arm_rig, [rec.frame], q[None])
         key_property(self.arm, OUTSIDE_PROP, [rec.frame], [rec.fit.outside_fraction])
         if rec.lost or len(fcurve_keys(self.arm, f'["{LOST_PROP}"]')):
             key_property(self.arm, LOST_PROP, [rec.frame], [1.0 if rec.lost else 0.0])

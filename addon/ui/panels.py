@@ -51,7 +51,7 @@ class HANDHULL_PT_rig(_Sub, bpy.types.Panel):
         row.prop(s, "side", expand=True)
         layout.prop(s, "hand_length_mm")
         op = layout.operator("handhull.add_rig", icon="ARMATURE_DATA")
-        op.side, op.hand_length_mm = s.side, s.hand_length_mm
+        op.side, op.hand_length_mm, op.forearm = s.side, s.hand_length_mm, s.forearm == "ON"
         layout.prop(s, "rig")
         arm = inputs.rig_object(context)
         layout.label(
@@ -134,6 +134,7 @@ class HANDHULL_PT_estimate(_Sub, bpy.types.Panel):
         col.prop(s, "solver")
         col.prop(s, "max_iter")
         col.prop(s, "step_deg")
+        layout.row(align=True).prop(s, "forearm", expand=True)
         row = layout.row(align=True)
         row.operator("handhull.estimate_frame", icon="POSE_HLT")
         row.operator("handhull.estimate_range", icon="ACTION")

@@ -33,6 +33,20 @@ SOLVERS = [
 ]
 
 
+#: The forearm modes (the engine's ``on``/``off``/``auto``, engine.capture.border): the enum's
+#: identifiers in lower case are what the engine takes.
+FOREARM = [
+    (
+        "AUTO",
+        "Auto",
+        "Model the forearm when the masks run out of the pictures as a bare arm does "
+        "(decided on the first frame)",
+    ),
+    ("ON", "On", "Always model the forearm (wrist.flex, wrist.dev): a bare arm in every view"),
+    ("OFF", "Off", "The hand alone (a sleeve, a glove or a crop at the wrist)"),
+]
+
+
 class HandHullSettings(bpy.types.PropertyGroup):
     # rig
     side: EnumProperty(
@@ -138,6 +152,12 @@ class HandHullSettings(bpy.types.PropertyGroup):
     )
     step_deg: FloatProperty(
         name="Step", description="Angle step per iteration, degrees", default=1.0, min=0.01, max=20.0
+    )
+    forearm: EnumProperty(
+        name="Forearm",
+        items=FOREARM,
+        default="AUTO",
+        description="Model the forearm too: the rig gets its forearm bone when the estimate turns it on",
     )
     # results
     hull_mode: EnumProperty(

@@ -4,16 +4,18 @@ from types import SimpleNamespace
 
 
 class Recorder:
-    """Accepts every layout call; records operators, properties and labels."""
+    """Accepts every layout call; records operators (name and the button's settings), properties
+    and labels."""
 
     def __init__(self, log):
         self.log = log
 
     def __getattr__(self, name):
         def call(*args, **kwargs):
-            if name == "operator":
-                self.log.append(("operator", args[0]))
-                return SimpleNamespace()
+            if name == "operator":  # the button's settings, as the panel sets them, are kept too
+                button = SimpleNamespace()
+                self.log.append(("operator", args[0], button))
+                return button
             if name == "prop":
                 owner, prop = args[0], args[1]
                 assert prop in owner.bl_rna.properties, prop  # a typo would fail to draw

@@ -2,7 +2,8 @@
 frame or the frame range (each frame starts from the previous estimate). Both run as long jobs
 (:class:`~.base._JobOperator`): modal from the UI, synchronous from ``execute()``. Frames whose
 fit looks lost are keyed all the same, marked on the armature (``handhull_lost``) and named in a
-WARNING report: never reported like good ones.
+WARNING report: never reported like good ones. The panel's Forearm setting (Auto, On, Off) goes
+to the engine as ``auto``/``on``/``off``; a run that modelled the forearm says so in an INFO report.
 """
 
 from __future__ import annotations
@@ -37,10 +38,16 @@ class _EstimateBase(_JobOperator):
             solver=s.solver,
             max_iter=s.max_iter,
             step_deg=s.step_deg,
+            forearm=s.forearm.lower(),
         )
 
     def report_end(self, context, job) -> set:
         result = _JobOperator.report_end(self, context, job)  # not super(): tests bind stand-ins
+        rig = getattr(job, "rig", None)
+        if rig is not None and rig.has_forearm and job.done_frames:
+            self.report(
+                {"INFO"}, f"{self.what}: forearm on (wrist.flex, wrist.dev keyed on the forearm bone)"
+            )
         lost = getattr(job, "lost_frames", [])
         if lost:
             from ...jobs.estimate import frame_list_text

@@ -1,9 +1,10 @@
-"""The Rig step: ``handhull.add_rig`` builds the hand rig (armature + skinned mesh) at the 3D cursor."""
+"""The Rig step: ``handhull.add_rig`` builds the hand rig (armature + skinned mesh) at the 3D cursor,
+with its forearm bone when asked (``forearm``; the panel asks when the Forearm setting is On)."""
 
 from __future__ import annotations
 
 import bpy
-from bpy.props import EnumProperty, FloatProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
 from ...convert import inputs
 from ...core.runtime import engine_module
@@ -19,6 +20,12 @@ class HANDHULL_OT_add_rig(_Reporting, bpy.types.Operator):
 
     side: EnumProperty(name="Side", items=[("R", "Right", ""), ("L", "Left", "")], default="R")
     hand_length_mm: FloatProperty(name="Hand length (mm)", default=189.0, min=100.0, max=300.0)
+    forearm: BoolProperty(
+        name="Forearm",
+        default=False,
+        description="Also build the forearm bone (wrist.flex, wrist.dev); Estimate adds it when it "
+        "turns the forearm on",
+    )
 
     @classmethod
     def poll(cls, context):
@@ -29,7 +36,7 @@ class HANDHULL_OT_add_rig(_Reporting, bpy.types.Operator):
             from ...convert.rig import build_rig
 
             rig = engine_module("model.rig").load_rig(
-                "hand31", side=self.side, hand_length_mm=self.hand_length_mm
+                "hand31", side=self.side, hand_length_mm=self.hand_length_mm, forearm=self.forearm
             )
             arm, _ = build_rig(rig, context=context)
             for o in context.view_layer.objects:

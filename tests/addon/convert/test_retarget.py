@@ -208,10 +208,11 @@ def test_retarget_matches_world_directions(style, side, prefix, preset, seed):
 
 
 def test_bonemap_presets_and_round_trip(tmp_path):
-    rig = load_rig()
+    rig = load_rig(forearm=True)  # the presets name the forearm too (used when the rig has it)
     for name in retarget.PRESETS:
         bm = retarget.load_bonemap(name)
         assert set(bm["bones"]) <= set(rig.link_names) and "index.prox" in bm["bones"]
+        assert "forearm" in bm["bones"]
     bm = retarget.load_bonemap("mixamo")
     bm["bones"]["index.prox"] = "MyIndex1"
     path = retarget.save_bonemap(tmp_path / "maps" / "mine.json", bm)
