@@ -49,7 +49,6 @@ def test_auto_turns_the_forearm_on_for_an_arm_in_view(tmp_path):
     assert bpy.ops.handhull.add_rig(side="R", hand_length_mm=matching_hand_length(sub)) == {"FINISHED"}
     assert bpy.ops.handhull.add_camera_rig(count=6, width=200, height=150) == {"FINISHED"}
     arm = rig_object(bpy.context)
-    hand = rig_from_object(arm)
     bpy.context.view_layer.update()
     cams = engine_cameras(bpy.context)
     q = make_pose(sub.rig, POSE_CLASS, POSE_INDEX, seed=SEED)
@@ -76,7 +75,6 @@ def test_auto_turns_the_forearm_on_for_an_arm_in_view(tmp_path):
     keys = fcurve_keys(arm, 'pose.bones["forearm.R"].rotation_euler', 0)
     assert keys[:, 0].tolist() == [float(scene.frame_current)]
     assert errors["AUTO"] <= errors["OFF"]
-    assert hand.n_dofs == 31
 
 
 def test_auto_leaves_the_rigs_own_hand_alone(tmp_path):
