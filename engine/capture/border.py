@@ -93,7 +93,13 @@ def resolve_forearm(mode, masks=None) -> bool:
 def forearm_rig(rig, mode, masks=None):
     """The rig a forearm mode asks for: ``rig`` with its forearm when :func:`resolve_forearm`
     of ``mode`` and ``masks`` says on, as the hand alone when it says off
-    (:func:`engine.model.forearm.with_forearm`). ``masks`` are one frame's, in camera order."""
+    (:func:`engine.model.forearm.with_forearm`). ``masks`` are one frame's, in camera order.
+
+    A rig file without a forearm (no ``optional = true`` link) stays the hand under ``auto``;
+    ``on`` asks for what it cannot give and raises :class:`~engine.errors.RigError`."""
     from ..model.forearm import with_forearm
 
-    return with_forearm(rig, resolve_forearm(mode, masks))
+    on = resolve_forearm(mode, masks)
+    if on and mode == "auto" and not rig.optional_links:
+        return rig
+    return with_forearm(rig, on)

@@ -85,12 +85,13 @@ def add_rig_args(p, auto: bool = False) -> None:
 
 def load_rig(args, masks=None, mode=None):
     """The rig the options of :func:`add_rig_args` name; ``--forearm auto`` decides on ``masks``
-    (:func:`engine.capture.border.resolve_forearm`). ``mode`` overrides ``--forearm``."""
-    from ..capture.border import resolve_forearm
+    (:func:`engine.capture.border.forearm_rig`, as the tracker does). ``mode`` overrides
+    ``--forearm``."""
+    from ..capture.border import forearm_rig
     from ..model.rig import load_rig as _load
 
-    forearm = resolve_forearm(getattr(args, "forearm", "off") if mode is None else mode, masks)
-    return _load(args.rig, side=args.side, hand_length_mm=args.hand_length, forearm=forearm)
+    rig = _load(args.rig, side=args.side, hand_length_mm=args.hand_length)
+    return forearm_rig(rig, getattr(args, "forearm", "off") if mode is None else mode, masks)
 
 
 def mkparent(path) -> None:

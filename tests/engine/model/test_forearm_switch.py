@@ -82,3 +82,18 @@ def test_forearm_rig_of_each_mode():
         forearm_rig(hand, "AUTO", [arm] * 4)
     with pytest.raises(HandHullError, match="decides on the masks"):
         forearm_rig(hand, "auto")
+
+
+def test_forearm_rig_of_a_rig_file_without_a_forearm(tmp_path):
+    """auto cannot turn on what the file lacks (the hand stays), on says so."""
+    text = rig_path("hand31").read_text(encoding="utf-8")
+    bare_text = text[: text.index('[[link]]\nname = "forearm"')]
+    path = tmp_path / "bare.toml"
+    path.write_text(bare_text, encoding="utf-8")
+    bare = load_rig(path)
+    assert bare.optional_links == () and bare.n_dofs == 31
+    arm = np.zeros((40, 40), np.uint8)
+    arm[15:30, 0:25] = 1
+    assert forearm_rig(bare, "auto", [arm] * 4) is bare and forearm_rig(bare, "off") is bare
+    with pytest.raises(RigError, match="has no forearm"):
+        forearm_rig(bare, "on")
