@@ -45,10 +45,19 @@ def key_sequence(arm, rig, frames, poses, quality=None) -> int:
 
 
 def key_sequence_file(arm, path) -> tuple:
-    """Read ``poses.jsonl`` and key it on ``arm`` (its rig must match); returns (frames, poses, quality)."""
-    from .rig import rig_from_object
+    """Read ``poses.jsonl`` and key it on ``arm`` (its rig must match); returns (frames, poses, quality).
 
+    A file whose poses carry the forearm's DOFs (``track --forearm on``) gives an armature built
+    without its forearm the forearm bone first (:func:`addon.convert.rig.add_forearm`), so the
+    wrist is keyed too; the poses of a file without them key the wrist straight (0).
+    """
+    from .rig import add_forearm, rig_from_object
+
+    records = engine_module("tracking.records")
     rig = rig_from_object(arm)
-    frames, poses, quality = engine_module("tracking.records").load_poses(path, rig)
+    full = records.poses_rig(path, rig)
+    frames, poses, quality = records.load_poses(path, full)  # refuses a bad file before any change
+    if full is not rig:
+        rig = add_forearm(arm, full)
     key_sequence(arm, rig, frames, poses, quality)
     return frames, poses, quality

@@ -190,3 +190,24 @@ def load_poses(path, rig) -> tuple:
         quality.append(d.pop("quality", {}))
         poses.append(pose_from_dict(d, rig, where))
     return np.array(frames, np.int64), np.array(poses).reshape(len(poses), rig.n_dofs), quality
+
+
+def poses_rig(path, rig):
+    """The rig that reads every DOF of ``poses.jsonl``: ``rig`` with its forearm
+    (:func:`engine.model.forearm.with_forearm`) when a line names a DOF of the file's forearm that
+    ``rig`` lacks (a ``track --forearm on`` run), else ``rig`` itself. Bad lines are left for
+    :func:`load_poses` to refuse."""
+    from ..model.forearm import with_forearm
+
+    wanted = set(rig.optional_dofs) - set(rig.dof_names)
+    if not wanted or not Path(path).is_file():
+        return rig
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
+        try:
+            d = json.loads(line) if line.strip() else {}
+        except json.JSONDecodeError:
+            return rig
+        dofs = d.get("dofs") if isinstance(d, dict) else None
+        if isinstance(dofs, dict) and wanted & set(dofs):
+            return with_forearm(rig, True)
+    return rig

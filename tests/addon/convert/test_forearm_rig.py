@@ -177,3 +177,24 @@ def test_add_forearm_to_an_armature_built_without_it():
     with pytest.raises(RigError, match="has its forearm already"):
         rigbuild.add_forearm(arm, rig)
     assert posing.read_pose(arm, hand).tolist() == posing.read_pose(arm, rig)[:31].tolist()
+
+
+def test_import_poses_with_the_wrist_gives_the_armature_its_forearm(tmp_path):
+    import json
+
+    from addon.convert.sequence import key_sequence_file
+
+    arm, _ = rigbuild.build_rig(load_rig())
+    path = tmp_path / "poses.jsonl"
+    dofs = [{"index.mp.flex": 20.0, "wrist.flex": 30.0, "wrist.dev": -10.0}, {"wrist.flex": -45.0}]
+    path.write_text(
+        "".join(json.dumps({"frame": f, "rig": "hand31", "dofs": d}) + "\n" for f, d in zip((5, 6), dofs))
+    )
+    frames, poses, _ = key_sequence_file(arm, path)
+    rig = rigbuild.rig_from_object(arm)
+    assert rigbuild.has_forearm(arm) and rig.n_dofs == 33 and poses.shape == (2, 33)
+    assert np.allclose(keyed_pose(arm, rig, 5)[31:], [30.0, -10.0], atol=1e-4)
+    assert np.allclose(keyed_pose(arm, rig, 6)[31:], [-45.0, 0.0], atol=1e-4)
+    path.write_text(json.dumps({"frame": 7, "rig": "hand31", "dofs": {"index.mp.flex": 5.0}}) + "\n")
+    key_sequence_file(arm, path)  # a file without the wrist keys it straight
+    assert np.allclose(keyed_pose(arm, rig, 7)[31:], [0.0, 0.0], atol=1e-6)

@@ -71,3 +71,24 @@ def test_off_drops_the_start_wrist_and_none_keeps_the_rig(scene):
 def test_a_bad_mode_is_refused(scene, mode):
     with pytest.raises(HandHullError, match="forearm must be one of on, off, auto or None"):
         _job(scene, scene[2], load_rig(), forearm=mode)
+
+
+def test_poses_rig_reads_the_wrist_of_a_file_that_has_it(tmp_path):
+    import json
+
+    from engine.tracking.records import load_poses, poses_rig
+
+    hand, arm = load_rig(side="L"), load_rig(side="L", forearm=True)
+    path = tmp_path / "poses.jsonl"
+    lines = [{"frame": 1, "rig": "hand31", "side": "L", "dofs": {"index.mp.flex": 20.0}}]
+    path.write_text("".join(json.dumps(x) + "\n" for x in lines))
+    assert poses_rig(path, hand) is hand and poses_rig(path, arm) is arm
+    lines.append({"frame": 2, "rig": "hand31", "side": "L", "dofs": {"wrist.flex": 30.0}})
+    path.write_text("".join(json.dumps(x) + "\n" for x in lines) + "\n")
+    full = poses_rig(path, hand)
+    assert full.has_forearm and full.side == "L"
+    frames, poses, _ = load_poses(path, full)
+    assert frames.tolist() == [1, 2] and poses[1, full.dof_index("wrist.flex")] == 30.0
+    assert poses_rig(tmp_path / "missing.jsonl", hand) is hand  # load_poses refuses it
+    path.write_text("not json\n")
+    assert poses_rig(path, hand) is hand
