@@ -123,17 +123,21 @@ def add_forearm(arm, rig, surface=None, context=None):
     hand = [n for i, n in enumerate(rig.bone_names) if not rig.arm[i]]
     if any(rig.bone_names[i] in arm.data.bones for i in new):
         raise errors.RigError(f"armature {arm.name!r} has its forearm already")
-    if {b.name for b in arm.data.bones} != set(hand) or (arm[PROP_RIG], arm[PROP_SIDE]) != (
-        rig.name,
-        rig.side,
-    ):
-        raise errors.RigError(f"armature {arm.name!r} is not a HandHull rig of {rig.name} side {rig.side}")
+    same = (arm[PROP_RIG], arm[PROP_SIDE]) == (rig.name, rig.side)
+    same = same and abs(float(arm[PROP_HAND_LENGTH]) - rig.hand_length_mm) < 1e-6
+    if not same or {b.name for b in arm.data.bones} != set(hand):
+        raise errors.RigError(
+            f"armature {arm.name!r} is not a HandHull rig of {rig.name} side {rig.side}, "
+            f"hand length {rig.hand_length_mm:g} mm"
+        )
     surface = engine_module("model.surface").build_surface(rig) if surface is None else surface
     mesh_obj = hand_mesh(arm)
     _build_bones(rig, arm, ctx.view_layer, new)
     _setup_pose_bones(rig, arm, new)
     old = mesh_obj.data
     mesh_obj.data = _mesh_data(rig, surface, old.name)
+    for m in old.materials:  # the user's material slots stay (every face in the first)
+        mesh_obj.data.materials.append(m)
     mesh_obj.vertex_groups.clear()
     if old.users == 0:
         bpy.data.meshes.remove(old)

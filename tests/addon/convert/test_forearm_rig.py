@@ -164,9 +164,14 @@ def test_add_forearm_to_an_armature_built_without_it():
         rigbuild.add_forearm(arm, hand)
     with pytest.raises(RigError, match="not a HandHull rig of hand31 side R"):
         rigbuild.add_forearm(arm, load_rig(forearm=True))
+    with pytest.raises(RigError, match="hand length 175 mm"):
+        rigbuild.add_forearm(arm, load_rig(side="L", hand_length_mm=175.0, forearm=True))
+    mat = bpy.data.materials.new("skin")
+    mesh.data.materials.append(mat)
     assert rigbuild.add_forearm(arm, rig) is rig
     assert rigbuild.has_forearm(arm) and rigbuild.rig_from_object(arm).has_forearm
     assert rigbuild.hand_mesh(arm) is mesh and [g.name for g in mesh.vertex_groups] == list(rig.bone_names)
+    assert list(mesh.data.materials) == [mat]
     assert np.allclose(keyed_pose(arm, hand, 3), q, atol=1e-4)  # the hand's keys are kept
     surface = build_surface(rig)
     qa = np.concatenate([q, [40.0, -20.0]])
