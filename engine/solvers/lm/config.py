@@ -105,6 +105,31 @@ FINGER_SUBSET = 7
 LOST_PUSH_MM, LOST_PULL_MM, LOST_WRIST_MM = 6.0, 8.0, 10.0
 LOST_AXIS_MM, LOST_AXIS_MIN_SIN, LOST_VERTEX_STRIDE = 40.0, 0.5, 2
 LOST_FAR_OUTSIDE, LOST_UNEXPLAINED = 0.01, 0.05
+#: The fingers' interpenetration (engine.model.contact): two fingers' capsules may overlap by
+#: CONTACT_FREE_MM for free (true poses of the rig's own hand reach 3.5 mm: fingers pressed
+#: together); beyond it each pair's overlap is a residual row of weight W_CONTACT per mm (about
+#: as much as W_CONTACT^2 push rows of 1 mm). A fit whose fingers overlap by more than
+#: LOST_CONTACT_MM looks lost (no true pose of 105 comes within 2.5 mm of it).
+CONTACT_FREE_MM, W_CONTACT, LOST_CONTACT_MM = 3.0, 5.0, 6.0
+#: Anatomical coupling of neighbouring fingers (the extensor's juncturae tendinum and the shared
+#: flexor profundus: with the middle finger curled the ring finger cannot stay straight, and the
+#: ring and little finger move together): the MP flexions of COUPLING_PAIRS may differ by
+#: COUPLING_FREE_DEG for free, beyond it by W_COUPLING mm of residual per degree. Measured on
+#: the pose sets (engine.synth.poses, seeds 0-2): natural poses differ by at most 31 (middle and
+#: ring) and 33 deg (ring and little), the other classes by at most 10 (the random class, which
+#: ignores anatomy, by up to 98). The index finger is independent (pointing) and has no pair.
+COUPLING_PAIRS = (("middle", "ring"), ("ring", "little"))
+COUPLING_FREE_DEG, W_COUPLING = 45.0, 1.0
+#: Abduction in flexion (the MP joint's collateral ligaments tighten as it flexes): a finger's MP
+#: abduction may use its whole range when the MP is straight, only ABD_FLEXED_DEG either way at
+#: ABD_LOCK_FLEX_DEG of flexion, linearly between; beyond it W_COUPLING mm of residual per
+#: degree. Measured on the pose sets: natural poses with an MP flexed over 50 deg abduct it by at
+#: most 10 deg, the other classes by 5 (random poses, which ignore anatomy: 36).
+COUPLING_ABD_FINGERS = ("index", "middle", "ring", "little")
+ABD_FLEXED_DEG, ABD_LOCK_FLEX_DEG = 10.0, 90.0
+#: A fit whose coupled fingers are more than COUPLING_FREE_DEG + LOST_COUPLING_DEG apart looks
+#: lost (its widened search tries the four fingers curled together).
+LOST_COUPLING_DEG = 5.0
 #: The widened search of a fit from rest that looks lost (engine/solvers/lm/widen.py): at most
 #: WIDEN_FACTOR times the LM iterations the normal path used (at least WIDEN_MIN_ITERS, never past
 #: ``max_iter``), so a lost fit costs at most three times a normal one. The fingers' joint

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...errors import FitError, HandHullError
+from ...model.contact import FingerCapsules
 from ...model.kinematics import forward_nb, pose_points_nb
 from ...model.rig import KIND_LOCATION, Rig
 from ...model.surface import build_surface, hand_vertices
@@ -97,6 +98,13 @@ class LMFit(Objective, GlobalSearch, Widening):
     prior_pose : (d,) float64, optional ; prior_weight : float
         Tracking prior: ``prior_weight * (q - prior_pose)^2`` (mm^2 per deg^2 or per mm^2) on every
         DOF but the root rotation.
+    contact_weight : float
+        Weight (per mm of overlap beyond CONTACT_FREE_MM) of the fingers' interpenetration rows
+        (:mod:`engine.model.contact`; default W_CONTACT); 0 disables them.
+    coupling_weight : float
+        Weight (mm per deg) of the anatomical coupling of neighbouring fingers' MP flexion beyond
+        COUPLING_FREE_DEG apart (COUPLING_PAIRS), and of a finger's MP abduction beyond what its
+        MP flexion leaves (ABD_FLEXED_DEG at ABD_LOCK_FLEX_DEG; default W_COUPLING); 0 disables both.
     max_iter : int
         Cap on LM iterations in all (search and stages together).
     pyramid : tuple of int
@@ -122,6 +130,8 @@ class LMFit(Objective, GlobalSearch, Widening):
         dip_prior=0.0,
         prior_pose=None,
         prior_weight=0.0,
+        contact_weight=C.W_CONTACT,
+        coupling_weight=C.W_COUPLING,
         max_iter=1500,
         pyramid=C.PYRAMID,
         tracking_iters=None,
@@ -132,7 +142,12 @@ class LMFit(Objective, GlobalSearch, Widening):
             raise FitError(f"search must be 'auto', 'always' or 'never', not {search!r}")
         if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
             raise FitError(f"max_iter must be a positive integer, got {max_iter!r}")
-        for name, v in (("dip_prior", dip_prior), ("prior_weight", prior_weight)):
+        for name, v in (
+            ("dip_prior", dip_prior),
+            ("prior_weight", prior_weight),
+            ("contact_weight", contact_weight),
+            ("coupling_weight", coupling_weight),
+        ):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise FitError(f"{name} must be a number >= 0, got {v!r}")
         if rig.rotation_modes[0] != "XYZ":
@@ -144,6 +159,23 @@ class LMFit(Objective, GlobalSearch, Widening):
         self.max_iter = int(max_iter)
         self.estimate_scale = bool(estimate_scale)
         self.dip_prior, self.prior_weight = float(dip_prior), float(prior_weight)
+        self.contact_weight = float(contact_weight)
+        self._contact = FingerCapsules(rig)
+        self.coupling_weight = float(coupling_weight)
+        self._coupling_pairs = [
+            (rig.dof_names.index(f"{a}.mp.flex"), rig.dof_names.index(f"{b}.mp.flex"))
+            for a, b in C.COUPLING_PAIRS
+            if f"{a}.mp.flex" in rig.dof_names and f"{b}.mp.flex" in rig.dof_names
+        ]
+        self._abd_limits = []  # (abd DOF, its MP flexion DOF, the abduction's two limits as > 0)
+        for f in C.COUPLING_ABD_FINGERS:
+            if f"{f}.mp.abd" in rig.dof_names and f"{f}.mp.flex" in rig.dof_names:
+                k = rig.dof_names.index(f"{f}.mp.abd")
+                lo, hi = (
+                    max(-float(rig.dof_min[k]), C.ABD_FLEXED_DEG),
+                    max(float(rig.dof_max[k]), C.ABD_FLEXED_DEG),
+                )
+                self._abd_limits.append((k, rig.dof_names.index(f"{f}.mp.flex"), lo, hi))
         self.prior_pose = None
         if prior_pose is not None:
             self.prior_pose = np.asarray(prior_pose, dtype=np.float64)

@@ -60,6 +60,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...model.kinematics import forward_nb
 from . import config as C
 from .config import Stage
 
@@ -80,11 +81,18 @@ def lost_measures(fit, q, s=1.0) -> dict:
         if share > worst:
             worst, digit = share, name
     n = int(counted.sum())
+    depth, link_a, link_b = fit._contact.max_depth(forward_nb(fit.rig, np.asarray(q, np.float64), fit.base))
     return {
         "far_outside": worst,
         "digit": digit,
         "unexplained": float((pull[counted] > C.LOST_PULL_MM).sum() / max(n, 1)),
         "counted": n,
+        "overlap_mm": depth,
+        "overlap": (link_a, link_b),
+        "coupling_deg": max(
+            (abs(float(q[a]) - float(q[b])) - C.COUPLING_FREE_DEG for a, b in fit._coupling_pairs),
+            default=-C.COUPLING_FREE_DEG,
+        ),
     }
 
 
@@ -191,5 +199,13 @@ def verdict(measures: dict) -> str:
         why.append(
             f"{100 * measures['unexplained']:.1f} % of the outline more than {C.LOST_PULL_MM:g} mm "
             "from the hand"
+        )
+    if measures.get("overlap_mm", 0.0) > C.LOST_CONTACT_MM:
+        a, b = measures["overlap"]
+        why.append(f"the {a} and {b} links overlap by {measures['overlap_mm']:.0f} mm (fingers tangled)")
+    if measures.get("coupling_deg", 0.0) > C.LOST_COUPLING_DEG:
+        why.append(
+            f"neighbouring fingers' MP flexions {measures['coupling_deg'] + C.COUPLING_FREE_DEG:.0f} deg "
+            "apart (fingers tangled)"
         )
     return ", ".join(why)

@@ -54,7 +54,10 @@ class Objective:
     ``_chain``, ``_nchain``, the root's columns ``_root_rot``, ``_root_loc``, ``_root_loc_axes``,
     ``_root_parent_inv``, the data ``_cams`` and ``_levels`` (silhouette mode) or ``_bpts`` and
     ``_hull_g`` (hull mode), the row buffers ``_rows`` and ``_ne``, the priors ``dip_prior``,
-    ``_dip_pairs``, ``prior_pose``, ``prior_weight``, and ``_search_stage``.
+    ``_dip_pairs``, ``prior_pose``, ``prior_weight``, the fingers' capsules ``_contact`` and their
+    ``contact_weight``, the neighbouring fingers' MP flexions ``_coupling_pairs`` and their
+    ``coupling_weight`` (also the weight of the fingers' abduction in flexion, ``_abd_limits``),
+    and ``_search_stage``.
     """
 
     def _vertices(self, q, s):
@@ -217,6 +220,36 @@ class Objective:
                 j[dip], j[pip] = w, -w * 2.0 / 3.0
                 rows.append(w * (q[dip] - 2.0 / 3.0 * q[pip]))
                 jac.append(j)
+        if self.contact_weight > 0 and len(self._contact.pair_a):
+            frames = forward_nb(self.rig, q, self.base)
+            axes, pivots = dof_axes_nb(self.rig, q, frames, self.base)
+            r, J = self._contact.rows(frames, axes, pivots, C.CONTACT_FREE_MM, self.contact_weight, self.P)
+            rows.extend(r)
+            jac.extend(J)
+        if self.coupling_weight > 0:
+            w = self.coupling_weight
+            for a, b in self._coupling_pairs:
+                diff = q[a] - q[b]
+                excess = abs(diff) - C.COUPLING_FREE_DEG
+                if excess > 0:
+                    j = np.zeros(self.P)
+                    j[a], j[b] = w * math.copysign(1.0, diff), -w * math.copysign(1.0, diff)
+                    rows.append(w * excess)
+                    jac.append(j)
+        if self.coupling_weight > 0:
+            w = self.coupling_weight
+            for abd, flex, lim_lo, lim_hi in self._abd_limits:
+                a, f = q[abd], min(max(q[flex], 0.0), C.ABD_LOCK_FLEX_DEG) / C.ABD_LOCK_FLEX_DEG
+                lim = lim_hi if a > 0 else -lim_lo
+                allowed = lim - (lim - C.ABD_FLEXED_DEG) * f
+                excess = abs(a) - allowed
+                if excess > 0:
+                    j = np.zeros(self.P)
+                    j[abd] = w * math.copysign(1.0, a)
+                    if 0.0 < q[flex] < C.ABD_LOCK_FLEX_DEG:
+                        j[flex] = w * (lim - C.ABD_FLEXED_DEG) / C.ABD_LOCK_FLEX_DEG
+                    rows.append(w * excess)
+                    jac.append(j)
         if self.prior_pose is not None and self.prior_weight > 0:
             w = math.sqrt(self.prior_weight)
             for k in range(self.rig.n_dofs):
