@@ -6,7 +6,7 @@ PYTHON311 ?= $(shell command -v python3.11 2>/dev/null)
 STAMP := $(VENV)/.installed
 
 .DEFAULT_GOAL := help
-.PHONY: help venv test demo lint format bench clean extension mutants
+.PHONY: help venv test demo lint format bench clean extension mutants peer-venv bench-peer
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -49,6 +49,27 @@ extension: $(STAMP)  ## build the per-platform extension zips into dist/ (wheels
 
 mutants: $(STAMP)  ## the mutation check: which tests catch a broken fit, tracker, retarget (slow; ARGS=--list)
 	$(PY) tools/mutants.py $(ARGS)
+
+# The peer benchmark (issue 12, part 4): MediaPipe Hands lives in its own venv, never in .venv.
+PEER_VENV := .venv-peer
+PEER_STAMP := $(PEER_VENV)/.installed
+PEER_DIR ?= out/bench_peer
+PEER_POSES ?= 24
+
+$(PEER_VENV)/bin/python:
+	@if [ -z "$(PYTHON311)" ]; then echo "error: Python 3.11 not found (mediapipe 0.10.14 has wheels for it)" >&2; exit 2; fi
+	$(PYTHON311) -m venv $(PEER_VENV)
+
+$(PEER_STAMP): bench/peer/requirements.txt | $(PEER_VENV)/bin/python
+	$(PEER_VENV)/bin/python -m pip install --disable-pip-version-check -q -r bench/peer/requirements.txt
+	@touch $(PEER_STAMP)
+
+peer-venv: $(PEER_STAMP)  ## create .venv-peer with MediaPipe (the peer benchmark only)
+
+bench-peer: $(STAMP) $(PEER_STAMP)  ## HandHull vs MediaPipe+triangulation on shaded renders (held-out seed; PEER_POSES=24)
+	$(PY) -m engine bench peer --render $(PEER_DIR) --held-out --poses $(PEER_POSES)
+	$(PEER_VENV)/bin/python bench/peer/mediapipe_views.py $(PEER_DIR)
+	$(PY) -m engine bench peer --score $(PEER_DIR) | tee $(PEER_DIR)/table.txt
 
 clean:  ## remove outputs (keeps .venv)
 	rm -rf out .pytest_cache

@@ -12,7 +12,7 @@ from ..errors import HandHullError
 from ..synth.poses import ALL_CLASSES
 
 #: The benchmarks, in the order of ``--help``.
-BENCHMARKS = ("simulate", "carve", "policy", "track", "accuracy")
+BENCHMARKS = ("simulate", "carve", "policy", "track", "accuracy", "peer")
 
 
 def add_command(sub) -> None:
@@ -25,6 +25,16 @@ def add_command(sub) -> None:
         help="simulate, carve: timed repeats per row (default 30 and 9)",
     )
     add_accuracy_args(s)
+    s.add_argument(
+        "--render", default=None, metavar="DIR", help="peer: render the subject poses as shaded images"
+    )
+    s.add_argument(
+        "--score", default=None, metavar="DIR", help="peer: score DIR/detections.json and HandHull"
+    )
+    s.add_argument(
+        "--detections", default=None, help="peer --score: the peer's JSON (default DIR/detections.json)"
+    )
+    s.add_argument("--kind", default="organic", choices=SUBJECT_KINDS, help="peer --render: subject kind")
     s.set_defaults(func=run)
 
 
@@ -168,6 +178,32 @@ def run_accuracy(args) -> None:
     )
 
 
+def run_peer(args) -> None:
+    """``bench peer --render DIR`` or ``--score DIR`` (:mod:`engine.bench.peer`)."""
+    from ..bench import peer
+
+    if (args.render is None) == (args.score is None):
+        raise HandHullError("bench peer: give --render DIR or --score DIR (make bench-peer runs both)")
+    if args.render is not None:
+        peer.render_peer_views(
+            args.render,
+            kind=args.kind,
+            n_poses=24 if args.poses is None else args.poses,
+            seed=_seed(args),
+            classes=None if args.classes is None else tuple(args.classes),
+            n_cameras=_one(args.cameras, 8, "camera"),
+        )
+        return
+    peer.score_peer(
+        args.score,
+        detections=args.detections,
+        init=_one(args.inits, "rest", "init"),
+        forearm=_one(args.forearm, "auto", "forearm"),
+        level=_one(args.levels, 8, "level"),
+        noise_px=1 if args.mask_noise_px is None else args.mask_noise_px,
+    )
+
+
 def run(args) -> None:
     if args.repeats is not None and args.repeats < 1:
         raise HandHullError(f"--repeats must be at least 1, got {args.repeats}")
@@ -190,3 +226,5 @@ def run(args) -> None:
         print_table(run_bench_track())
     elif args.what == "accuracy":
         run_accuracy(args)
+    elif args.what == "peer":
+        run_peer(args)
