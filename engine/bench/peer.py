@@ -216,9 +216,61 @@ def score_peer(folder, detections=None, init="rest", forearm="auto", level=8, no
         if verbose:
             print(f"[{time.perf_counter() - t0:6.0f} s] {_row_line(rows[-1])}")
     _write_csv(folder / "peer.csv", rows)
+    first = manifest["poses"][0]
+    subject, q, _ = _pose_truth(kind, seed, int(first["pose"]), first["class"], int(first["index"]))
+    X, _, _ = peer_keypoints(dets, int(first["pose"]), cameras)
+    sheet = views_sheet(folder, first, cameras, dets, X, _subject_kp(subject, q))
     if verbose:
+        print(f"wrote {folder / 'peer.csv'} and {sheet}")
         print(format_peer_table(rows, len(cameras)))
     return rows
+
+
+#: The sheet's colours (BGR): the detector's 2-D keypoints, the triangulated points and the truth.
+_DETECTED, _TRIANGULATED, _TRUTH = (0, 220, 255), (255, 200, 0), (40, 40, 230)
+
+
+def views_sheet(folder, pose, cameras, detections, X, truth, scale=0.5) -> Path:
+    """``DIR/peer_poseNNN.png``: the pose's views in a grid, with the truth projected (red), the
+    detector's keypoints (yellow, where it found the hand) and the triangulated keypoints
+    reprojected (blue), each digit's chain joined by lines."""
+    import cv2
+
+    chains = [[0, 1, 2, 3, 4], [0, 5, 6, 7, 8], [0, 9, 10, 11, 12], [0, 13, 14, 15, 16], [0, 17, 18, 19, 20]]
+    tiles = []
+    for cam in cameras:
+        img = cv2.imread(str(Path(folder) / pose["images"][cam.name]), cv2.IMREAD_COLOR)
+        if img is None:
+            raise HandHullError(f"cannot read {Path(folder) / pose['images'][cam.name]}")
+        det = detections.get((int(pose["pose"]), cam.name))
+        layers = [(cam.project(truth), _TRUTH)]
+        if det is not None:
+            layers.append((det[0], _DETECTED))
+        layers.append((cam.project(np.where(np.isfinite(X), X, 0.0)), _TRIANGULATED))
+        for uv, colour in layers:
+            for chain in chains:
+                pts = [tuple(int(round(c)) for c in uv[i]) for i in chain if np.all(np.isfinite(uv[i]))]
+                for a, b in zip(pts, pts[1:]):
+                    cv2.line(img, a, b, colour, 1, cv2.LINE_AA)
+                for p in pts:
+                    cv2.circle(img, p, 2, colour, -1, cv2.LINE_AA)
+        cv2.putText(
+            img,
+            cam.name + ("" if det else " (no hand)"),
+            (8, 22),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.6,
+            (255, 255, 255),
+            1,
+        )
+        tiles.append(cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA))
+    while len(tiles) % 4:
+        tiles.append(np.zeros_like(tiles[0]))
+    sheet = np.vstack([np.hstack(tiles[i : i + 4]) for i in range(0, len(tiles), 4)])
+    out = Path(folder) / f"peer_pose{int(pose['pose']):03d}.png"
+    if not cv2.imwrite(str(out), sheet):
+        raise HandHullError(f"cannot write {out}")
+    return out
 
 
 def _subject_kp(subject, q):
