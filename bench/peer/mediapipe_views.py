@@ -15,7 +15,7 @@ download) in static image mode, one hand at most, on every view, and writes
   renders are not, so the label is swapped to the image's own ("Right" for a right hand).
 
 Usage: ``.venv-peer/bin/python bench/peer/mediapipe_views.py DIR [--complexity 1]
-[--min-confidence 0.5]``.
+[--min-confidence 0.2]``.
 """
 
 from __future__ import annotations
@@ -27,13 +27,17 @@ import time
 from pathlib import Path
 
 SWAP = {"Left": "Right", "Right": "Left"}
+#: MediaPipe's min_detection_confidence. Chosen on the tuning seed 0 (21 organic poses, 8 views):
+#: the default 0.5 found the hand in 110 of 168 views and triangulated to 13.4 mm MPJPE mean,
+#: 0.2 in 119 views and 13.0 mm; the peer gets the better setting.
+MIN_CONFIDENCE = 0.2
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("folder", type=Path, help="the folder of bench peer --render")
     p.add_argument("--complexity", type=int, choices=(0, 1), default=1, help="hand landmark model (1: full)")
-    p.add_argument("--min-confidence", type=float, default=0.5, help="min_detection_confidence")
+    p.add_argument("--min-confidence", type=float, default=MIN_CONFIDENCE, help="min_detection_confidence")
     p.add_argument("--out", type=Path, default=None, help="default DIR/detections.json")
     a = p.parse_args(argv)
     try:
