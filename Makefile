@@ -54,7 +54,7 @@ mutants: $(STAMP)  ## the mutation check: which tests catch a broken fit, tracke
 PEER_VENV := .venv-peer
 PEER_STAMP := $(PEER_VENV)/.installed
 PEER_DIR ?= out/bench_peer
-PEER_POSES ?= 24
+PEER_POSES ?= 42
 
 $(PEER_VENV)/bin/python:
 	@if [ -z "$(PYTHON311)" ]; then echo "error: Python 3.11 not found (mediapipe 0.10.14 has wheels for it)" >&2; exit 2; fi
@@ -66,7 +66,7 @@ $(PEER_STAMP): bench/peer/requirements.txt | $(PEER_VENV)/bin/python
 
 peer-venv: $(PEER_STAMP)  ## create .venv-peer with MediaPipe (the peer benchmark only)
 
-bench-peer: $(STAMP) $(PEER_STAMP)  ## HandHull vs MediaPipe+triangulation on shaded renders (held-out seed; PEER_POSES=24)
+bench-peer: $(STAMP) $(PEER_STAMP)  ## HandHull vs MediaPipe+triangulation on shaded renders (held-out seed, PEER_POSES=42: twice the pose mix; about 20 min)
 	$(PY) -m engine bench peer --render $(PEER_DIR) --held-out --poses $(PEER_POSES)
 	$(PEER_VENV)/bin/python bench/peer/mediapipe_views.py $(PEER_DIR)
 	$(PY) -m engine bench peer --score $(PEER_DIR) | tee $(PEER_DIR)/table.txt
