@@ -32,7 +32,18 @@ pytestmark = pytest.mark.blender
 START = json.dumps({"seed": 2, "deg": FAR_DEG, "wrist_deg": FAR_WRIST_DEG, "shift_mm": FAR_SHIFT_MM})
 HIDDEN = ("numba", "llvmlite", "cv2", "opencv")
 #: Never in the zip: tests, benchmarks, the demo, caches, development files.
-NOT_SHIPPED = ("tests/", "engine/bench/", "bench/", ".venv-peer/", "addon/demo/", "tools/", "docs/", "build/", "dist/", "out/")
+NOT_SHIPPED = (
+    "tests/",
+    "engine/bench/",
+    "bench/",
+    ".venv-peer/",
+    "addon/demo/",
+    "tools/",
+    "docs/",
+    "build/",
+    "dist/",
+    "out/",
+)
 #: Must be in the zip: the package root, each layer of the add-on, the engine, the rig.
 SHIPPED = (
     "__init__.py",
