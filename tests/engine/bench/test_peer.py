@@ -170,3 +170,27 @@ def test_the_command_needs_one_step_and_names_a_missing_folder(tmp_path, capsys)
     assert main(["bench", "peer", "--score", str(tmp_path / "none")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "render.json not found" in err
+
+
+def test_render_writes_the_views_and_a_manifest_the_scoring_reads(tmp_path):
+    import cv2
+
+    from engine.bench.peer import render_peer_views
+    from engine.bench.subjects import make_subject_for
+    from engine.cameras.camera import load_cameras
+
+    m = render_peer_views(
+        tmp_path, kind="proportions", n_poses=2, seed=5, n_cameras=2, width=160, height=120, verbose=False
+    )
+    assert read_manifest(tmp_path) == {"format": "handhull-peer-render/1", **m}
+    assert [p["class"] for p in m["poses"]] == ["natural", "natural"] and m["keypoints"][0] == "wrist"
+    assert [c.name for c in load_cameras(tmp_path / "cameras.json")] == ["cam01", "cam02"]
+    for p in m["poses"]:
+        assert p["subject"] == make_subject_for("proportions", 5, p["pose"]).name
+        for rel in p["images"].values():
+            img = cv2.imread(str(tmp_path / rel))[:, :, ::-1].astype(int)  # RGB
+            assert img.shape == (120, 160, 3)
+            skin = (img[..., 0] > img[..., 1] + 10) & (img[..., 1] > img[..., 2])
+            assert 100 < skin.sum() < 0.6 * skin.size  # a hand on the background
+    with pytest.raises(HandHullError, match="unknown subject kind"):
+        render_peer_views(tmp_path, kind="robot", n_poses=1)
