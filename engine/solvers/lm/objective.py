@@ -240,7 +240,7 @@ class Objective:
             w = self.coupling_weight
             for abd, flex, lim_lo, lim_hi in self._abd_limits:
                 a, f = q[abd], min(max(q[flex], 0.0), C.ABD_LOCK_FLEX_DEG) / C.ABD_LOCK_FLEX_DEG
-                lim = lim_hi if a > 0 else -lim_lo
+                lim = lim_hi if a > 0 else lim_lo
                 allowed = lim - (lim - C.ABD_FLEXED_DEG) * f
                 excess = abs(a) - allowed
                 if excess > 0:

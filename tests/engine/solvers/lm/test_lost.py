@@ -135,3 +135,53 @@ def test_the_widening_keeps_to_its_budget_and_never_returns_worse(fist_scene, mo
     assert res.cost <= cost
     cut = run_to_end(make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS, max_iter=used + 20))
     assert cut.iterations <= used + 20 and cut.cost <= cost  # cut short: the best finished fit
+
+
+def test_tangled_fingers_that_explain_the_silhouettes_are_flagged(fist_scene):
+    """A tangle the outline rules cannot see (fingers through each other, or the ring finger
+    straight beside a curled middle finger) is lost by the fingers' own anatomy."""
+    from engine.solvers.lm.lost import lost_measures, verdict
+
+    q, masks, hull = fist_scene
+    f = make_fit(hull, RIG, init=q, surface=SURF, masks=masks, cameras=CAMS)
+    truth = lost_measures(f, q)
+    assert truth["overlap_mm"] < config.CONTACT_FREE_MM and truth["coupling_deg"] < 0
+    assert verdict(truth) == ""
+    through = q.copy()
+    for name, v in (
+        ("middle.mp.flex", 40),
+        ("middle.mp.abd", -10),
+        ("ring.mp.flex", 40),
+        ("ring.mp.abd", 20),
+    ):
+        through[RIG.dof_index(name)] = v
+    m = lost_measures(f, through)
+    assert m["overlap_mm"] > config.LOST_CONTACT_MM and set(m["overlap"]) <= {
+        f"{d}.{p}" for d in ("middle", "ring") for p in ("prox", "mid", "dist")
+    }
+    assert "overlap" in verdict(m)
+    apart = q.copy()
+    apart[RIG.dof_index("middle.mp.flex")] = 90
+    apart[RIG.dof_index("ring.mp.flex")] = 20  # 70 deg apart: the juncturae tendinum forbid it
+    m = lost_measures(f, apart)
+    assert m["coupling_deg"] == pytest.approx(70 - config.COUPLING_FREE_DEG)
+    assert "MP flexions 70 deg apart" in verdict(m)
+
+
+def test_the_priors_are_zero_on_natural_poses_and_push_a_tangle_apart(fist_scene):
+    q, masks, hull = fist_scene
+    f = make_fit(hull, RIG, init=q, surface=SURF, masks=masks, cameras=CAMS)
+    for i in range(20):  # natural poses (seed 0) of the rig's hand: no prior row is active
+        r, _ = f._prior_terms(make_pose(RIG, "natural", i, 0, SURF))
+        assert r.shape == (0,)
+    bad = q.copy()
+    bad[RIG.dof_index("ring.mp.abd")] = 20.0  # abducted to its limit at 75 deg of flexion
+    r, J = f._prior_terms(bad)
+    assert len(r) == 1 and r[0] > 0
+    k_abd, k_flex = RIG.dof_index("ring.mp.abd"), RIG.dof_index("ring.mp.flex")
+    # the step that lowers the prior moves the abduction back towards 0 and unflexes the MP
+    assert J[0, k_abd] > 0 and J[0, k_flex] > 0
+    off = make_fit(
+        hull, RIG, init=q, surface=SURF, masks=masks, cameras=CAMS, coupling_weight=0.0, contact_weight=0.0
+    )
+    assert off._prior_terms(bad)[0].shape == (0,)
