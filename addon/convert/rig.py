@@ -16,12 +16,14 @@ The forearm (a rig loaded with ``forearm=True``: the link ``forearm``, a child o
 the DOFs ``wrist.flex`` and ``wrist.dev``) is one more bone, ``forearm.<side>``, built like every
 other, and its capsule is the last part of the mesh. A rig without it is built exactly as
 before. :func:`add_forearm` gives an armature built without it its forearm bone and mesh part
-(what *Estimate* does when the engine turns the forearm on).
+(what *Estimate* does when the engine turns the forearm on). :func:`reshape_rig` gives an
+armature another shape of the same bones (*Fit Hand Shape*).
 """
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import bpy
 import numpy as np
@@ -147,6 +149,56 @@ def add_forearm(arm, rig, surface=None, context=None):
     return rig
 
 
+def reshape_rig(arm, rig, surface=None, context=None):
+    """Give the HandHull armature ``arm`` the shape of ``rig`` (a rig of the same bones: a
+    person's own hand from ``engine shape``, or the same rig at another hand length).
+
+    Every bone gets the new rest frame and length, the mesh the new surface (the user's material
+    slots kept), and the armature the new rig's name, file and hand length. The pose bones, their
+    constraints, the action and its keys are left as they are: the channels are angles in the
+    bones' own frames, which a new shape does not turn. Everything is checked before anything is
+    changed: raises ``RigError`` (and changes nothing) when ``arm`` is no HandHull armature or
+    ``rig`` has other bones or another side. Returns ``rig``.
+    """
+    ctx = context or bpy.context
+    errors = engine_module("errors")
+    if not is_rig_object(arm):
+        raise errors.RigError(f"{getattr(arm, 'name', arm)!r} is not a HandHull armature")
+    names = {b.name for b in arm.data.bones}
+    if names != set(rig.bone_names) or str(arm[PROP_SIDE]) != rig.side:
+        raise errors.RigError(
+            f"rig {rig.name} (side {rig.side}, {rig.n_links} bones) does not fit armature "
+            f"{arm.name!r} (side {arm[PROP_SIDE]}, {len(names)} bones): build a new rig instead"
+        )
+    mesh_obj = hand_mesh(arm)
+    surface = engine_module("model.surface").build_surface(rig) if surface is None else surface
+    previous = ctx.view_layer.objects.active
+    ctx.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        rest = to_blender(rig.rest)
+        for i, bone_name in enumerate(rig.bone_names):
+            eb = arm.data.edit_bones[bone_name]
+            eb.matrix = Matrix(rest[i].tolist())
+            eb.length = rig.lengths[i] / 1000.0
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+        ctx.view_layer.objects.active = previous if previous is not None else arm
+    old = mesh_obj.data
+    mesh_obj.data = _mesh_data(rig, surface, old.name)
+    for m in old.materials:
+        mesh_obj.data.materials.append(m)
+    mesh_obj.vertex_groups.clear()
+    if old.users == 0:
+        bpy.data.meshes.remove(old)
+    _bind(mesh_obj, rig, surface)
+    arm[PROP_RIG] = rig.name
+    arm[PROP_RIG_FILE] = str(rig.source)
+    arm[PROP_HAND_LENGTH] = float(rig.hand_length_mm)
+    ctx.view_layer.update()
+    return rig
+
+
 def _build_bones(rig, arm, view_layer, links):
     """Edit bones of ``links`` with rest matrix rig.rest[i] (m) and length rig.lengths[i]
     (their parents exist already or come earlier in ``links``)."""
@@ -254,10 +306,16 @@ def rig_from_object(obj):
     load_rig = engine_module("model.rig").load_rig
     side, length = str(obj[PROP_SIDE]), float(obj[PROP_HAND_LENGTH])
     kw = dict(side=side, hand_length_mm=length, forearm=has_forearm(obj))
-    try:
+    path = str(obj.get(PROP_RIG_FILE, ""))
+    if path and Path(path).is_file():  # the rig file it was built from (a person's own shape)
+        return load_rig(path, **kw)
+    try:  # a built-in rig of an extension installed elsewhere since
         return load_rig(obj[PROP_RIG], **kw)
     except errors.RigError:
-        return load_rig(obj.get(PROP_RIG_FILE, obj[PROP_RIG]), **kw)
+        raise errors.RigError(
+            f"armature {obj.name!r}: its rig file {path!r} is missing and {obj[PROP_RIG]!r} is no "
+            "built-in rig; put the file back or run Fit Hand Shape again"
+        ) from None
 
 
 def has_forearm(obj) -> bool:
