@@ -40,3 +40,8 @@ class FilterError(HandHullError):
 
 class CalibrationError(HandHullError):
     """Calibration input is unusable (no board found, too few views, cameras not linked)."""
+
+
+class OutputError(HandHullError):
+    """An output file or folder cannot be written (a file in the way, no space, no permission);
+    the message names the path."""

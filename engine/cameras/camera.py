@@ -14,7 +14,6 @@ import json
 import math
 import re
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -26,7 +25,19 @@ from .projection import distort_points, project_points
 DEFAULT_TARGET_MM = (0.0, 95.0, 0.0)
 #: Radius of the sphere a layout's default focal length frames (covers a hand in any pose).
 DEFAULT_FRAMED_RADIUS_MM = 125.0
-_NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+_NAME_RE = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
+#: Physical bounds of a camera, refused beyond (cameras.json, layouts, calibration results).
+#: Image sides up to 16384 px and 64 Mpx (8K video is 33 Mpx; a mask is one byte a pixel, so
+#: this keeps 8 views under 0.5 GB).
+MAX_SIDE_PX, MAX_PIXELS = 16384, 64_000_000
+#: Focal lengths fx, fy in px: 1 px to 10^6 px (a 1 m telephoto on a 1 um pixel).
+FOCAL_RANGE_PX = (1.0, 1.0e6)
+#: The principal point lies within one image size of the image: -W <= cx <= 2W, -H <= cy <= 2H.
+#: The camera centre and |t| stay within 10^6 mm (1 km) of the world origin (the hand is mm-sized).
+MAX_TRANSLATION_MM = 1.0e6
+#: |k1|, |k2|, |k3| <= 1000 and |p1|, |p2| <= 1: far beyond any real lens in OpenCV's 5-term
+#: model (fitted values are typically below 10 and 0.01); larger is a broken calibration.
+MAX_RADIAL, MAX_TANGENTIAL = 1000.0, 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,11 +108,16 @@ def distort(xn, yn, dist):
 def make_camera(name, width, height, K, R, t, dist=None) -> Camera:
     """Validated :class:`Camera` (raises :class:`CameraError` naming the camera and field)."""
     where = f"camera {name!r}"
-    if not isinstance(name, str) or not _NAME_RE.match(name):
-        raise CameraError(f"camera name {name!r} must be letters, digits, '_', '-' or '.' (it names files)")
+    if not isinstance(name, str) or not _NAME_RE.match(name) or name in (".", ".."):
+        raise CameraError(
+            f"camera name {name!r} must be 1-64 letters, digits, '_', '-' or '.', and not '.' or '..' "
+            "(it names files)"
+        )
     for key, v in (("width", width), ("height", height)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
-            raise CameraError(f"{where}: {key} must be a positive integer, got {v!r}")
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 < v <= MAX_SIDE_PX:
+            raise CameraError(f"{where}: {key} must be an integer 1..{MAX_SIDE_PX} px, got {v!r}")
+    if width * height > MAX_PIXELS:
+        raise CameraError(f"{where}: {width}x{height} is over {MAX_PIXELS / 1e6:g} Mpx; use smaller images")
     arrays = {}
     for key, v, shape in (("K", K, (3, 3)), ("R", R, (3, 3)), ("t", t, (3,))):
         try:
@@ -114,8 +130,20 @@ def make_camera(name, width, height, K, R, t, dist=None) -> Camera:
             raise CameraError(f"{where}: {key} contains NaN or infinity; recalibrate or fix the file")
         arrays[key] = a
     K, R = arrays["K"], arrays["R"]
-    if K[0, 0] <= 0 or K[1, 1] <= 0:
-        raise CameraError(f"{where}: K focal lengths must be > 0")
+    lo, hi = FOCAL_RANGE_PX
+    if not (lo <= K[0, 0] <= hi and lo <= K[1, 1] <= hi):
+        raise CameraError(
+            f"{where}: focal lengths fx={K[0, 0]:g}, fy={K[1, 1]:g} px must be {lo:g}..{hi:g} px"
+        )
+    if not (-width <= K[0, 2] <= 2 * width and -height <= K[1, 2] <= 2 * height):
+        raise CameraError(
+            f"{where}: principal point ({K[0, 2]:g}, {K[1, 2]:g}) px is more than one image size "
+            f"outside the {width}x{height} image"
+        )
+    if np.abs(arrays["t"]).max() > MAX_TRANSLATION_MM:
+        raise CameraError(
+            f"{where}: translation t is beyond {MAX_TRANSLATION_MM:g} mm (t in mm, not m or um?)"
+        )
     if abs(K[0, 1]) > 1e-9 or np.abs(K[2] - [0, 0, 1]).max() > 1e-9 or abs(K[1, 0]) > 1e-9:
         raise CameraError(f"{where}: K must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (no skew)")
     if np.abs(R @ R.T - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
@@ -132,6 +160,11 @@ def make_camera(name, width, height, K, R, t, dist=None) -> Camera:
         if not np.isfinite(dist).all():
             raise CameraError(f"{where}: dist contains NaN or infinity")
         dist = np.concatenate([dist, np.zeros(5 - dist.size)])
+        if np.abs(dist[[0, 1, 4]]).max() > MAX_RADIAL or np.abs(dist[2:4]).max() > MAX_TANGENTIAL:
+            raise CameraError(
+                f"{where}: distortion {dist.tolist()} is out of range (|k1|, |k2|, |k3| <= "
+                f"{MAX_RADIAL:g}, |p1|, |p2| <= {MAX_TANGENTIAL:g}); recalibrate"
+            )
     for a in (K, R, arrays["t"], dist):
         a.setflags(write=False)
     return Camera(name, int(width), int(height), K, R, arrays["t"], dist)
@@ -168,11 +201,10 @@ def cameras_from_dict(data, where="cameras") -> list:
 
 
 def save_cameras(path, cameras) -> None:
-    """Write ``cameras.json``."""
-    Path(path).write_text(
-        json.dumps({"units": "mm", "cameras": [c.to_dict() for c in cameras]}, indent=1) + "\n",
-        encoding="utf-8",
-    )
+    """Write ``cameras.json`` (atomically: :mod:`engine.io.atomic`)."""
+    from ..io.atomic import write_text
+
+    write_text(path, json.dumps({"units": "mm", "cameras": [c.to_dict() for c in cameras]}, indent=1) + "\n")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -258,10 +290,24 @@ def make_layout(
         raise CameraError(f"layout {kind!r} is not 'ring' or 'sphere'")
     if not isinstance(count, int) or not 1 <= count <= 64:
         raise CameraError(f"camera count must be 1..64, got {count!r}")
-    if not (isinstance(radius_mm, (int, float)) and math.isfinite(radius_mm) and radius_mm > 0):
-        raise CameraError(f"radius must be a positive number of mm, got {radius_mm!r}")
-    if width <= 0 or height <= 0:
-        raise CameraError(f"image size must be positive, got {width}x{height}")
+    if not (
+        isinstance(radius_mm, (int, float))
+        and math.isfinite(radius_mm)
+        and 0 < radius_mm <= MAX_TRANSLATION_MM
+    ):
+        raise CameraError(
+            f"radius must be a positive number of mm up to {MAX_TRANSLATION_MM:g}, got {radius_mm!r}"
+        )
+    target = np.asarray(target, dtype=np.float64)
+    if target.shape != (3,) or not np.isfinite(target).all() or np.abs(target).max() > MAX_TRANSLATION_MM:
+        raise CameraError(
+            f"target must be 3 finite numbers within {MAX_TRANSLATION_MM:g} mm, got {target.tolist()}"
+        )
+    if not (0 < width <= MAX_SIDE_PX and 0 < height <= MAX_SIDE_PX) or width * height > MAX_PIXELS:
+        raise CameraError(
+            f"image size {width}x{height} must be 1..{MAX_SIDE_PX} px a side "
+            f"and at most {MAX_PIXELS / 1e6:g} Mpx"
+        )
     f = default_focal(width, height, radius_mm) if focal_px is None else float(focal_px)
     if not (math.isfinite(f) and f > 0):
         raise CameraError(f"focal length must be a positive number of px, got {focal_px!r}")

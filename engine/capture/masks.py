@@ -2,6 +2,12 @@
 
 In memory a mask is a (height, width) uint8 array indexed [row, col], row 0 at the top; any
 non-zero pixel counts as hand when read. Sequences use ``<folder>/<camera name>/<frame:06d>.png``.
+
+Other images are read by a fixed rule: RGB, any non-black pixel is hand; RGBA (a render with
+transparency), the alpha channel is the silhouette when it varies, and an RGBA image whose alpha
+is the same everywhere (all opaque or all clear) is refused, since it holds no silhouette. A mask
+read from a file must show some background: one that is hand everywhere is refused ("no
+background in view X"), since a view that sees no background carves nothing away.
 """
 
 from __future__ import annotations
@@ -11,7 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import MaskError
+from ..errors import MaskError, OutputError
 
 
 def read_mask(path) -> np.ndarray:
@@ -22,9 +28,16 @@ def read_mask(path) -> np.ndarray:
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise MaskError(f"mask {path} is not a readable image (PNG, 8-bit, one channel expected)")
-    if img.ndim == 3:
-        # an RGBA render: alpha is the silhouette; RGB: any non-black pixel
-        img = img[:, :, 3] if img.shape[2] == 4 else img.max(axis=2)
+    if img.ndim == 3 and img.shape[2] == 4:
+        alpha = img[:, :, 3]
+        if alpha.min() == alpha.max():
+            raise MaskError(
+                f"mask {path} is RGBA with the same alpha ({int(alpha.flat[0])}) everywhere: the alpha "
+                "holds no silhouette; render with a transparent background or save a one-channel mask"
+            )
+        img = alpha
+    elif img.ndim == 3:
+        img = img.max(axis=2)  # RGB: any non-black pixel
     return np.where(img > 0, 255, 0).astype(np.uint8)
 
 
@@ -54,8 +67,34 @@ def load_masks(folder, cameras, frame: int | None = None) -> list:
                 f"mask {p} is {m.shape[1]}x{m.shape[0]} but camera {cam.name!r} is "
                 f"{cam.width}x{cam.height}; render the masks at the cameras' resolution"
             )
+        if m.min() > 0:
+            raise MaskError(
+                f"no background in view {cam.name} ({p} is hand everywhere): check the mask or the "
+                "threshold that cut it"
+            )
         masks.append(m)
     return masks
+
+
+def check_sequence(folder, cameras, frames) -> None:
+    """Refuse, before any work, a sequence with a frame of a camera missing: every
+    ``<folder>/<camera>/<frame:06d>.png`` of ``frames`` must be a file."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise MaskError(f"masks folder {folder} not found")
+    missing, total = [], 0
+    for cam in cameras:
+        sub = folder / cam.name
+        have = {p.name for p in sub.iterdir() if p.is_file()} if sub.is_dir() else set()
+        for f in frames:
+            total += 1
+            if f"{f:06d}.png" not in have:
+                missing.append(sub / f"{f:06d}.png")
+    if missing:
+        raise MaskError(
+            f"{len(missing)} of {total} sequence masks missing, first {missing[0]} (every frame "
+            f"{frames[0]}-{frames[-1]} of every camera must exist before tracking starts)"
+        )
 
 
 def check_masks(masks, cameras) -> list:
@@ -85,6 +124,6 @@ def save_masks(folder, cameras, masks, frame: int | None = None) -> list:
         p = folder / (f"{cam.name}.png" if frame is None else f"{cam.name}/{frame:06d}.png")
         p.parent.mkdir(parents=True, exist_ok=True)
         if not cv2.imwrite(str(p), np.where(np.asarray(m) > 0, 255, 0).astype(np.uint8)):
-            raise MaskError(f"could not write {p}")
+            raise OutputError(f"cannot write mask {p}")
         paths.append(p)
     return paths

@@ -17,8 +17,11 @@ from ..cameras.calib import (
     make_board,
     write_board,
 )
+from ..cameras.calib.solve import check_counts
 from ..cameras.camera import save_cameras
-from .common import camera_offset
+from ..errors import CalibrationError
+from ..io.atomic import atomic_files
+from .common import camera_offset, output
 
 
 def squares(text):
@@ -77,6 +80,7 @@ def add_command(subparsers) -> None:
 
 
 def run_board(args) -> None:
+    output(args.out)
     board = make_board(args.squares, args.square_mm, args.marker_mm, args.dictionary)
     png, side = write_board(args.out, board, dpi=args.dpi, margin_mm=args.margin_mm)
     w, h = board.size_mm
@@ -88,6 +92,12 @@ def run_board(args) -> None:
 
 
 def run_calibration(args) -> None:
+    output(args.out)
+    if args.report:
+        output(args.report)
+    check_counts(args.min_corners, args.min_views, args.every)
+    if args.world != "board" and not (args.world.startswith("camera:") and len(args.world) > 7):
+        raise CalibrationError(f"--world must be 'board' or 'camera:NAME', got {args.world!r}")
     board = load_board(args.board)
     dets, sizes = detect_folder(args.images, board, every=args.every, offsets=dict(args.offset))
     res = calibrate(
@@ -102,9 +112,10 @@ def run_calibration(args) -> None:
         zero_distortion=args.no_distortion,
         refine_intrinsics=args.refine_intrinsics,
     )
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    save_cameras(args.out, res.cameras)
+    paths = [args.out] + ([args.report] if args.report else [])
+    with atomic_files(*paths) as temps:  # both or neither
+        save_cameras(temps[0], res.cameras)
+        if args.report:
+            Path(temps[1]).write_text(json.dumps(res.to_dict(), indent=1) + "\n", encoding="utf-8")
     print(format_report(res))
     print(f"wrote {len(res.cameras)} cameras to {args.out}")
-    if args.report:
-        Path(args.report).write_text(json.dumps(res.to_dict(), indent=1) + "\n", encoding="utf-8")

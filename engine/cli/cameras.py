@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .common import mkparent, size, vec3
+from .common import output, size, vec3
 
 
 def add_command(sub) -> None:
@@ -37,9 +37,9 @@ def add_command(sub) -> None:
 def run(args) -> None:
     from ..cameras.camera import make_layout, save_cameras
 
+    output(args.out)
     w, h = args.size
     cams = make_layout(args.layout, args.count, args.radius, w, h, focal_px=args.focal, target=args.target)
-    mkparent(args.out)
     save_cameras(args.out, cams)
     print(
         f"wrote {len(cams)} cameras ({args.layout}, radius {args.radius:g} mm, {w}x{h}, "

@@ -14,6 +14,7 @@ from ..voxels.carve import (
     PARTIAL_POLICIES,
     carve_files,
 )
+from .common import output
 
 
 def parse_origin(text):
@@ -79,6 +80,9 @@ def add_command(subparsers):
 
 def run(args) -> int:
     """Carve, save, print one summary line (returns 0); raises HandHullError on bad input."""
+    output(args.out)
+    if args.frame is not None and args.frame < 0:
+        raise HandHullError(f"--frame must be a frame number >= 0, got {args.frame}")
     hull = carve_files(
         args.cameras,
         args.masks,

@@ -97,21 +97,55 @@ def mkparent(path) -> None:
     Path(path).parent.mkdir(parents=True, exist_ok=True)
 
 
+def output(path, kind: str = "file"):
+    """Check an output path before any work (:func:`engine.io.atomic.check_output`) -> ``path``.
+
+    Every command calls it for each of its outputs before it reads or computes anything heavy;
+    the writers then write atomically (temporary file or folder beside it, then a rename).
+    """
+    from ..io.atomic import check_output
+
+    check_output(path, kind)
+    return path
+
+
+def quiet_opencv() -> None:
+    """Silence OpenCV's own log lines (a bad image would print a WARN line before ours)."""
+    import os
+
+    os.environ.setdefault("OPENCV_LOG_LEVEL", "SILENT")  # read when cv2 loads
+    cv2 = sys.modules.get("cv2")
+    if cv2 is not None:
+        try:
+            cv2.setLogLevel(0)
+        except AttributeError:  # pragma: no cover (an OpenCV without it)
+            pass
+
+
 def guarded(run) -> int:
     """Call ``run()``; bad input -> one line on stderr and 2, Ctrl-C -> 130, else 0.
 
     Bad input is a :class:`HandHullError` (the usage errors of :class:`Parser` included) or a
     missing, unreadable or misplaced file; either prints ``error: ...``, never a traceback.
     """
+    quiet_opencv()
     try:
         run()
     except HandHullError as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {_one_line(e)}", file=sys.stderr)
         return 2
-    except (FileNotFoundError, PermissionError, IsADirectoryError, NotADirectoryError, FileExistsError) as e:
-        print(f"error: {e.strerror}: {e.filename}", file=sys.stderr)
+    except OSError as e:  # ENOSPC, EEXIST, ENOTDIR, EACCES, EROFS, ... on a path
+        where = f": {e.filename}" if e.filename else ""
+        print(f"error: {e.strerror or e}{where}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print("error: out of memory (the images or the octree level are too large)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
     return 0
+
+
+def _one_line(e) -> str:
+    return " ".join(str(e).split())

@@ -6,10 +6,12 @@ A fit that looks lost (:attr:`engine.solvers.base.FitResult.lost`) is still writ
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 
-from .common import add_rig_args, load_rig, mkparent
+from ..errors import FitError
+from .common import add_rig_args, load_rig, output
 
 
 def add_command(sub) -> None:
@@ -45,6 +47,19 @@ def add_command(sub) -> None:
     s.set_defaults(func=run)
 
 
+def check_solver_args(args) -> None:
+    """The solver options that can be checked before carving (the solvers check them again)."""
+    if args.solver != "torque" and (args.step is not None or args.adaptive):
+        opt = "--step" if args.step is not None else "--adaptive"
+        raise FitError(f"{opt} is an option of --solver torque, not of {args.solver}")
+    if args.step is not None and not (math.isfinite(args.step) and 0 < args.step <= 90):
+        raise FitError(f"--step must be a number of degrees in (0, 90], got {args.step:g}")
+    if args.max_iter is not None and args.max_iter < 1:
+        raise FitError(f"--max-iter must be a positive integer, got {args.max_iter}")
+    if not 1 <= args.level <= 10:
+        raise FitError(f"--level must be 1..10, got {args.level}")
+
+
 def run(args) -> None:
     from ..cameras.camera import load_cameras
     from ..capture.masks import load_masks
@@ -52,6 +67,8 @@ def run(args) -> None:
     from ..solvers import fit
     from ..voxels.carve import carve
 
+    output(args.out)
+    check_solver_args(args)
     cams = load_cameras(args.cameras)
     masks = load_masks(args.masks, cams)
     rig = load_rig(args, masks)
@@ -70,7 +87,6 @@ def run(args) -> None:
     stats = res.stats()
     stats.update(level=args.level, voxels=int(len(hull.ijk)), carve_ms=round(1000 * t_carve, 3))
     stats["forearm"] = rig.has_forearm
-    mkparent(args.out)
     save_pose(args.out, rig, res.pose, stats=stats, lost=res.lost)
     if res.lost:
         print(res.warning(), file=sys.stderr)

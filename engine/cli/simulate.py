@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from .common import add_rig_args, load_rig
+from .common import add_rig_args, load_rig, output
 
 
 def add_command(sub) -> None:
@@ -19,14 +19,17 @@ def add_command(sub) -> None:
 def run(args) -> None:
     from ..cameras.camera import load_cameras
     from ..capture.masks import save_masks
+    from ..io.atomic import atomic_dir
     from ..model.pose import load_pose
     from ..synth.raster import simulate
 
+    output(args.out, "dir")
     rig = load_rig(args)
     q = load_pose(args.pose, rig)
     cams = load_cameras(args.cameras)
     masks = simulate(rig, q, cams)
-    save_masks(args.out, cams, masks)
+    with atomic_dir(args.out) as tmp:
+        save_masks(tmp, cams, masks)
     empty = [c.name for c, m in zip(cams, masks) if not m.any()]
     print(f"wrote {len(masks)} masks to {args.out}/")
     if empty:

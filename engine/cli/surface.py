@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .common import add_rig_args, load_rig, mkparent
+from .common import add_rig_args, load_rig, output
 
 
 def add_command(sub) -> None:
@@ -18,10 +18,10 @@ def run(args) -> None:
     from ..model.pose import load_pose
     from ..model.surface import build_surface, posed_vertices, write_obj
 
+    output(args.out)
     rig = load_rig(args)
     q = rig.zero_pose() if args.pose is None else load_pose(args.pose, rig)
     surf = build_surface(rig)
     v = posed_vertices(surf, forward(rig, q))
-    mkparent(args.out)
     write_obj(args.out, v, surf.faces)
     print(f"wrote {len(v)} vertices, {len(surf.faces)} triangles to {args.out}")

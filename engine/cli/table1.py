@@ -17,7 +17,11 @@ def add_command(sub) -> None:
 
 def run(args) -> None:
     from ..bench import table1
+    from ..io.atomic import atomic_dir
+    from .common import output
 
+    if args.out:
+        output(args.out, "dir")
     rig, rows = table1.run_table1(cameras=args.cameras, adaptive=args.adaptive)
     rows3 = None
     if args.cameras == 4 and not args.json:
@@ -31,10 +35,11 @@ def run(args) -> None:
             print(table1.format_table(rows3, 3))
     if args.out:
         out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        paths = table1.write_figures(rig, rows, out)
-        if rows3 is not None:
-            paths += table1.write_figures(rig, rows3, out, suffix="_3cams")
-        (out / "table1.json").write_text(json.dumps(table1.table_json(rows, args.cameras), indent=1))
+        with atomic_dir(out) as tmp:
+            names = [p.name for p in table1.write_figures(rig, rows, tmp)]
+            if rows3 is not None:
+                names += [p.name for p in table1.write_figures(rig, rows3, tmp, suffix="_3cams")]
+            (tmp / "table1.json").write_text(json.dumps(table1.table_json(rows, args.cameras), indent=1))
+        paths = [out / n for n in names]
         if not args.json:
             print("wrote " + ", ".join(str(p) for p in paths))

@@ -1,9 +1,11 @@
 """``python -m engine track``: track a mask sequence frame to frame -> ``poses.jsonl`` (deg / mm).
 
 The run is :class:`engine.tracking.sequence.SequenceJob`, the file :mod:`engine.tracking.records`;
-this module reads the options, shows a progress bar on stderr, prints one warning line on stderr
-for every frame that looks lost (its record says ``"lost": true``) and, on Ctrl-C, keeps the
-frames done (the file stays valid) and exits with 130.
+this module reads and checks every option and input first (every frame of every camera must
+exist), then shows a progress bar on stderr (on a terminal only, once the first frame is under
+way), prints one warning line on stderr for every frame that looks lost (its record says
+``"lost": true``) and, on Ctrl-C or a failure in mid-run, keeps the frames done followed by a stop
+record (:mod:`engine.tracking.records`) and exits with 130 or 2.
 """
 
 from __future__ import annotations
@@ -25,10 +27,13 @@ def solver_option(text: str):
     key, sep, value = text.partition("=")
     if not sep or not key:
         raise HandHullError(f"--option must look like NAME=VALUE (e.g. max_iter=200), got {text!r}")
+    from ..jsonio import loads
+
     try:
-        return key, json.loads(value)
-    except json.JSONDecodeError:
+        json.loads(value)
+    except (ValueError, RecursionError):  # not JSON (a JSONDecodeError is a ValueError): a string
         return key, value
+    return key, loads(value, HandHullError, f"--option {key}")
 
 
 def add_command(sub) -> None:
@@ -106,6 +111,11 @@ def filter_params(args) -> dict:
     return given
 
 
+def _close_bar(bar) -> None:
+    if bar is not None:
+        bar.close()
+
+
 def run(args) -> None:
     from ..cameras.camera import load_cameras
     from ..capture.frames import parse_frame_range
@@ -123,8 +133,7 @@ def run(args) -> None:
     rig = load_rig(args, first)
     init = None if args.init is None else load_pose(args.init, rig)
     options = dict(solver_option(o) for o in args.option)
-    writer = PosesWriter(args.out, rig)
-    job = None
+    writer = PosesWriter(args.out, rig)  # checks the output path; creates nothing yet
     bar = None
 
     def on_record(rec):
@@ -135,30 +144,31 @@ def run(args) -> None:
             else:
                 print(rec.warning(), file=sys.stderr, flush=True)
 
+    job = SequenceJob(
+        rig,
+        cams,
+        args.masks,
+        frames,
+        level=args.level,
+        partial=args.partial,
+        solver=args.solver,
+        solver_options=options,
+        init=init,
+        recovery=args.recover,
+        lost_outside=args.lost_outside,
+        lost_residual_mm=args.lost_residual,
+        filter=None if args.filter == "none" else args.filter,
+        filter_params=filter_params(args),
+        on_record=on_record,
+    )
     try:
-        job = SequenceJob(
-            rig,
-            cams,
-            args.masks,
-            frames,
-            level=args.level,
-            partial=args.partial,
-            solver=args.solver,
-            solver_options=options,
-            init=init,
-            recovery=args.recover,
-            lost_outside=args.lost_outside,
-            lost_residual_mm=args.lost_residual,
-            filter=None if args.filter == "none" else args.filter,
-            filter_params=filter_params(args),
-            on_record=on_record,
-        )
-        if not args.no_progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=len(frames), unit="frame", file=sys.stderr, dynamic_ncols=True)
         while True:
             more = job.step()
+            if bar is None and not args.no_progress:
+                # after the first step: the first frame's fit has checked the solver options
+                from tqdm import tqdm
+
+                bar = tqdm(total=len(frames), unit="frame", file=sys.stderr, dynamic_ncols=True, disable=None)
             if bar is not None:
                 rec = job.records[-1] if job.records else None
                 bar.update(job.frames_done - bar.n)
@@ -172,18 +182,26 @@ def run(args) -> None:
             if not more:
                 break
     except KeyboardInterrupt:
-        if job is not None:
-            job.finish()  # a delaying filter writes its last frames
-        if bar is not None:
-            bar.close()
-            bar = None
-        writer.close()
+        job.finish()  # a delaying filter writes its last frames
+        _close_bar(bar)
+        writer.close("interrupted", "Ctrl-C")
         print(f"interrupted: {writer.count} frames written to {args.out}", file=sys.stderr)
         raise
-    finally:
-        if bar is not None:
-            bar.close()
-        writer.close()
+    except HandHullError as e:
+        _close_bar(bar)
+        done = writer.count
+        writer.close("error", str(e))
+        if done:
+            raise type(e)(
+                f"{e} (the {done} frames done are in {args.out}, ending with a stop record)"
+            ) from None
+        raise
+    except BaseException as e:
+        _close_bar(bar)
+        writer.close("error", f"{type(e).__name__}: {e}")
+        raise
+    _close_bar(bar)
+    writer.close()
     res = job.result()
     n_lost, n_rec = int(res.lost.sum()), int(res.recovered.sum())
     print(

@@ -12,7 +12,6 @@ without it (``Rig.optional_dofs``).
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 
@@ -70,5 +69,6 @@ def pose_to_dict(rig: Rig, q, name=None, stats=None, lost=None) -> dict:
 
 def save_pose(path, rig: Rig, q, name=None, stats=None, lost=None) -> None:
     """Write a pose file (module doc); ``lost`` (a fit's verdict) is written when given."""
-    text = json.dumps(pose_to_dict(rig, q, name, stats, lost), indent=1) + "\n"
-    Path(path).write_text(text, encoding="utf-8")
+    from ..io.atomic import write_text
+
+    write_text(path, json.dumps(pose_to_dict(rig, q, name, stats, lost), indent=1) + "\n")

@@ -218,6 +218,8 @@ class Rig:
             i = self.dof_index(name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise PoseError(f"DOF {name!r}: value {value!r} is not a number")
+            if isinstance(value, int) and abs(value) > 1e15:  # (a float of it overflows or is absurd)
+                raise PoseError(f"DOF {name!r}: an integer of {len(str(abs(value)))} digits is out of range")
             if not math.isfinite(value):
                 raise PoseError(f"DOF {name!r}: value {value!r} is not finite")
             q[i] = float(value)

@@ -199,10 +199,11 @@ def posed_keypoints(surface: Surface, frames: np.ndarray) -> np.ndarray:
 
 
 def write_obj(path, vertices: np.ndarray, faces: np.ndarray) -> None:
-    """Write a Wavefront OBJ (vertices in mm, 1-based faces)."""
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write("# HandHull posed surface, world millimetres\n")
-        for v in vertices:
-            fh.write(f"v {v[0]:.6f} {v[1]:.6f} {v[2]:.6f}\n")
-        for f in faces + 1:
-            fh.write(f"f {f[0]} {f[1]} {f[2]}\n")
+    """Write a Wavefront OBJ (vertices in mm, 1-based faces), atomically (:mod:`engine.io.atomic`)."""
+    from ..io.atomic import atomic_file
+
+    lines = ["# HandHull posed surface, world millimetres\n"]
+    lines += [f"v {v[0]:.6f} {v[1]:.6f} {v[2]:.6f}\n" for v in vertices]
+    lines += [f"f {f[0]} {f[1]} {f[2]}\n" for f in faces + 1]
+    with atomic_file(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
+        fh.write("".join(lines))

@@ -2,8 +2,12 @@
 
 Owns the per-frame outcome of :class:`engine.tracking.sequence.SequenceJob` (poses in degrees /
 mm, quality measures as defined there) and the ``poses.jsonl`` format: one JSON object per line,
-one line per frame, flushed as it is written (an interrupted run leaves a valid file of the
-frames done)::
+one line per frame. :class:`PosesWriter` writes the lines to a temporary file beside the target,
+flushed line by line, and renames it into place when the run ends: whole after a full run; after
+Ctrl-C or a failure in mid-run, the frames done followed by one stop record
+``{"stopped": "interrupted" | "error", "frames": n, "reason": "..."}`` (:func:`load_poses` skips
+it); nothing at all when no frame was done. (A killed process leaves only the hidden
+``.poses.jsonl.*.tmp.jsonl`` with the frames done.) A line::
 
     {"frame": 12, "rig": "hand31", "side": "R", "hand_length_mm": 189.0,
      "dofs": {"global.tx": 1.5, ...}, "quality": {"outside_fraction": 0.0021, "residual_mm": 0.05,
@@ -19,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import PoseError
+from ..jsonio import loads
 
 
 @dataclass
@@ -140,29 +145,56 @@ def record_line(rig, rec: FrameRecord) -> str:
 
 
 class PosesWriter:
-    """Append frame records to ``poses.jsonl``, one line each, flushed at once (see the module doc)."""
+    """Frame records to ``poses.jsonl``, one line each, flushed at once; the file is created with
+    the first record and put in place by :meth:`close` (see the module doc)."""
 
     def __init__(self, path, rig):
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        from ..io.atomic import check_output
+
+        self.path = check_output(path, "file")
         self.rig = rig
-        self._fh = open(self.path, "w", encoding="utf-8")
+        self._ctx = self._fh = None
         self.count = 0
 
     def write(self, rec: FrameRecord) -> None:
+        from ..io.atomic import atomic_file
+
+        if self._ctx is None:
+            ctx = atomic_file(self.path)
+            tmp = ctx.__enter__()
+            try:
+                self._fh = open(tmp, "w", encoding="utf-8")
+            except BaseException as e:
+                ctx.__exit__(type(e), e, e.__traceback__)
+                raise
+            self._ctx = ctx
         self._fh.write(record_line(self.rig, rec) + "\n")
         self._fh.flush()
         self.count += 1
 
-    def close(self) -> None:
-        if not self._fh.closed:
+    def close(self, stopped: str | None = None, reason: str = "") -> None:
+        """Put the file in place; ``stopped`` ("interrupted", "error") ends it with a stop record."""
+        if self._ctx is None:
+            return
+        ctx, self._ctx = self._ctx, None
+        try:
+            if stopped is not None:
+                stop = {"stopped": stopped, "frames": self.count, "reason": reason}
+                self._fh.write(json.dumps(stop, separators=(",", ":")) + "\n")
             self._fh.close()
+        except BaseException as e:
+            ctx.__exit__(type(e), e, e.__traceback__)
+            raise
+        ctx.__exit__(None, None, None)
 
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
-        self.close()
+    def __exit__(self, kind, exc, tb):
+        if kind is None:
+            self.close()
+        else:
+            self.close("interrupted" if issubclass(kind, KeyboardInterrupt) else "error", str(exc))
 
 
 def load_poses(path, rig) -> tuple:
@@ -180,10 +212,9 @@ def load_poses(path, rig) -> tuple:
         if not line.strip():
             continue
         where = f"{path}:{n}"
-        try:
-            d = json.loads(line)
-        except json.JSONDecodeError as e:
-            raise PoseError(f"{where}: not valid JSON ({e})") from None
+        d = loads(line, PoseError, where)
+        if isinstance(d, dict) and "stopped" in d and "frame" not in d:
+            continue  # the stop record of a run cut short
         if not isinstance(d, dict) or not isinstance(d.get("frame"), int):
             raise PoseError(f'{where}: every line needs an integer "frame"')
         frames.append(d.pop("frame"))

@@ -165,12 +165,17 @@ class SequenceJob:
             folder = Path(masks)
             if not folder.is_dir():
                 raise HandHullError(f"masks folder {folder} not found")
+            from ..capture.masks import check_sequence
+
+            check_sequence(folder, self.cameras, self.frames)
             self._masks = self._folder_reader(folder)
         if recovery not in RECOVERY:
             raise HandHullError(f"recovery {recovery!r} is not one of {', '.join(RECOVERY)}")
         for name, v in (("lost_outside", lost_outside), ("lost_residual_mm", lost_residual_mm)):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise HandHullError(f"{name} must be a positive number, got {v!r}")
+        if lost_outside > 1:
+            raise HandHullError(f"lost_outside is a share of the surface, 0..1, got {lost_outside!r}")
         self.level, self.partial = level, partial
         self.solver = solver
         self.options = dict(solver_options or {})

@@ -77,6 +77,9 @@ from .sat import summed_area_tables
 MIN_LEVEL, MAX_LEVEL = 1, 10
 #: Root cube edge, mm: the paper's levels (6 = 8 mm ... 9 = 1 mm) imply 512 mm.
 DEFAULT_ROOT_EDGE_MM = 512.0
+#: Root cube edges accepted, mm: 1 mm (a 1 um voxel at level 10) to 10^5 mm (a 100 m room), and
+#: its min corner within 10^6 mm of the world origin (the cameras' bound).
+ROOT_EDGE_RANGE_MM, MAX_ORIGIN_MM = (1.0, 1.0e5), 1.0e6
 #: Finest level by default: 2 mm voxels, the paper's working resolution.
 DEFAULT_LEVEL = 8
 #: Partial-leaf policies (see the module doc).
@@ -216,9 +219,13 @@ def _check_args(cameras, level, partial, root_edge_mm, origin_mm, pad_px):
     if (
         isinstance(root_edge_mm, bool)
         or not isinstance(root_edge_mm, (int, float, np.floating))
-        or not (math.isfinite(root_edge_mm) and root_edge_mm > 0)
+        or not (
+            math.isfinite(root_edge_mm) and ROOT_EDGE_RANGE_MM[0] <= root_edge_mm <= ROOT_EDGE_RANGE_MM[1]
+        )
     ):
-        raise HullError(f"root edge must be a positive number of mm, got {root_edge_mm!r}")
+        raise HullError(
+            f"root edge must be {ROOT_EDGE_RANGE_MM[0]:g}..{ROOT_EDGE_RANGE_MM[1]:g} mm, got {root_edge_mm!r}"
+        )
     if isinstance(pad_px, bool) or not isinstance(pad_px, (int, float)) or not 0.5 <= pad_px <= 64:
         raise HullError(f"pad_px must be a number from 0.5 to 64 px, got {pad_px!r}")
     if origin_mm is None:
@@ -229,6 +236,8 @@ def _check_args(cameras, level, partial, root_edge_mm, origin_mm, pad_px):
         raise HullError(f"origin_mm must be 3 numbers (x, y, z mm), got {origin_mm!r}") from None
     if origin.shape != (3,) or not np.isfinite(origin).all():
         raise HullError(f"origin_mm must be 3 finite numbers (x, y, z mm), got {origin_mm!r}")
+    if np.abs(origin).max() > MAX_ORIGIN_MM:
+        raise HullError(f"origin_mm {origin.tolist()} is beyond {MAX_ORIGIN_MM:g} mm of the world origin")
     return origin
 
 

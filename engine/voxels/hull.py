@@ -23,6 +23,7 @@ then the exact EDT of :mod:`engine.edt` for :meth:`Hull.distance` / :meth:`Hull.
 
 from __future__ import annotations
 
+import io
 import json
 import math
 from dataclasses import dataclass, field
@@ -261,9 +262,9 @@ class Hull:
     def save(self, path) -> Path:
         """Write the hull as ``.npz`` (keys: voxel_size_mm, origin_mm, level, ijk, root_edge_mm,
         partial, node_level, node_ijk, node_state, node_child, level_start, stats (JSON), format)."""
+        from ..io.atomic import atomic_file
+
         path = Path(path)
-        if not path.parent.is_dir():
-            raise HullError(f"cannot write {path}: folder {path.parent} does not exist")
         arrays = {
             "format": np.int64(HULL_FORMAT),
             "voxel_size_mm": np.float64(self.voxel_size_mm),
@@ -279,11 +280,10 @@ class Hull:
             "level_start": self.level_start,
             "stats": np.str_(json.dumps(self.stats)),
         }
-        try:
-            with open(path, "wb") as fh:
-                np.savez(fh, **arrays)
-        except OSError as e:
-            raise HullError(f"cannot write {path}: {e}") from None
+        buf = io.BytesIO()  # whole in memory first: a failing device never sees half a zip
+        np.savez(buf, **arrays)
+        with atomic_file(path) as tmp, open(tmp, "wb") as fh:
+            fh.write(buf.getvalue())
         return path
 
 

@@ -15,12 +15,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ...errors import CalibrationError
+from ...errors import CalibrationError, OutputError
+from ...io.atomic import atomic_files
+from ...jsonio import read_json
 
 #: Default ArUco dictionary: 4x4 bits are the largest cells, so the most robust on small images.
 DEFAULT_DICTIONARY = "DICT_4X4_50"
 #: Marker side as a fraction of the square side when not given (OpenCV's examples use 0.7-0.8).
 DEFAULT_MARKER_FRACTION = 0.75
+#: Largest board image written (pixels): an A0 sheet at 300 dpi is 140 Mpx, so 200 Mpx.
+MAX_BOARD_PIXELS = 200_000_000
 _DICTS = {n: getattr(cv2.aruco, n) for n in dir(cv2.aruco) if n.startswith("DICT_")}
 
 
@@ -132,10 +136,13 @@ def write_board(path, board: Board, dpi: float = 300.0, margin_mm: float = 10.0)
     if path.suffix.lower() != ".png":
         raise CalibrationError(f"board image {path} must be a .png file")
     px_per_mm = dpi / 25.4
+    w, h = board.size_mm
+    if (w + 2 * margin_mm) * (h + 2 * margin_mm) * px_per_mm**2 > MAX_BOARD_PIXELS:
+        raise CalibrationError(
+            f"the board image would be over {MAX_BOARD_PIXELS / 1e6:g} Mpx at {dpi:g} dpi; "
+            "lower --dpi or --square-mm"
+        )
     img = board_image(board, px_per_mm, margin_mm)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), img):
-        raise CalibrationError(f"could not write {path}")
     side = path.with_suffix(".json")
     data = board.to_dict()
     data["image"] = {
@@ -146,7 +153,10 @@ def write_board(path, board: Board, dpi: float = 300.0, margin_mm: float = 10.0)
         "px_per_mm": px_per_mm,
         "margin_mm": margin_mm,
     }
-    side.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+    with atomic_files(path, side) as (tmp_png, tmp_json):
+        if not cv2.imwrite(str(tmp_png), img):
+            raise OutputError(f"cannot write {path}")
+        tmp_json.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
     return path, side
 
 
@@ -155,12 +165,9 @@ def load_board(path) -> Board:
     path = Path(path)
     if path.suffix.lower() != ".json":
         path = path.with_suffix(".json")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CalibrationError(f"board file {path} not found (write one with 'calib board')") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise CalibrationError(f"cannot read board file {path}: {e}") from None
+    if not path.exists():
+        raise CalibrationError(f"board file {path} not found (write one with 'calib board')")
+    data = read_json(path, CalibrationError, "board file")
     if not isinstance(data, dict) or data.get("type", "charuco") != "charuco":
         raise CalibrationError(f"{path}: not a ChArUco board file")
     missing = [k for k in ("squares", "square_mm", "dictionary") if k not in data]

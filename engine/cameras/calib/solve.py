@@ -46,6 +46,14 @@ def _check_detections(detections, sizes, board):
                 )
 
 
+def check_counts(min_corners, min_views, every: int = 1) -> None:
+    """Refuse counts that cannot be met: a view needs at least 4 corners (a homography), a camera
+    at least 1 view, ``every`` is a positive step (raises :class:`CalibrationError`)."""
+    for name, v, lo in (("min_corners", min_corners, 4), ("min_views", min_views, 1), ("every", every, 1)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+            raise CalibrationError(f"{name} must be an integer >= {lo}, got {v!r}")
+
+
 def _intrinsics(name, views, size, obj, flags, min_views, min_corners):
     """calibrateCamera on one camera's views, rejecting outlier corners and views.
 
@@ -168,6 +176,7 @@ def calibrate(
     -------
     CalibrationResult
     """
+    check_counts(min_corners, min_views)
     _check_detections(detections, sizes, board)
     obj = board.object_points()
     flags = cv2.CALIB_FIX_K3 if fix_k3 else 0

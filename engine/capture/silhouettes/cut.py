@@ -10,7 +10,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ...errors import MaskError
+from ...errors import MaskError, OutputError
+from ...io.atomic import atomic_dir, atomic_file
 from ..masks import save_masks
 from .background import _check_image, chroma_background, learn_masks, plate_difference, refine_edges
 from .cleanup import clean_mask
@@ -101,7 +102,12 @@ def cut_folder(
     -------
     {"cameras": [...], "frames": [...], "hand_fraction": {camera: mean fraction}}
     """
+    from ...io.atomic import check_output
+
     params = params.checked()
+    check_output(out, "dir")
+    if preview is not None:
+        preview = _check_preview(preview)
     sources = find_sources(images, offsets)
     if cameras is not None:
         missing = [c.name for c in cameras if c.name not in sources]
@@ -114,13 +120,7 @@ def cut_folder(
         if plates is None:
             raise MaskError("the plate method needs --plates DIR (one <camera>.png of the empty scene each)")
         plate_imgs = load_plates(plates, names)
-    if single:
-        frames = [0]
-    elif frames is None:
-        common = set.intersection(*(set(s.frames()) for s in sources.values()))
-        frames = sorted(common)
-        if not frames:
-            raise MaskError(f"the cameras in {images} share no frame index (check the frame offsets)")
+    frames = _output_frames(images, sources, frames, single)
     sizes = {c.name: (c.height, c.width) for c in cameras} if cameras is not None else {}
     fraction = {n: [] for n in names}
     learned = {}
@@ -129,35 +129,88 @@ def cut_folder(
             learned[n] = learn_masks([sources[n].read(f) for f in frames], params)
     first_overlays = []
     try:
-        for fi, f in enumerate(frames):
-            masks = []
-            for n in names:
-                img = sources[n].read(f)
-                if n in sizes and img.shape[:2] != sizes[n]:
-                    raise MaskError(
-                        f"camera {n!r}: images are {img.shape[1]}x{img.shape[0]} but the camera "
-                        f"is {sizes[n][1]}x{sizes[n][0]}"
-                    )
-                if params.method == "learn":
-                    m = learned[n][fi]
-                else:
-                    m = cut(img, plate_imgs.get(n) if params.method == "plate" else None, params)
-                masks.append(m)
-                fraction[n].append(float((m > 0).mean()))
-                if fi == 0 and preview is not None:
-                    first_overlays.append(overlay(img, m))
-            _save(out, names, masks, None if single else f)
+        with atomic_dir(out) as tmp_out:
+            plates_used = plate_imgs if params.method == "plate" else {}
+            overlays = first_overlays if preview is not None else None
+            _cut_frames(
+                tmp_out,
+                names,
+                sources,
+                frames,
+                sizes,
+                params,
+                plates_used,
+                learned,
+                fraction,
+                overlays,
+                single,
+            )
+            if preview is not None:
+                with atomic_file(preview) as tmp:
+                    if not cv2.imwrite(str(tmp), contact_sheet(first_overlays, names)):
+                        raise OutputError(f"cannot write preview {preview}")
     finally:
         for s in sources.values():
             s.close()
-    if preview is not None:
-        Path(preview).parent.mkdir(parents=True, exist_ok=True)
-        cv2.imwrite(str(preview), contact_sheet(first_overlays, names))
     return {
         "cameras": names,
         "frames": frames,
         "hand_fraction": {n: float(np.mean(v)) for n, v in fraction.items()},
     }
+
+
+def _output_frames(images, sources, frames, single) -> list:
+    """The output frames, every one checked to exist in every camera before anything is cut."""
+    if single:
+        if frames is not None and list(frames) != [0]:
+            raise MaskError(f"{images} holds single images: --frames applies to sequences and videos")
+        return [0]
+    have = {n: set(s.frames()) for n, s in sources.items()}
+    empty = [n for n, h in have.items() if not h]
+    if empty:
+        raise MaskError(f"camera {empty[0]!r} has no frames in {images} (after its offset)")
+    if frames is None:
+        first, last = max(min(h) for h in have.values()), min(max(h) for h in have.values())
+        if first > last:
+            raise MaskError(f"the cameras in {images} share no frame index (check the frame offsets)")
+        frames = list(range(first, last + 1))
+    missing = [(n, f) for n in sources for f in frames if f not in have[n]]
+    if missing:
+        n, f = missing[0]
+        raise MaskError(
+            f"camera {n!r} has no frame {f} in {images} ({len(missing)} camera frames missing); every "
+            "output frame must exist in every camera (give --frames, or fill the gap)"
+        )
+    return list(frames)
+
+
+def _check_preview(preview) -> Path:
+    from ...io.atomic import check_output
+
+    preview = Path(preview)
+    if preview.suffix.lower() not in (".png", ".jpg", ".jpeg"):
+        raise MaskError(f"preview {preview} must be a .png or .jpg file")
+    return check_output(preview, "file")
+
+
+def _cut_frames(out, names, sources, frames, sizes, params, plates, learned, fraction, overlays, single):
+    """Cut and write every frame into ``out`` (a temporary folder); the first frame's overlays
+    go to ``overlays`` (a list, or None for no preview)."""
+    for fi, f in enumerate(frames):
+        masks = []
+        for n in names:
+            img = sources[n].read(f)
+            if n in sizes and img.shape[:2] != sizes[n]:
+                raise MaskError(
+                    f"camera {n!r}: images are {img.shape[1]}x{img.shape[0]} but the camera "
+                    f"is {sizes[n][1]}x{sizes[n][0]}"
+                )
+            m = learned[n][fi] if params.method == "learn" else cut(img, plates.get(n), params)
+            masks.append(m)
+            fraction[n].append(float((m > 0).mean()))
+            if fi == 0 and overlays is not None:
+                overlays.append(overlay(img, m))
+        _save(out, names, masks, None if single else f)
 
 
 def _save(out, names, masks, frame):

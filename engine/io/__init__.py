@@ -1,0 +1,1 @@
+"""Writing the engine's outputs: whole or not at all (:mod:`.atomic`)."""
