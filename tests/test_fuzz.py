@@ -52,12 +52,22 @@ def test_bad_input_is_refused_cleanly(case, base, tmp_path):
     _check(res, before, base)
 
 
+#: Cases the subprocess sample always holds: C-level output (a broken image, FFmpeg on a broken
+#: video), a real full disk, a sequence failing in mid-run.
+ALWAYS = (
+    "carve:masks:truncated",
+    "fit:masks:text_as_png",
+    "cameras:output:dev_full",
+    "track:sequence:truncated_frame",
+)
+
+
 def _sample():
-    """One case per command and table (option, cameras, pose, masks, sequence, output)."""
+    """One case per command and table (option, cameras, pose, masks, sequence, media, output)."""
     seen, out = set(), []
     for c in CASES:
         key = (c.command, c.name.split(":")[1])
-        if key not in seen and c.fault is None:
+        if (key not in seen or c.name in ALWAYS) and c.fault is None:
             seen.add(key)
             out.append(c)
     return out
@@ -86,3 +96,28 @@ def test_a_sequence_failing_in_mid_run_keeps_its_prefix_and_says_why(base, tmp_p
     assert [ln for ln in stderr_lines(res["stderr"]) if not ln.startswith("warning:")][0].startswith(
         "error: "
     )
+
+
+def test_ctrl_c_in_mid_run_keeps_the_prefix_with_a_stop_record(base, tmp_path, monkeypatch, capsys):
+    from engine.cli import main
+    from engine.tracking.sequence import SequenceJob
+
+    step = SequenceJob.step
+
+    def interrupted(self):
+        if len(self.records) == 1:
+            raise KeyboardInterrupt
+        return step(self)
+
+    monkeypatch.setattr(SequenceJob, "step", interrupted)
+    argv, _ = COMMANDS["track"]
+    out = tmp_path / "poses.jsonl"
+    code = main([a.replace("{b}", str(base)).replace("OUT", str(out)) for a in argv])
+    assert code == 130
+    lines = out.read_text().splitlines()
+    assert len(lines) == 2 and json.loads(lines[0])["frame"] == 1
+    assert json.loads(lines[1]) == {"stopped": "interrupted", "frames": 1, "reason": "Ctrl-C"}
+    err = [ln for ln in capsys.readouterr().err.splitlines() if not ln.startswith("warning:")]
+    assert err[-1] == f"interrupted: 1 frames written to {out}" and sorted(
+        p.name for p in tmp_path.iterdir()
+    ) == ["poses.jsonl"]

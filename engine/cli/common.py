@@ -110,10 +110,12 @@ def output(path, kind: str = "file"):
 
 
 def quiet_opencv() -> None:
-    """Silence OpenCV's own log lines (a bad image would print a WARN line before ours)."""
+    """Silence OpenCV's and its FFmpeg's own log lines (a broken video prints "moov atom not found"
+    before our one line)."""
     import os
 
     os.environ.setdefault("OPENCV_LOG_LEVEL", "SILENT")  # read when cv2 loads
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # FFmpeg's own (AV_LOG_QUIET), read on first use
     cv2 = sys.modules.get("cv2")
     if cv2 is not None:
         try:
@@ -141,8 +143,8 @@ def guarded(run) -> int:
     except MemoryError:
         print("error: out of memory (the images or the octree level are too large)", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+    except KeyboardInterrupt as e:  # (a command may say what it kept)
+        print(str(e) or "interrupted", file=sys.stderr)
         return 130
     return 0
 

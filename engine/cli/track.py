@@ -185,8 +185,7 @@ def run(args) -> None:
         job.finish()  # a delaying filter writes its last frames
         _close_bar(bar)
         writer.close("interrupted", "Ctrl-C")
-        print(f"interrupted: {writer.count} frames written to {args.out}", file=sys.stderr)
-        raise
+        raise KeyboardInterrupt(f"interrupted: {writer.count} frames written to {args.out}") from None
     except HandHullError as e:
         _close_bar(bar)
         done = writer.count

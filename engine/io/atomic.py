@@ -40,10 +40,10 @@ def check_output(path, kind: str = "file") -> Path:
     """Refuse, before any work, an output ``path`` (``kind`` "file" or "dir") that cannot be written:
     an ancestor that is a file, a file output that is a folder, a folder output that is a file, or a
     first existing ancestor the process may not write to. Returns ``Path(path)``."""
-    path = Path(path)
     what = "output file" if kind == "file" else "output folder"
     if str(path) == "":
         raise OutputError(f"the {what} name is empty")
+    path = Path(path)
     blocked = _blocked(path)
     if blocked is not None:
         raise OutputError(f"cannot write {what} {path}: {blocked} is a file, not a folder")

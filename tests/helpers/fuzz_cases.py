@@ -282,6 +282,26 @@ SEQUENCES = {
     "truncated_frame": (lambda s: (s / "cam01" / "000003.png").write_text("not an image"), True),
 }
 
+# -- broken media: a video that is no video (FFmpeg logs on its own), for the commands reading video
+def _garbage_video(where):
+    def setup(d, b):
+        (d / where).parent.mkdir(parents=True, exist_ok=True)
+        (d / where).write_bytes(b"\x00\x00\x00\x18ftypmp42 not a video")
+
+    return setup
+
+
+MEDIA = {
+    "silhouettes:media:garbage_video": (
+        ("silhouettes", "--images", "{d}/vid", "--method", "learn", "--out", A),
+        _garbage_video("vid/cam01.mp4"),
+    ),
+    "calib run:media:garbage_video": (
+        ("calib", "run", "--images", "{d}/calib", "--board", "{b}/board.json", "--out", A),
+        _garbage_video("calib/cam01/take.mp4"),
+    ),
+}
+
 # -- outputs that cannot be written: name -> (file output path, folder output path, setup, fault)
 OUTPUTS = {
     "under_a_file": ("{d}/afile/out.x", "{d}/afile/out", "afile", None),
@@ -411,6 +431,8 @@ def generate() -> list:
     for name, mutation in gaps.items():
         argv = ("silhouettes", "--images", "{d}/imgseq", "--plates", "{b}/plates", "--out", A)
         cases.append(Case(f"silhouettes:sequence:{name}", argv, _copy_tree("imgseq", "imgseq", mutation)))
+    for name, (argv, setup) in MEDIA.items():
+        cases.append(Case(name, argv, setup))
     for command in OUTPUT_COMMANDS:
         argv, kind = COMMANDS[command]
         for name, (file_out, dir_out, which, fault) in OUTPUTS.items():
