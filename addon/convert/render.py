@@ -80,10 +80,14 @@ def render_to_folder(folder, scene, camera_objects, mesh_obj, method: str = "gpu
     -------
     (cameras, masks, paths) : engine cameras, (h, w) uint8 masks and the written paths.
     """
+    atomic = engine_module("io.atomic")
+    atomic.check_output(folder, "dir")  # before rendering anything
     camera_objects = list(camera_objects)
     masks = render_masks(scene, camera_objects, mesh_obj, method, context)
     cams = [camera_from_blender(o, scene) for o in camera_objects]
-    paths = engine_module("capture.masks").save_masks(folder, cams, masks)
+    with atomic.atomic_dir(folder) as tmp:  # every mask or none
+        written = engine_module("capture.masks").save_masks(tmp, cams, masks)
+    paths = [Path(folder) / p.relative_to(tmp) for p in written]
     return cams, masks, paths
 
 

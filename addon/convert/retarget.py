@@ -85,8 +85,7 @@ def save_bonemap(path, bonemap) -> Path:
     """Write a bone map as JSON (for the user to edit); returns the path."""
     check_bonemap(bonemap)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(bonemap, indent=1) + "\n", encoding="utf-8")
+    engine_module("io.atomic").write_text(path, json.dumps(bonemap, indent=1) + "\n")
     return path
 
 

@@ -123,3 +123,21 @@ def test_estimate_frame_refuses_bad_masks_and_keys_nothing(tmp_path):
             cv2.imwrite(str(masks / "cam02.png"), image(h, w))
         _refused(bpy.ops.handhull.estimate_frame, match)
         (masks / "cam02.png").write_bytes(good)
+
+
+def test_render_and_save_bonemap_to_unwritable_paths_write_nothing(tmp_path):
+    make_scene(tmp_path, count=3, render=False)
+    (tmp_path / "afile").write_text("x")
+    listing = sorted(p.name for p in tmp_path.rglob("*"))
+    s = bpy.context.scene.handhull
+    s.masks_dir = str(tmp_path / "afile" / "masks")
+    _refused(bpy.ops.handhull.render_silhouettes, "afile is a file, not a folder")
+    _refused(
+        bpy.ops.handhull.save_bonemap,
+        "afile is a file, not a folder",
+        filepath=str(tmp_path / "afile" / "m.json"),
+    )
+    assert sorted(p.name for p in tmp_path.rglob("*")) == listing
+    s.masks_dir = str(tmp_path / "masks")  # the same scene renders where it can
+    assert bpy.ops.handhull.render_silhouettes() == {"FINISHED"}
+    assert sorted(p.name for p in (tmp_path / "masks").iterdir()) == ["cam01.png", "cam02.png", "cam03.png"]

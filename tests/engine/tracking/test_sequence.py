@@ -275,10 +275,15 @@ def test_cancel_filter_and_refusals(rig, cams, short, tmp_path):
 def test_poses_jsonl_round_trip_and_refusals(rig, cams, short, tmp_path):
     _, masks = short
     path = tmp_path / "p.jsonl"
+
+    def flushed():  # lines in the hidden temporary beside the target, renamed into place at the end
+        tmp = list(tmp_path.glob(".p.jsonl.*"))
+        return len(tmp[0].read_text().splitlines()) if tmp else 0
+
     with PosesWriter(path, rig) as w:
         job = SequenceJob(rig, cams, lambda f: masks[f - 10], [10, 11, 12], level=6, on_record=w.write)
         while job.step():
-            assert len(path.read_text().splitlines()) == job.frames_done  # flushed line by line
+            assert flushed() == job.frames_done and not path.exists()  # flushed line by line
     frames, poses, quality = load_poses(path, rig)
     assert frames.tolist() == [10, 11, 12]
     assert np.allclose(poses, job.result().poses, atol=1e-6)
@@ -304,7 +309,8 @@ def sequence_dir(rig, tmp_path_factory):
     return d
 
 
-def test_track_command_writes_every_frame(sequence_dir, tmp_path, capsys):
+def test_track_command_writes_every_frame(sequence_dir, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)  # the bar shows on a terminal only
     out = tmp_path / "poses.jsonl"
     code = cli.main(
         [
@@ -411,16 +417,24 @@ def test_ctrl_c_leaves_a_valid_file(long_sequence_dir, tmp_path):
         text=True,
         preexec_fn=_deliverable_sigint,
     )
+    def frames_flushed():  # the frames go to a hidden temporary beside the target until the end
+        tmp = list(out.parent.glob(f".{out.name}.*"))
+        return len(tmp[0].read_text().splitlines()) if tmp else 0
+
     deadline = time.time() + 120
-    while time.time() < deadline and (not out.exists() or len(out.read_text().splitlines()) < 3):
+    while time.time() < deadline and frames_flushed() < 3:
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     lines = out.read_text().splitlines()
-    assert 3 <= len(lines) < 120 and f"interrupted: {len(lines)} frames written" in err
+    stop = json.loads(lines[-1])
+    n = stop["frames"]
+    assert stop["stopped"] == "interrupted" and len(lines) == n + 1
+    assert 3 <= n < 120 and err.strip().splitlines()[-1] == f"interrupted: {n} frames written to {out}"
+    assert not list(out.parent.glob(f".{out.name}.*"))  # the temporary became the file
     frames, poses, _ = load_poses(out, load_rig())
-    assert frames.tolist() == list(range(1, len(lines) + 1))
+    assert frames.tolist() == list(range(1, n + 1))
 
 
 def test_a_frame_lost_in_orientation_is_recovered_by_the_search(rig, cams, short):
