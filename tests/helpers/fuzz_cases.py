@@ -63,6 +63,8 @@ COMMANDS = {
             "5",
             "--option",
             "max_iter=2",
+            "--recover",
+            "none",
             "--no-progress",
             "--out",
             "OUT",
