@@ -127,8 +127,11 @@ def quiet_opencv() -> None:
 def guarded(run) -> int:
     """Call ``run()``; bad input -> one line on stderr and 2, Ctrl-C -> 130, else 0.
 
-    Bad input is a :class:`HandHullError` (the usage errors of :class:`Parser` included) or a
-    missing, unreadable or misplaced file; either prints ``error: ...``, never a traceback.
+    Bad input is a :class:`HandHullError` (the usage errors of :class:`Parser` included), an OS
+    error on a path (a missing, unreadable or misplaced file, no space, no permission, a read-only
+    file system) or running out of memory; each prints one line ``error: ...``, never a traceback.
+    OpenCV's own logging is silenced first (:func:`quiet_opencv`). A Ctrl-C prints the message a
+    command gave its ``KeyboardInterrupt`` (what it kept), else ``interrupted``.
     """
     quiet_opencv()
     try:

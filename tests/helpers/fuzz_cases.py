@@ -284,6 +284,7 @@ SEQUENCES = {
     "truncated_frame": (lambda s: (s / "cam01" / "000003.png").write_text("not an image"), True),
 }
 
+
 # -- broken media: a video that is no video (FFmpeg logs on its own), for the commands reading video
 def _garbage_video(where):
     def setup(d, b):

@@ -417,6 +417,7 @@ def test_ctrl_c_leaves_a_valid_file(long_sequence_dir, tmp_path):
         text=True,
         preexec_fn=_deliverable_sigint,
     )
+
     def frames_flushed():  # the frames go to a hidden temporary beside the target until the end
         tmp = list(out.parent.glob(f".{out.name}.*"))
         return len(tmp[0].read_text().splitlines()) if tmp else 0
