@@ -77,9 +77,9 @@ from .sat import summed_area_tables
 MIN_LEVEL, MAX_LEVEL = 1, 10
 #: Root cube edge, mm: the paper's levels (6 = 8 mm ... 9 = 1 mm) imply 512 mm.
 DEFAULT_ROOT_EDGE_MM = 512.0
-#: Root cube edges accepted, mm: 1 mm (a 1 um voxel at level 10) to 10^5 mm (a 100 m room), and
-#: its min corner within 10^6 mm of the world origin (the cameras' bound).
-ROOT_EDGE_RANGE_MM, MAX_ORIGIN_MM = (1.0, 1.0e5), 1.0e6
+#: Root cube edges accepted, mm: 10^-3 mm (a 1 um cube, for tests at the near plane) to 10^5 mm
+#: (a 100 m room), and its min corner within 10^6 mm of the world origin (the cameras' bound).
+ROOT_EDGE_RANGE_MM, MAX_ORIGIN_MM = (1.0e-3, 1.0e5), 1.0e6
 #: Finest level by default: 2 mm voxels, the paper's working resolution.
 DEFAULT_LEVEL = 8
 #: Partial-leaf policies (see the module doc).
