@@ -105,12 +105,14 @@ FINGER_SUBSET = 7
 LOST_PUSH_MM, LOST_PULL_MM, LOST_WRIST_MM = 6.0, 8.0, 10.0
 LOST_AXIS_MM, LOST_AXIS_MIN_SIN, LOST_VERTEX_STRIDE = 40.0, 0.5, 2
 LOST_FAR_OUTSIDE, LOST_UNEXPLAINED = 0.01, 0.05
-#: The fingers' interpenetration (engine.model.contact): two fingers' capsules may overlap by
-#: CONTACT_FREE_MM for free (true poses of the rig's own hand reach 3.5 mm: fingers pressed
-#: together); beyond it each pair's overlap is a residual row of weight W_CONTACT per mm (about
-#: as much as W_CONTACT^2 push rows of 1 mm). A fit whose fingers overlap by more than
-#: LOST_CONTACT_MM looks lost (no true pose of 105 comes within 2.5 mm of it).
-CONTACT_FREE_MM, W_CONTACT, LOST_CONTACT_MM = 3.0, 5.0, 6.0
+#: The fingers' interpenetration (engine.model.contact). A fit whose fingers overlap by more than
+#: LOST_CONTACT_MM looks lost (true poses of the rig's own hand overlap by at most 3.5 mm:
+#: fingers pressed together; 105 natural poses, seed 0), so its widened search runs. As a term
+#: of the objective (rows of weight W_CONTACT per mm of overlap beyond CONTACT_FREE_MM; the fit's
+#: ``contact_weight``) it is off by default: a finger on its way out of a tangle must pass
+#: through its neighbour, and the term bars the way (measured: issue 12's half-fist in Blender
+#: from rest, finger max error 1.2 deg without it, 55 with W_CONTACT 5 and no coupling prior).
+CONTACT_FREE_MM, W_CONTACT, LOST_CONTACT_MM = 3.0, 0.0, 6.0
 #: Anatomical coupling of neighbouring fingers (the extensor's juncturae tendinum and the shared
 #: flexor profundus: with the middle finger curled the ring finger cannot stay straight, and the
 #: ring and little finger move together): the MP flexions of COUPLING_PAIRS may differ by
