@@ -102,7 +102,7 @@ FOREARM_MODES = ("off", "on", "auto")
 INITS = ("rest", "track", "truth")
 DEFAULT_OUT = Path("out/bench_subjects")
 #: Purposes of the seeded random streams ``[seed, purpose, j]``.
-_WRIST, _NOISE, _TRACK, _TRACK_WRIST = 3000, 4000, 5000, 5001
+_WRIST, _NOISE, _TRACK, _TRACK_WRIST, _CALIB = 3000, 4000, 5000, 5001, 6000
 
 
 def _default_model(subject, forearm: bool):
@@ -113,9 +113,38 @@ def _default_model(subject, forearm: bool):
     return load_rig(side=subject.rig.side, hand_length_mm=matching_hand_length(subject), forearm=forearm)
 
 
-#: Model name -> function(subject, forearm) -> the rig the fit uses. Part 2 of issue 12 adds
-#: ``fitted`` here: a rig estimated by ``engine shape`` from the subject's calibration frames.
-MODELS = {"default": _default_model}
+#: Calibration frames of the ``fitted`` model (the subject's calibration motion seen by the default
+#: layout: 8 cameras, 640x480, 1 px outline noise) and its cache of fitted rigs per subject.
+CALIBRATION_FRAMES = 8
+_FITTED = {}
+
+
+def _fitted_model(subject, forearm: bool, cameras=None, noise_px=1):
+    """A rig estimated by the shape fit (:func:`engine.shape.fit_shape`) from the subject's own
+    calibration motion (:func:`engine.synth.motion.calibration_motion`, its silhouettes with the
+    run's outline noise), started at the right hand length; cached per subject and forearm."""
+    from ..cameras.camera import make_layout
+    from ..shape import fit_shape
+    from ..synth.motion import calibration_motion
+    from ..synth.subjects import matching_hand_length, subject_masks
+
+    key = (subject.name, subject.rig.hand_length_mm, forearm)
+    if key not in _FITTED:
+        cams = cameras if cameras is not None else make_layout("sphere", 8, 500.0, 640, 480)
+        rng = np.random.default_rng([int(subject.rig.hand_length_mm * 1000), _CALIB])
+        masks = [
+            subject_masks(subject, q, cams, noise_px=noise_px, rng=rng)
+            for q in calibration_motion(subject.rig, CALIBRATION_FRAMES)
+        ]
+        res = fit_shape(masks, cams, hand_length_mm=matching_hand_length(subject), forearm=forearm)
+        _FITTED[key] = res.shape.rig(subject.rig.side, forearm, name="hand31")
+    return _FITTED[key]
+
+
+#: Model name -> function(subject, forearm) -> the rig the fit uses: ``default`` the rig file at
+#: the subject's hand length, ``fitted`` the rig of the shape fit on the subject's calibration
+#: motion (issue 12, part 2).
+MODELS = {"default": _default_model, "fitted": _fitted_model}
 
 
 def make_subject_for(kind: str, seed: int, j: int):

@@ -17,13 +17,26 @@ from .common import Parser, guarded
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``python -m engine`` parser with every subcommand (imports each command's module)."""
-    from . import bench, calib, cameras, carve, fit, rig, silhouettes, simulate, surface, table1, track
+    from . import bench, calib, cameras, carve, fit, rig, shape, silhouettes, simulate, surface, table1, track
 
     p = Parser(prog="python -m engine", description="HandHull engine: multi-view silhouettes to hand pose.")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
     # the order of --help
-    for command in (rig, cameras, simulate, surface, carve, track, calib, silhouettes, fit, table1, bench):
+    for command in (
+        rig,
+        cameras,
+        simulate,
+        surface,
+        carve,
+        track,
+        shape,
+        calib,
+        silhouettes,
+        fit,
+        table1,
+        bench,
+    ):
         command.add_command(sub)
     return p
 

@@ -87,6 +87,16 @@ def add_command(sub) -> None:
     s.add_argument("--rate", type=float, default=None, help="one-euro: frames per second (default 30)")
     s.add_argument("--window", type=int, default=None, help="savgol: window, odd frames (default 7)")
     s.add_argument("--order", type=int, default=None, help="savgol: polynomial order (default 2)")
+    s.add_argument(
+        "--adapt-shape",
+        type=int,
+        default=0,
+        metavar="N",
+        help="first estimate the hand's shape (engine shape) over the first N frames (at least 3; "
+        "best a calibration motion: open and spread, then a slow fist), then track every frame "
+        "with it frozen (default 0: the rig as given)",
+    )
+    s.add_argument("--shape-out", default=None, help="with --adapt-shape: also write the shape's rig file")
     s.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     s.add_argument("--out", required=True, help="poses.jsonl to write (one pose per line)")
     s.set_defaults(func=run)
@@ -106,6 +116,45 @@ def filter_params(args) -> dict:
     return given
 
 
+def adapt_shape(args, cams, frames, rig):
+    """``--adapt-shape N``: the shape over the first N frames (:func:`engine.shape.fit_shape`),
+    printed and optionally written (``--shape-out``); returns the rig to track with."""
+    from pathlib import Path
+
+    from ..capture.masks import load_masks
+    from ..shape import fit_shape, write_rig
+    from ..shape.fit import MIN_FRAMES
+
+    n = args.adapt_shape
+    if not args.adapt_shape:
+        raise HandHullError("--shape-out needs --adapt-shape N")
+    if n < MIN_FRAMES or n > len(frames):
+        raise HandHullError(f"--adapt-shape {n}: give {MIN_FRAMES} to {len(frames)} (the frames tracked)")
+    if args.shape_out is not None:
+        out = Path(args.shape_out)
+        if (
+            out.suffix != ".toml"
+            or out.exists()
+            or not (out.parent if str(out.parent) else Path(".")).is_dir()
+        ):
+            raise HandHullError(f"--shape-out {out}: give a new .toml file in an existing folder")
+    masks = [load_masks(args.masks, cams, frame=f) for f in frames[:n]]
+    res = fit_shape(
+        masks,
+        cams,
+        base=args.rig,
+        side=args.side,
+        hand_length_mm=rig.hand_length_mm,
+        forearm=rig.has_forearm,
+        level=args.level,
+    )
+    print(f"shape over frames {frames[0]}-{frames[n - 1]}:\n{res.summary()}")
+    if args.shape_out is not None:
+        write_rig(res.shape, args.shape_out, comment=f"HandHull rig fitted by track --adapt-shape {n}")
+        print(f"wrote {args.shape_out}")
+    return res.shape.rig(args.side, rig.has_forearm, name=rig.name)
+
+
 def run(args) -> None:
     from ..cameras.camera import load_cameras
     from ..capture.frames import parse_frame_range
@@ -121,6 +170,8 @@ def run(args) -> None:
 
         first = load_masks(args.masks, cams, frame=frames[0])
     rig = load_rig(args, first)
+    if args.adapt_shape or args.shape_out:
+        rig = adapt_shape(args, cams, frames, rig)
     init = None if args.init is None else load_pose(args.init, rig)
     options = dict(solver_option(o) for o in args.option)
     writer = PosesWriter(args.out, rig)

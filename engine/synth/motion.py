@@ -32,7 +32,7 @@ import numpy as np
 
 from ..errors import HandHullError
 from ..model.rig import Rig
-from ..model.shapes import MOTION_FIST, MOTION_OPEN, MOTION_POINTING
+from ..model.shapes import MOTION_FIST, MOTION_OPEN, MOTION_POINTING, NATURAL_SPREAD, NATURAL_THUMB_OPEN
 
 #: Wrist translation amplitude (mm) along x, y, z of the Lissajous drift.
 DRIFT_MM = (15.0, 10.0, 12.0)
@@ -90,6 +90,33 @@ def motion(rig: Rig, n_frames: int = 120, global_motion: bool = True) -> np.ndar
         for axis, name in enumerate("xyz"):
             out[:, rig.dof_index(f"global.t{name}")] = DRIFT_MM[axis] * drift[:, axis]
             out[:, rig.dof_index(f"global.r{name}")] = TURN_DEG[axis] * turn[:, axis]
+    return np.clip(out, rig.dof_min, rig.dof_max)
+
+
+#: The calibration motion of the shape fit (engine.shape): the open hand with fingers spread and
+#: the thumb out, held, then slowly closed into the fist (the thumb follows the fingers).
+CALIBRATION_OPEN = {**MOTION_OPEN, **NATURAL_SPREAD, **NATURAL_THUMB_OPEN}
+
+
+def calibration_motion(rig: Rig, n_frames: int = 30, global_motion: bool = True) -> np.ndarray:
+    """The calibration motion (``engine.shape``'s module doc): the first fifth open and spread
+    (:data:`CALIBRATION_OPEN`), then closing into :data:`~engine.model.shapes.MOTION_FIST`
+    (eased; the thumb starts to fold when the fingers are half way). The global pose drifts as in
+    :func:`motion` at half the amplitude. Returns (n_frames, d) float64 within the rig's limits."""
+    if isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 2:
+        raise HandHullError(f"n_frames must be an integer >= 2, got {n_frames!r}")
+    open_, fist = rig.pose_vector(CALIBRATION_OPEN), rig.pose_vector(MOTION_FIST)
+    thumb = np.array([n.startswith("thumb.") for n in rig.dof_names])
+    s = np.linspace(0.0, 1.0, int(n_frames))
+    fingers = _ease((s - 0.2) / 0.8)
+    thumbs = _ease((s - 0.6) / 0.4)
+    w = np.where(thumb[None, :], thumbs[:, None], fingers[:, None])
+    out = (1.0 - w) * open_ + w * fist
+    if global_motion:
+        tau = math.pi * s
+        for axis, name in enumerate("xyz"):
+            out[:, rig.dof_index(f"global.t{name}")] = 0.5 * DRIFT_MM[axis] * np.sin(tau + axis)
+            out[:, rig.dof_index(f"global.r{name}")] = 0.5 * TURN_DEG[axis] * np.sin(tau + 2 * axis)
     return np.clip(out, rig.dof_min, rig.dof_max)
 
 

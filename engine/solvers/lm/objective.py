@@ -262,8 +262,9 @@ class Objective:
             c += 0.5 * float(pr @ pr)
         return c, A, b
 
-    def residuals(self, q, s=1.0, factor=1, stride=1, cauchy_mm=3.0):
-        """Dense residual rows and Jacobian at (q, s) (tests and diagnostics).
+    def residuals(self, q, s=1.0, factor=1, stride=1, cauchy_mm=3.0, jacobian=True):
+        """Dense residual rows and Jacobian at (q, s) (tests, diagnostics, the shape fit; with
+        ``jacobian=False`` J is None).
 
         Returns
         -------
@@ -282,11 +283,14 @@ class Objective:
             r.append(R["r"][c, :n].copy())
             kind.append(R["k"][c, :n].copy())
             ids.append(np.column_stack([np.full(n, c), R["id"][c, :n]]))
+            if not jacobian:
+                continue
             Jd = np.zeros((n, self.P + 1))
             cols = np.where(R["cols"][c, :n] < 0, self.P, R["cols"][c, :n])  # padding -> a spare column
             np.add.at(Jd, (np.repeat(np.arange(n), 12), cols.ravel()), R["J"][c, :n].ravel())
             J.append(Jd[:, : self.P])
-        return np.concatenate(r), np.concatenate(kind), np.vstack(J), np.vstack(ids)
+        J = np.vstack(J) if jacobian else None
+        return np.concatenate(r), np.concatenate(kind), J, np.vstack(ids)
 
     def apply_step(self, q, s, delta):
         """The pose after a parameter step ``delta`` (P,): root rotation increments applied in the
@@ -364,3 +368,37 @@ class Objective:
         )
         pr, _ = self._prior_terms(q)
         return c + 0.5 * float(pr @ pr)
+
+    # -- another model on the same observations (the shape fit, engine.shape) ----------------------
+    def use_model(self, rig, surface):
+        """Evaluate a reshaped model from now on (:mod:`engine.shape`: the same DOFs and vertex
+        links, other lengths and radii), keeping the prepared observations."""
+        from .prepare import model_arrays
+
+        if (
+            rig.dof_names != self.rig.dof_names
+            or surface.n_vertices != self.surface.n_vertices
+            or not np.array_equal(surface.link, self.surface.link)
+        ):
+            raise ValueError("use_model: the model must have the same DOFs and vertex links")
+        self.rig, self.surface = rig, surface
+        self._nloc, self._chain, self._nchain = model_arrays(rig, surface, self.estimate_scale)
+        self.__dict__.pop("_armcut", None)
+        self._cur = None
+
+    def refine_from(self, q, factors=(1,), iters=6):
+        """LM iterations from pose ``q`` at each prepared pyramid factor in turn (at most ``iters``
+        each, stopping as a stage does); returns (pose, objective at the last factor)."""
+        self._begin_track(np.asarray(q, np.float64), 1.0)
+        stage = None
+        for f in factors:
+            stage = Stage(f, iters, C.CAUCHY_MM.get(f, 3.0), C.VERTEX_STRIDE.get(f, 1), 1, 0.0)
+            self._cur = None
+            self._lam = C.LAMBDA_START
+            for _ in range(iters):
+                if not self._lm_iteration(stage):
+                    break
+        if self._cur is None or self._cur_stage != stage:
+            self._cur = self._normal_equations(self._q, self._s, stage)
+            self._cur_stage = stage
+        return self._q.copy(), float(self._cur[0])
