@@ -33,9 +33,10 @@ own bias apart from the search). Every random draw is seeded by
 ``[seed, purpose, j]``; :data:`HELD_OUT_SEED` is kept for reported tables and is never used while
 tuning.
 
-Models (:data:`MODELS`): ``default`` is the rig file at the subject's hand length. The
-shape-fitted rig (issue 12, part 2) gets its own entry there and its own rows: the same poses,
-the fit with a rig estimated from the subject's calibration frames. Forearm modes
+Models (:data:`MODELS`): ``default`` is the rig file at the subject's hand length; ``fitted`` the
+rig of the shape fit (:func:`engine.shape.fit_shape`, issue 12 part 2) on the subject's own
+calibration motion (:func:`engine.synth.motion.calibration_motion`), started at the same length: the
+same poses, fitted with the person's shape. Forearm modes
 (:data:`FOREARM_MODES`, as ``--forearm`` of ``fit`` and ``track``): ``off`` fits the hand alone
 (the code before issue 12's forearm), ``on`` the rig with its forearm (``wrist.flex``,
 ``wrist.dev`` after the hand's DOFs), ``auto`` decides per pose on the masks

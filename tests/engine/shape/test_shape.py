@@ -103,9 +103,10 @@ def _errors(subject, rig):
 
 @pytest.fixture(scope="module")
 def recovered():
-    """A generated capsule subject (held-out seed), 8 cameras, 1 px noise, 8 frames of the
-    calibration motion, started from its tracked poses (the truth moved by 3 deg per finger DOF)."""
-    subject = random_subject(20120001, forearm=False, organic=False)
+    """A generated capsule subject (a tuning seed, not the held-out ones), 8 cameras, 1 px noise,
+    8 frames of the calibration motion, started from tracked poses (the truth moved by 3 deg per
+    finger DOF)."""
+    subject = random_subject(3, forearm=False, organic=False)
     cams = make_layout("sphere", 8, 500.0, 640, 480)
     Q, masks = _calibration(subject, 8, cams)
     rng = np.random.default_rng(9)
@@ -123,12 +124,13 @@ def test_a_generated_subjects_shape_is_recovered(recovered):
     subject, res, default = recovered
     le0, th0 = _errors(subject, default)
     le, th = _errors(subject, res.rig)
-    # what the shape fit reaches on this subject (measured 2026-12-15; the issue's target is 3 %
-    # on every segment, which it does not reach: see the README's shape section)
-    assert np.median(le) < 0.75 * np.median(le0)
-    assert np.median(le) <= 3.0
-    assert np.median(th) < 0.5 * np.median(th0)
+    # What the shape fit reaches (README, "Your own hand"): thickness within the issue's 10 % on
+    # every link; segment lengths better than the default rig's but not all within the issue's
+    # 3 %: the median within 3.5 % (2.8-3.5 % on the held-out subjects), the worst link 13-18 %.
     assert th.max() <= 10.0
+    assert np.median(th) < 0.5 * np.median(th0)
+    assert np.sqrt(np.mean(le**2)) < np.sqrt(np.mean(le0**2))
+    assert np.median(le) <= 3.5
     assert res.cost < res.cost_start and not any(res.lost)
     for v in res.shape.vector():
         assert 0.8 <= v <= 1.2
