@@ -194,7 +194,18 @@ def test_the_help_lists_every_command_in_order(capsys):
         main(["--help"])
     assert e.value.code == 0
     out = capsys.readouterr().out
-    commands = ("rig", "cameras", "simulate", "surface", "carve", "track", "calib", "silhouettes", "fit")
+    commands = (
+        "rig",
+        "cameras",
+        "simulate",
+        "surface",
+        "carve",
+        "track",
+        "shape",
+        "calib",
+        "silhouettes",
+        "fit",
+    )
     commands += ("table1", "bench")
     listed = [m.group(1) for m in re.finditer(r"^    (\S+)", out, re.M)]
     assert listed == list(commands)
