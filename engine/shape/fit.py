@@ -12,8 +12,9 @@ fingers spread, held still for a moment, then closed slowly into a fist (thumb l
 fingers). Open and spread shows every digit's length and thickness from the side and the palm's
 width; the slow fist bends every joint, which shows where each segment ends.
 
-The method (after Tkach et al. 2017, online personalisation: shape and pose estimated jointly
-over a set of frames; there with a Kalman filter over frames, here as one batch):
+The method (after Tkach et al. 2017, "Online generative model personalization for hand tracking":
+shape and pose estimated jointly; there per frame, the estimates and their certainty accumulated
+over time as an iterated Kalman filter does, here over a batch of calibration frames at once):
 
 1. the frames are tracked with the base rig at the given (or estimated) hand length
    (:class:`engine.tracking.sequence.SequenceJob`); up to ``max_frames`` that are not lost, spread
@@ -269,7 +270,10 @@ def _start(frames_masks, cameras, base, side, hand_length_mm, forearm, poses, le
     if hand_length_mm is None:  # the hand's size from the first frame (one scale of the rig)
         rig = load_rig(base, side=side, forearm=forearm)
         hull = carve(frames_masks[0], cameras, level=level)
-        res = fit(hull, rig, masks=frames_masks[0], cameras=cameras, estimate_scale=True)
+        # from rest at the file's length, then the scale from there (the LM's search from rest does
+        # not take estimate_scale: its short fits index the DOFs only)
+        q = fit(hull, rig, masks=frames_masks[0], cameras=cameras).pose
+        res = fit(hull, rig, init=q, masks=frames_masks[0], cameras=cameras, estimate_scale=True)
         hand_length_mm = res.hand_length_mm
     rig0 = M.HandShape(float(hand_length_mm), base=base).rig(side, forearm)
     if poses is not None:

@@ -151,3 +151,11 @@ def test_track_adapt_shape(capture, tmp_path, capsys):
     ]
     assert main([str(a) for a in bad]) == 2
     assert "--adapt-shape 9" in capsys.readouterr().err
+
+
+def test_shape_estimates_the_hand_length_when_not_given(capture, tmp_path, capsys):
+    args = [a for a in _args(capture, "--out", tmp_path / "me.toml")]
+    k = args.index("--hand-length-mm")
+    del args[k : k + 2]
+    assert main([str(a) for a in args]) == 0
+    assert load_rig(tmp_path / "me.toml").hand_length_mm == pytest.approx(189.0, rel=0.02)
