@@ -12,12 +12,13 @@ _registered: list = []
 
 def _classes():
     from .ui import panels, prefs, properties
-    from .ui.ops import animation, cameras, estimate, realcams, results, rig, silhouettes
+    from .ui.ops import animation, cameras, estimate, realcams, results, rig, shape, silhouettes
 
     return (
         *properties.CLASSES,
         prefs.HandHullPreferences,
         *rig.CLASSES,
+        *shape.CLASSES,
         *cameras.CLASSES,
         *silhouettes.CLASSES,
         *estimate.CLASSES,

@@ -138,6 +138,7 @@ class HANDHULL_PT_estimate(_Sub, bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("handhull.estimate_frame", icon="POSE_HLT")
         row.operator("handhull.estimate_range", icon="ACTION")
+        layout.operator("handhull.fit_hand_shape", icon="MOD_ARMATURE")
         if RUNNING:
             layout.label(text=f"{s.progress:.0f} % done (Esc cancels)")
 

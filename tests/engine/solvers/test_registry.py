@@ -81,10 +81,10 @@ def fit_inputs(tmp_path_factory):
 @pytest.mark.parametrize(
     "extra,message",
     [
-        (["--solver", "torque", "--step", "0"], "step_deg must be a positive number, got 0.0"),
-        (["--solver", "torque", "--step", "nan"], "step_deg must be a positive number, got nan"),
-        (["--solver", "lm", "--step", "2"], "lm solver has no option 'step_deg'"),
-        (["--solver", "lm", "--adaptive"], "lm solver has no option 'adaptive'"),
+        (["--solver", "torque", "--step", "0"], "--step must be a number of degrees in (0, 90], got 0"),
+        (["--solver", "torque", "--step", "nan"], "--step must be a number of degrees in (0, 90], got nan"),
+        (["--solver", "lm", "--step", "2"], "--step is an option of --solver torque, not of lm"),
+        (["--solver", "lm", "--adaptive"], "--adaptive is an option of --solver torque, not of lm"),
     ],
 )
 def test_fit_command_refuses_bad_solver_options_in_one_line(fit_inputs, capsys, extra, message):
