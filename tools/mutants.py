@@ -117,9 +117,9 @@ for _mutant_cls in SOLVERS.values():
 # holds the right bones and frame range but one pose on every frame ("a static FBX").
 _FBX_STATIC = """        _ad = obj.animation_data  # MUTANT fbx-static (tools/mutants.py): the animation muted
         if _ad is not None and _ad.action is not None:
-            from bpy_extras.anim_utils import action_get_channelbag_for_slot
+            from ..core.compat import object_fcurves
 
-            for _fc in action_get_channelbag_for_slot(_ad.action, _ad.action_slot).fcurves:
+            for _fc in object_fcurves(obj):
                 _fc.mute = True
         with _Selected(ctx, objs):
             result = bpy.ops.export_scene.fbx(

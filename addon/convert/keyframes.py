@@ -1,4 +1,5 @@
-"""Bulk keyframes through Blender 5.0 layered actions (slots + channelbags).
+"""Bulk keyframes on an object's action: a slot's channelbag (Blender 4.4+) or the action's own
+F-curves (4.2), through :mod:`addon.core.compat`.
 
 Reusable pieces: :func:`ensure_channelbag` (the object's action, slot and channelbag, created
 when missing and always assigned), :func:`write_keys` (one F-curve's keys set in bulk, merged
@@ -14,8 +15,8 @@ from __future__ import annotations
 
 import bpy
 import numpy as np
-from bpy_extras import anim_utils
 
+from ..core import compat
 from ..core.runtime import engine_module
 from .posing import pose_channels
 
@@ -27,25 +28,20 @@ PROPERTY_GROUP = "HandHull"
 
 
 def ensure_channelbag(obj, action_name: str | None = None):
-    """The channelbag of ``obj``'s assigned action slot, creating action and slot when needed.
+    """Where ``obj``'s keys go, creating the action (and slot) when needed; always assigned.
 
     Returns
     -------
     (action, slot, channelbag)
+        ``slot`` is None and ``channelbag`` is the action itself on Blender without slotted
+        actions (4.2, 4.3); see :mod:`addon.core.compat`.
     """
     ad = obj.animation_data or obj.animation_data_create()
     action = ad.action
     if action is None:
         action = bpy.data.actions.new(action_name or f"{ACTION_PREFIX} {obj.name}")
-        ad.action = action
-    slot = ad.action_slot
-    if slot is None:
-        slot = next((s for s in action.slots if s.target_id_type == "OBJECT"), None)
-        if slot is None:
-            slot = action.slots.new(id_type="OBJECT", name=obj.name)
-        ad.action_slot = slot  # auto-assigned only when the slot name matches: always set it
-    cb = anim_utils.action_ensure_channelbag_for_slot(action, slot)
-    return action, slot, cb
+    slot = compat.ensure_slot(obj, action)
+    return action, slot, compat.channelbag(action, slot, ensure=True)
 
 
 def write_keys(cb, data_path: str, index: int, frames, values, group: str | None = None):
@@ -59,7 +55,7 @@ def write_keys(cb, data_path: str, index: int, frames, values, group: str | None
         raise ValueError(f"{frames.size} frames for {values.size} values")
     fc = cb.fcurves.find(data_path, index=index)
     if fc is None:
-        fc = cb.fcurves.new(data_path, index=index, group_name=group or "")
+        fc = compat.new_fcurve(cb, data_path, index=index, group=group or "")
     n_old = len(fc.keyframe_points)
     if n_old:
         old = np.empty(2 * n_old, np.float32)
@@ -134,10 +130,7 @@ def key_property(obj, prop: str, frames, values, group: str = PROPERTY_GROUP):
 
 def fcurve_keys(obj, data_path: str, index: int = 0) -> np.ndarray:
     """Keys ``(k, 2)`` (frame, value) of one F-curve of ``obj``'s assigned slot (empty if none)."""
-    ad = obj.animation_data
-    if ad is None or ad.action is None or ad.action_slot is None:
-        return np.zeros((0, 2))
-    cb = anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
+    cb = compat.object_channelbag(obj)
     fc = None if cb is None else cb.fcurves.find(data_path, index=index)
     if fc is None:
         return np.zeros((0, 2))

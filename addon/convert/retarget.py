@@ -21,7 +21,7 @@ keep their own heads (its hand stays on its arm), so a longer target finger bend
 but reaches further. The target's own constraints are not evaluated (bake onto a rig whose
 controls are plain FK bones, as the presets map).
 
-The result is keyed per frame in bulk (``addon/keyframes.py``) onto the target's action (its
+The result is keyed per frame in bulk (``addon/convert/keyframes.py``) onto the target's action (its
 current one, else a new ``HandHull <target>`` action) in each bone's own rotation mode
 (quaternions kept sign-continuous, Euler angles compatible from frame to frame).
 """

@@ -1,10 +1,10 @@
 """Key a tracked sequence (``poses.jsonl`` of ``python -m engine track``) on a HandHull rig, in bulk.
 
-Every frame's pose goes onto the pose bones (``addon/keyframes.py``: one bulk write per F-curve,
-Blender 5.0 channelbags) and its fit quality onto custom properties of the armature, keyed on
-the same frames so bad frames stand out in the Graph Editor: ``handhull_outside`` (share of the
-surface outside the hull, 0..1), ``handhull_residual_mm`` (RMS distance to the hull) and
-``handhull_lost`` (1 on frames whose fit looked lost, else 0).
+Every frame's pose goes onto the pose bones (``addon/convert/keyframes.py``: one bulk write per
+F-curve, into a channelbag or, before Blender 4.4, the action) and its fit quality onto custom
+properties of the armature, keyed on the same frames so bad frames stand out in the Graph Editor:
+``handhull_outside`` (share of the surface outside the hull, 0..1), ``handhull_residual_mm`` (RMS
+distance to the hull) and ``handhull_lost`` (1 on frames whose fit looked lost, else 0).
 """
 
 from __future__ import annotations

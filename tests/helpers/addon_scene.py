@@ -8,6 +8,7 @@ from addon.convert.inputs import camera_objects, rig_object
 from addon.convert.keyframes import key_pose
 from addon.convert.posing import apply_pose
 from addon.convert.rig import rig_from_object
+from addon.core import compat
 
 SIZE = (200, 150)
 
@@ -143,10 +144,8 @@ def state(scene=None):
     scene = scene or bpy.context.scene
     keys = []
     for a in bpy.data.actions:
-        for slot in a.slots:
-            from bpy_extras.anim_utils import action_get_channelbag_for_slot  # noqa: TID251
-
-            cb = action_get_channelbag_for_slot(a, slot)
+        bags = [compat.channelbag(a, slot) for slot in a.slots] if compat.slotted_actions() else [a]
+        for cb in bags:
             if cb is not None:
                 keys += [(fc.data_path, fc.array_index, len(fc.keyframe_points)) for fc in cb.fcurves]
     return {

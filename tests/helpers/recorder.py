@@ -1,16 +1,28 @@
 """A stand-in for a Blender UI layout: panels draw into it in background mode."""
 
+from functools import cache
 from types import SimpleNamespace
 
 
+@cache
+def icons() -> frozenset:
+    """The icon names the running Blender knows (they differ between versions)."""
+    import bpy  # noqa: TID251 (add-on test helper)
+
+    return frozenset(bpy.types.UILayout.bl_rna.functions["label"].parameters["icon"].enum_items.keys())
+
+
 class Recorder:
-    """Accepts every layout call; records operators, properties and labels."""
+    """Accepts every layout call; records operators, properties and labels, checks icon names."""
 
     def __init__(self, log):
         self.log = log
 
     def __getattr__(self, name):
         def call(*args, **kwargs):
+            if "icon" in kwargs:  # an icon this Blender lacks would fail to draw
+                assert kwargs["icon"] in icons(), kwargs["icon"]
+                self.log.append(("icon", kwargs["icon"]))
             if name == "operator":
                 self.log.append(("operator", args[0]))
                 return SimpleNamespace()

@@ -9,6 +9,7 @@ from addon.convert import keyframes
 from addon.convert.inputs import camera_objects, masks_folder, rig_object
 from addon.convert.posing import apply_pose
 from addon.convert.rig import hand_mesh
+from addon.core import compat
 from addon.jobs.base import run_job
 from addon.jobs.estimate import EstimateRangeJob
 from addon.jobs.modal import JobRunner
@@ -151,7 +152,8 @@ def test_write_keys_merges_and_replaces():
     obj = bpy.data.objects.new("o", None)
     bpy.context.scene.collection.objects.link(obj)
     action, slot, cb = keyframes.ensure_channelbag(obj)
-    assert obj.animation_data.action == action and obj.animation_data.action_slot == slot
+    assert obj.animation_data.action == action and compat.assigned_slot(obj) == slot
+    assert (slot is None) != compat.slotted_actions()  # a slot exactly where Blender has them (4.4+)
     keyframes.write_keys(cb, "location", 1, [3, 1], [30.0, 10.0], group="g")
     keyframes.write_keys(cb, "location", 1, [2, 3], [20.0, 33.0], group="g")
     keys = keyframes.fcurve_keys(obj, "location", 1)

@@ -5,7 +5,6 @@ from pathlib import Path
 import bpy
 import numpy as np
 import pytest
-from bpy_extras.anim_utils import action_get_channelbag_for_slot
 
 import addon
 from addon.convert.cameras import camera_from_blender
@@ -15,6 +14,7 @@ from addon.convert.keyframes import fcurve_keys, keyed_pose, pose_fcurve_channel
 from addon.convert.posing import apply_pose, armature_base_mm
 from addon.convert.render import render_masks
 from addon.convert.rig import find_rigs, hand_mesh, rig_from_object
+from addon.core import compat
 from engine.cameras.camera import load_cameras, make_layout, save_cameras
 from engine.capture.masks import load_masks, read_mask
 from tests.helpers.addon_scene import (
@@ -184,10 +184,9 @@ def test_estimate_frame_keys_the_pose(tmp_path):
     # the keyed share of the surface outside the hull: 0.02 % measured (0.02-0.15 % on three
     # other poses where the search found the hand); the far start itself leaves 50 % outside
     assert outside[0] == 4 and 0 <= outside[1] < 0.005
-    ad = arm.animation_data
-    assert ad.action is not None and ad.action_slot is not None
-    cb = action_get_channelbag_for_slot(ad.action, ad.action_slot)
-    assert len(cb.fcurves) == len(pose_fcurve_channels(rig)) + 1
+    assert arm.animation_data.action is not None
+    assert (compat.assigned_slot(arm) is not None) == compat.slotted_actions()
+    assert len(compat.object_fcurves(arm)) == len(pose_fcurve_channels(rig)) + 1
     check_estimate(est, q, init, what="estimate frame")
     assert scene.frame_current == 4
 

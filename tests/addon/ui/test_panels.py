@@ -47,6 +47,8 @@ def test_panels_draw_on_empty_and_full_scenes(tmp_path):
         assert f"handhull.{op}" in ops
         assert getattr(bpy.ops.handhull, op).idname_py() == f"handhull.{op}"
     assert ("label", "No HandHull rig in the scene: add one (Rig > Add hand rig)") in log
+    # every icon is checked against this Blender's own list as it is drawn (the Recorder)
+    assert {"ARMATURE_DATA", "OUTLINER_OB_CAMERA", "IMPORT"} <= {x[1] for x in log if x[0] == "icon"}
     make_scene(tmp_path, count=3)
     assert bpy.ops.handhull.estimate_frame() == {"FINISHED"}
     assert bpy.ops.handhull.show_hull() == {"FINISHED"}
