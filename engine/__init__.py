@@ -6,6 +6,10 @@ Pure numpy + numba, never imports Blender. Public functions are imported lazily,
 
 from importlib import import_module
 
+#: The HandHull version, the one place it is written: ``pyproject.toml`` reads it from here
+#: (``[tool.setuptools.dynamic]``) and a test checks that ``blender_manifest.toml`` says the same.
+__version__ = "0.1.0"
+
 from .errors import (
     CameraError,
     FilterError,

@@ -5,21 +5,27 @@ parser, the handler is ``args.func``); :mod:`.common` holds what they share. Not
 ``engine/cli`` imports it: the domain modules know nothing of argparse.
 
 Errors in the input (HandHullError and its kinds, missing files, bad arguments) print one line
-on stderr and exit with code 2, never a traceback.
+on stderr and exit with code 2, never a traceback. ``--version`` prints the version
+(``engine.__version__``). The console script ``handhull`` (``pyproject.toml``) is the same command.
 """
 
 from __future__ import annotations
 
 import argparse
 
+from .. import __version__
 from .common import Parser, guarded
 
+#: The program names: ``python -m engine`` and the console script of ``pyproject.toml``.
+PROG, SCRIPT = "python -m engine", "handhull"
 
-def build_parser() -> argparse.ArgumentParser:
+
+def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     """The ``python -m engine`` parser with every subcommand (imports each command's module)."""
     from . import bench, calib, cameras, carve, fit, rig, silhouettes, simulate, surface, table1, track
 
-    p = Parser(prog="python -m engine", description="HandHull engine: multi-view silhouettes to hand pose.")
+    p = Parser(prog=prog, description="HandHull engine: multi-view silhouettes to hand pose.")
+    p.add_argument("--version", action="version", version=f"HandHull {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
     # the order of --help
@@ -28,12 +34,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
-    """Run ``python -m engine`` with ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
-    parser = build_parser()
+def main(argv=None, prog: str = PROG) -> int:
+    """Run ``python -m engine`` with ``argv`` (default ``sys.argv[1:]``); returns the exit code.
+
+    ``--help`` and ``--version`` print and raise ``SystemExit(0)``, as argparse does.
+    """
+    parser = build_parser(prog)
 
     def run():
         args = parser.parse_args(argv)
         args.func(args)
 
     return guarded(run)
+
+
+def script() -> int:
+    """The ``handhull`` console script (``[project.scripts]`` in ``pyproject.toml``)."""
+    return main(prog=SCRIPT)
