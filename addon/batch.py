@@ -140,4 +140,10 @@ def _animation(args, context) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from . import unregister
+
+    try:
+        code = main()
+    finally:
+        unregister()  # bpy 4.2 crashes on exit (SIGSEGV) if the add-on is still registered
+    sys.exit(code)
