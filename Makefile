@@ -4,12 +4,18 @@ VENV := .venv
 PY := $(VENV)/bin/python
 PYTHON311 ?= $(shell command -v python3.11 2>/dev/null)
 STAMP := $(VENV)/.installed
+# The other Blenders the add-on is tested on (README "Blender versions"), each in its own venv
+# .venv-bpy<version> with requirements.txt's pins but bpy; .venv has bpy 5.0.1.
+BPY_OTHER := 4.2.23 4.5.17
+# The LTS whose add-on tests `make test` (CI) runs besides the whole suite on 5.0.1 (all but the
+# Cycles photoreal run, which make test-blender runs on every version).
+BPY_CI := 4.2.23
 
 .DEFAULT_GOAL := help
-.PHONY: help venv test demo lint format bench clean extension mutants
+.PHONY: help venv test test-blender demo lint format bench clean extension mutants
 
 help:  ## list the targets
-	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-13s %s\n", $$1, $$2}'
 
 $(PY):
 	@if [ -z "$(PYTHON311)" ]; then \
@@ -17,14 +23,26 @@ $(PY):
 	  exit 2; fi
 	$(PYTHON311) -m venv $(VENV)
 
-$(STAMP): requirements.txt | $(PY)
+$(STAMP): requirements.txt pyproject.toml | $(PY)
 	$(PY) -m pip install --disable-pip-version-check -q -r requirements.txt
+	$(PY) -m pip install --disable-pip-version-check -q --no-deps -e .
 	@touch $(STAMP)
 
-venv: $(STAMP)  ## create .venv with the pinned packages
+.venv-bpy%/.installed: requirements.txt
+	@if [ -z "$(PYTHON311)" ]; then echo "error: Python 3.11 not found (bpy $* needs 3.11); run 'make PYTHON311=/path/to/python3.11'." >&2; exit 2; fi
+	test -x .venv-bpy$*/bin/python || $(PYTHON311) -m venv .venv-bpy$*
+	sed 's/^bpy==.*/bpy==$*/' requirements.txt > .venv-bpy$*/requirements.txt
+	.venv-bpy$*/bin/python -m pip install --disable-pip-version-check -q -r .venv-bpy$*/requirements.txt
+	@touch $@
 
-test: $(STAMP)  ## install and run the whole test suite
+venv: $(STAMP)  ## create .venv with the pinned packages (and the `handhull` command)
+
+test: $(STAMP) .venv-bpy$(BPY_CI)/.installed  ## install and run the whole test suite (bpy 5.0.1), then the add-on tests on bpy 4.2 LTS
 	$(PY) -m pytest
+	$(PY) tools/test_blender.py .venv-bpy$(BPY_CI) -- --ignore=tests/addon/test_photoreal.py
+
+test-blender: $(STAMP) $(BPY_OTHER:%=.venv-bpy%/.installed)  ## the add-on tests, installed zip included, on bpy 4.2 LTS, 4.5 LTS and 5.0
+	$(PY) tools/test_blender.py $(BPY_OTHER:%=.venv-bpy%) $(VENV)
 
 demo: $(STAMP)  ## the main job on built-in data; writes out/demo/
 	$(PY) -m addon.demo --out out/demo
@@ -50,5 +68,5 @@ extension: $(STAMP)  ## build the per-platform extension zips into dist/ (wheels
 mutants: $(STAMP)  ## the mutation check: which tests catch a broken fit, tracker, retarget (slow; ARGS=--list)
 	$(PY) tools/mutants.py $(ARGS)
 
-clean:  ## remove outputs (keeps .venv)
+clean:  ## remove outputs (keeps the venvs)
 	rm -rf out .pytest_cache
