@@ -15,10 +15,10 @@ Animation data is where they differ:
   ``groups``. Only the group argument of ``fcurves.new`` differs (``group_name`` on a 5.0
   channelbag, none on a 4.4/4.5 one, ``action_group`` on an action): :func:`new_fcurve` hides it.
 
-What does not differ between these versions and so needs nothing here (checked by the add-on
-tests on each): the extension manifest keys used, ``context.temp_override``, the ``gpu`` off-screen
-drawing with the built-in ``UNIFORM_COLOR`` shader, ``Object.select_set``, the BVH and FBX
-operators with the arguments used. ``Bone.select`` (gone in 5.0) is not used.
+Everything else the add-on calls behaves the same on the three (the add-on tests pass on each:
+``make test-blender``): the manifest keys used, the ``gpu`` off-screen drawing with the built-in
+``UNIFORM_COLOR`` shader, Workbench renders, ``Object.select_set``, the BVH and FBX operators
+with the arguments used, the panels' icons. ``Bone.select`` (gone in 5.0) is not used.
 """
 
 from __future__ import annotations
