@@ -143,6 +143,7 @@ def test_batch_runs_as_a_module(tmp_path):
         cwd=ROOT,
         capture_output=True,
         text=True,
+        timeout=900,  # bpy 4.5 hangs on exit with the add-on still registered: fail, never stall
     )
     assert r.returncode == 0, r.stderr[-2000:]
     assert "frame 1 of 1" in r.stderr and out.is_file()
