@@ -120,8 +120,14 @@ CONTACT_FREE_MM, W_CONTACT, LOST_CONTACT_MM = 3.0, 0.0, 6.0
 #: the pose sets (engine.synth.poses, seeds 0-2): natural poses differ by at most 31 (middle and
 #: ring) and 33 deg (ring and little), the other classes by at most 10 (the random class, which
 #: ignores anatomy, by up to 98). The index finger is independent (pointing) and has no pair.
+#: As priors of the objective (this and the abduction in flexion below; the fit's
+#: ``coupling_weight``) they are off by default (W_COUPLING 0): at 1 mm per degree they helped the
+#: natural poses from rest (seed 1, 12 poses: mean finger error 2.2 -> 0.7 deg) but changed the
+#: search's path elsewhere (a pointing hand seen by 4 cameras came out 3.4 deg median instead of
+#: 0.5), while as lost tests alone, which send a tangled fit to the widened search, they gave the
+#: same natural result (0.8 deg, no wrong natural pose) with nothing else changed.
 COUPLING_PAIRS = (("middle", "ring"), ("ring", "little"))
-COUPLING_FREE_DEG, W_COUPLING = 45.0, 1.0
+COUPLING_FREE_DEG, W_COUPLING = 45.0, 0.0
 #: Abduction in flexion (the MP joint's collateral ligaments tighten as it flexes): a finger's MP
 #: abduction may use its whole range when the MP is straight, only ABD_FLEXED_DEG either way at
 #: ABD_LOCK_FLEX_DEG of flexion, linearly between; beyond it W_COUPLING mm of residual per

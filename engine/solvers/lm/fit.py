@@ -142,12 +142,8 @@ class LMFit(Objective, GlobalSearch, Widening):
             raise FitError(f"search must be 'auto', 'always' or 'never', not {search!r}")
         if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
             raise FitError(f"max_iter must be a positive integer, got {max_iter!r}")
-        for name, v in (
-            ("dip_prior", dip_prior),
-            ("prior_weight", prior_weight),
-            ("contact_weight", contact_weight),
-            ("coupling_weight", coupling_weight),
-        ):
+        weights = dict(dip_prior=dip_prior, prior_weight=prior_weight, contact_weight=contact_weight)
+        for name, v in (*weights.items(), ("coupling_weight", coupling_weight)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise FitError(f"{name} must be a number >= 0, got {v!r}")
         if rig.rotation_modes[0] != "XYZ":
@@ -167,15 +163,10 @@ class LMFit(Objective, GlobalSearch, Widening):
             for a, b in C.COUPLING_PAIRS
             if f"{a}.mp.flex" in rig.dof_names and f"{b}.mp.flex" in rig.dof_names
         ]
-        self._abd_limits = []  # (abd DOF, its MP flexion DOF, the abduction's two limits as > 0)
-        for f in C.COUPLING_ABD_FINGERS:
-            if f"{f}.mp.abd" in rig.dof_names and f"{f}.mp.flex" in rig.dof_names:
-                k = rig.dof_names.index(f"{f}.mp.abd")
-                lo, hi = (
-                    max(-float(rig.dof_min[k]), C.ABD_FLEXED_DEG),
-                    max(float(rig.dof_max[k]), C.ABD_FLEXED_DEG),
-                )
-                self._abd_limits.append((k, rig.dof_names.index(f"{f}.mp.flex"), lo, hi))
+        names, A = rig.dof_names, C.ABD_FLEXED_DEG  # (abd DOF, its MP flexion, its limits as > 0)
+        fingers = [f for f in C.COUPLING_ABD_FINGERS if f"{f}.mp.abd" in names and f"{f}.mp.flex" in names]
+        ks = [(names.index(f"{f}.mp.abd"), names.index(f"{f}.mp.flex")) for f in fingers]
+        self._abd_limits = [(k, j, max(-rig.dof_min[k], A), max(rig.dof_max[k], A)) for k, j in ks]
         self.prior_pose = None
         if prior_pose is not None:
             self.prior_pose = np.asarray(prior_pose, dtype=np.float64)

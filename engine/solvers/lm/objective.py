@@ -56,8 +56,9 @@ class Objective:
     ``_hull_g`` (hull mode), the row buffers ``_rows`` and ``_ne``, the priors ``dip_prior``,
     ``_dip_pairs``, ``prior_pose``, ``prior_weight``, the fingers' capsules ``_contact`` and their
     ``contact_weight``, the neighbouring fingers' MP flexions ``_coupling_pairs`` and their
-    ``coupling_weight`` (also the weight of the fingers' abduction in flexion, ``_abd_limits``),
-    and ``_search_stage``.
+    ``coupling_weight`` (also the weight of the fingers' abduction in flexion, ``_abd_limits``;
+    both off while ``_search_depth`` > 0: inside the global and the finger search), and
+    ``_search_stage``.
     """
 
     def _vertices(self, q, s):
@@ -226,7 +227,7 @@ class Objective:
             r, J = self._contact.rows(frames, axes, pivots, C.CONTACT_FREE_MM, self.contact_weight, self.P)
             rows.extend(r)
             jac.extend(J)
-        if self.coupling_weight > 0:
+        if self.coupling_weight > 0 and not getattr(self, "_search_depth", 0):
             w = self.coupling_weight
             for a, b in self._coupling_pairs:
                 diff = q[a] - q[b]
@@ -236,7 +237,7 @@ class Objective:
                     j[a], j[b] = w * math.copysign(1.0, diff), -w * math.copysign(1.0, diff)
                     rows.append(w * excess)
                     jac.append(j)
-        if self.coupling_weight > 0:
+        if self.coupling_weight > 0 and not getattr(self, "_search_depth", 0):
             w = self.coupling_weight
             for abd, flex, lim_lo, lim_hi in self._abd_limits:
                 a, f = q[abd], min(max(q[flex], 0.0), C.ABD_LOCK_FLEX_DEG) / C.ABD_LOCK_FLEX_DEG

@@ -260,7 +260,24 @@ class GlobalSearch:
             self._cur = self._normal_equations(self._q, self._s, stage)
         return self._cur[0], self._q.copy(), self._s
 
-    def _finger_search(self, q, cost, stage, s=1.0, gate=None):
+    def _finger_search(self, *args, **kwargs):
+        """Generator: :meth:`_finger_search_body` with the anatomical priors off (they would bar a
+        digit's hypothesis beside neighbours still at their old shape; the refinement has them)."""
+        self._search_depth = getattr(self, "_search_depth", 0) + 1
+        try:
+            return (yield from self._finger_search_body(*args, **kwargs))
+        finally:
+            self._search_depth -= 1
+
+    def _search(self):
+        """Generator: :meth:`_search_body` with the anatomical priors off (as the finger search)."""
+        self._search_depth = getattr(self, "_search_depth", 0) + 1
+        try:
+            return (yield from self._search_body())
+        finally:
+            self._search_depth -= 1
+
+    def _finger_search_body(self, q, cost, stage, s=1.0, gate=None):
         """Generator: per-digit shape hypotheses (module doc) from (q, its cost at ``stage``).
         For each digit in turn, every shape of FINGER_SHAPES / THUMB_SHAPES replaces that digit's
         DOFs and is scored; the best FINGER_TRY run a short LM on that digit's DOFs alone, and the
@@ -306,7 +323,7 @@ class GlobalSearch:
         c2, q2, _ = yield from self._short_fit(q, stage, free=held, s=s)
         return (c2, q2) if c2 < c_in else (c_in, q_in)
 
-    def _search(self):
+    def _search_body(self):
         """Generator: the global search from the hull (module doc); returns the pose to refine."""
         stage = self._search_stage
         finals = []  # (coarse cost, order, pose)

@@ -127,6 +127,7 @@ TOP = (
     "surface",
     "carve",
     "track",
+    "shape",
     "calib",
     "silhouettes",
     "fit",

@@ -170,7 +170,7 @@ def test_tangled_fingers_that_explain_the_silhouettes_are_flagged(fist_scene):
 
 def test_the_priors_are_zero_on_natural_poses_and_push_a_tangle_apart(fist_scene):
     q, masks, hull = fist_scene
-    f = make_fit(hull, RIG, init=q, surface=SURF, masks=masks, cameras=CAMS)
+    f = make_fit(hull, RIG, init=q, surface=SURF, masks=masks, cameras=CAMS, coupling_weight=1.0)
     for i in range(20):  # natural poses (seed 0) of the rig's hand: no prior row is active
         r, _ = f._prior_terms(make_pose(RIG, "natural", i, 0, SURF))
         assert r.shape == (0,)
@@ -181,7 +181,5 @@ def test_the_priors_are_zero_on_natural_poses_and_push_a_tangle_apart(fist_scene
     k_abd, k_flex = RIG.dof_index("ring.mp.abd"), RIG.dof_index("ring.mp.flex")
     # the step that lowers the prior moves the abduction back towards 0 and unflexes the MP
     assert J[0, k_abd] > 0 and J[0, k_flex] > 0
-    off = make_fit(
-        hull, RIG, init=q, surface=SURF, masks=masks, cameras=CAMS, coupling_weight=0.0, contact_weight=0.0
-    )
+    off = make_fit(hull, RIG, init=q, surface=SURF, masks=masks, cameras=CAMS)  # the default: off
     assert off._prior_terms(bad)[0].shape == (0,)
