@@ -193,8 +193,8 @@ def _raw_camera(K=None, R=None, t=None, name="raw"):
         ({"K": [[math.nan, 0, 32], [0, 100, 24], [0, 0, 1]]}, "NaN"),
         ({"t": [0, math.inf, 500]}, "NaN or infinity"),
         ({"R": np.diag([1.0, 1.0, -1.0])}, "not a rotation"),
-        ({"K": [[100, 0, 32], [0, 0.1, 24], [0, 0, 1]]}, "pixel aspect"),
-        ({"K": [[0.5, 0, 32], [0, 0.5, 24], [0, 0, 1]]}, "lens"),
+        ({"K": [[1000, 0, 32], [0, 1, 24], [0, 0, 1]]}, "pixel aspect"),
+        ({"K": [[1.5, 0, 32], [0, 1.5, 24], [0, 0, 1]]}, "lens"),  # within the engine bounds (1 px)
         ({"K": [[100, 0, 5000], [0, 100, 24], [0, 0, 1]]}, "principal point"),
     ],
 )
