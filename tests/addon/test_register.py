@@ -60,6 +60,7 @@ REGISTERED = [
     ("HandHullSettings", None),
     ("HandHullPreferences", "handhull"),
     ("HANDHULL_OT_add_rig", "Add Hand Rig"),
+    ("HANDHULL_OT_fit_hand_shape", "Fit Hand Shape"),
     ("HANDHULL_OT_add_camera_rig", "Add Camera Rig"),
     ("HANDHULL_OT_import_cameras", "Import cameras.json"),
     ("HANDHULL_OT_export_cameras", "Export cameras.json"),
