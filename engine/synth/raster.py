@@ -32,6 +32,45 @@ def stack_cameras(cameras):
 
 
 @njit(cache=True)
+def camera_centre(R, t):
+    """The camera centre in the world (mm), for back-face culling in 3D."""
+    cx = -(R[0, 0] * t[0] + R[1, 0] * t[1] + R[2, 0] * t[2])
+    cy = -(R[0, 1] * t[0] + R[1, 1] * t[1] + R[2, 1] * t[2])
+    cz = -(R[0, 2] * t[0] + R[1, 2] * t[1] + R[2, 2] * t[2])
+    return cx, cy, cz
+
+
+@njit(cache=True)
+def front_triangle(verts, uv, face, cx, cy, cz):
+    """Pixel corners (x0, y0, x1, y1, x2, y2) and twice the signed area of ``face`` (3,) projected
+    (``uv`` (n, 2), NaN where a vertex is not projectable); the area is 0 for a back face (seen from
+    the camera centre (cx, cy, cz)), an edge-on one or one with a vertex not projectable."""
+    a = face[0]
+    b = face[1]
+    c = face[2]
+    ex = verts[b, 0] - verts[a, 0]
+    ey = verts[b, 1] - verts[a, 1]
+    ez = verts[b, 2] - verts[a, 2]
+    fx = verts[c, 0] - verts[a, 0]
+    fy = verts[c, 1] - verts[a, 1]
+    fz = verts[c, 2] - verts[a, 2]
+    nx = ey * fz - ez * fy
+    ny = ez * fx - ex * fz
+    nz = ex * fy - ey * fx
+    x0 = uv[a, 0]
+    y0 = uv[a, 1]
+    x1 = uv[b, 0]
+    y1 = uv[b, 1]
+    x2 = uv[c, 0]
+    y2 = uv[c, 1]
+    if nx * (verts[a, 0] - cx) + ny * (verts[a, 1] - cy) + nz * (verts[a, 2] - cz) >= 0.0:
+        return x0, y0, x1, y1, x2, y2, 0.0  # back face (or edge-on)
+    if np.isnan(x0) or np.isnan(x1) or np.isnan(x2):
+        return x0, y0, x1, y1, x2, y2, 0.0
+    return x0, y0, x1, y1, x2, y2, (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
+
+
+@njit(cache=True)
 def _raster_one(verts, faces, intr, R, t, dist, near, h, w, mask):
     nv = verts.shape[0]
     uv = np.empty((nv, 2))
@@ -39,36 +78,11 @@ def _raster_one(verts, faces, intr, R, t, dist, near, h, w, mask):
         _, u, v = world_to_pixel(R, t, intr, dist, verts[i, 0], verts[i, 1], verts[i, 2], near)
         uv[i, 0] = u
         uv[i, 1] = v
-    # camera centre, for back-face culling in 3D
-    cx = -(R[0, 0] * t[0] + R[1, 0] * t[1] + R[2, 0] * t[2])
-    cy = -(R[0, 1] * t[0] + R[1, 1] * t[1] + R[2, 1] * t[2])
-    cz = -(R[0, 2] * t[0] + R[1, 2] * t[1] + R[2, 2] * t[2])
+    cx, cy, cz = camera_centre(R, t)
     for f in range(faces.shape[0]):
-        a = faces[f, 0]
-        b = faces[f, 1]
-        c = faces[f, 2]
-        ex = verts[b, 0] - verts[a, 0]
-        ey = verts[b, 1] - verts[a, 1]
-        ez = verts[b, 2] - verts[a, 2]
-        fx = verts[c, 0] - verts[a, 0]
-        fy = verts[c, 1] - verts[a, 1]
-        fz = verts[c, 2] - verts[a, 2]
-        nx = ey * fz - ez * fy
-        ny = ez * fx - ex * fz
-        nz = ex * fy - ey * fx
-        if nx * (verts[a, 0] - cx) + ny * (verts[a, 1] - cy) + nz * (verts[a, 2] - cz) >= 0.0:
-            continue  # back face (or edge-on)
-        x0 = uv[a, 0]
-        y0 = uv[a, 1]
-        x1 = uv[b, 0]
-        y1 = uv[b, 1]
-        x2 = uv[c, 0]
-        y2 = uv[c, 1]
-        if np.isnan(x0) or np.isnan(x1) or np.isnan(x2):
-            continue
-        area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
+        x0, y0, x1, y1, x2, y2, area = front_triangle(verts, uv, faces[f], cx, cy, cz)
         if area == 0.0:
-            continue
+            continue  # a back face, edge-on, or not projectable
         s = 1.0 if area > 0 else -1.0
         c0 = max(0, int(np.ceil(min(x0, min(x1, x2)))))
         c1 = min(w - 1, int(np.floor(max(x0, max(x1, x2)))))

@@ -31,7 +31,7 @@ from numba import njit, prange
 
 from ..cameras.projection import NEAR_MM, world_to_camera, world_to_pixel
 from ..errors import HandHullError
-from .raster import stack_cameras
+from .raster import camera_centre, front_triangle, stack_cameras
 
 #: Samples per pixel edge (3 x 3 = 9 per pixel: edges anti-aliased to about 1/9 of a pixel).
 SUPERSAMPLE = 3
@@ -61,37 +61,14 @@ def _raster_ids_one(verts, faces, intr, R, t, dist, near, h, w, s, depth, fid, b
         uv[i, 0] = u
         uv[i, 1] = v
         zc[i] = world_to_camera(R, t, verts[i, 0], verts[i, 1], verts[i, 2])[2]
-    cx = -(R[0, 0] * t[0] + R[1, 0] * t[1] + R[2, 0] * t[2])
-    cy = -(R[0, 1] * t[0] + R[1, 1] * t[1] + R[2, 1] * t[2])
-    cz = -(R[0, 2] * t[0] + R[1, 2] * t[1] + R[2, 2] * t[2])
+    cx, cy, cz = camera_centre(R, t)
     hs = h * s
     ws = w * s
     for f in range(faces.shape[0]):
-        a = faces[f, 0]
-        b = faces[f, 1]
-        c = faces[f, 2]
-        ex = verts[b, 0] - verts[a, 0]
-        ey = verts[b, 1] - verts[a, 1]
-        ez = verts[b, 2] - verts[a, 2]
-        fx = verts[c, 0] - verts[a, 0]
-        fy = verts[c, 1] - verts[a, 1]
-        fz = verts[c, 2] - verts[a, 2]
-        nx = ey * fz - ez * fy
-        ny = ez * fx - ex * fz
-        nz = ex * fy - ey * fx
-        if nx * (verts[a, 0] - cx) + ny * (verts[a, 1] - cy) + nz * (verts[a, 2] - cz) >= 0.0:
-            continue  # back face (or edge-on)
-        x0 = uv[a, 0]
-        y0 = uv[a, 1]
-        x1 = uv[b, 0]
-        y1 = uv[b, 1]
-        x2 = uv[c, 0]
-        y2 = uv[c, 1]
-        if np.isnan(x0) or np.isnan(x1) or np.isnan(x2):
-            continue
-        area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
+        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+        x0, y0, x1, y1, x2, y2, area = front_triangle(verts, uv, faces[f], cx, cy, cz)
         if area == 0.0:
-            continue
+            continue  # a back face, edge-on, or not projectable
         sg = 1.0 if area > 0 else -1.0
         inv_area = 1.0 / (sg * area)
         # sample index k sits at pixel coordinate (k + 0.5) / s - 0.5
