@@ -128,7 +128,8 @@ def _close_bar(bar) -> None:
 
 def adapt_shape(args, cams, frames, rig):
     """``--adapt-shape N``: the shape over the first N frames (:func:`engine.shape.fit_shape`),
-    printed and optionally written (``--shape-out``); returns the rig to track with."""
+    printed; returns the rig to track with and a function that writes it (``--shape-out``), to be
+    called once every other input has been checked."""
     from pathlib import Path
 
     from ..capture.masks import load_masks
@@ -159,10 +160,13 @@ def adapt_shape(args, cams, frames, rig):
         level=args.level,
     )
     print(f"shape over frames {frames[0]}-{frames[n - 1]}:\n{res.summary()}")
-    if args.shape_out is not None:
-        write_rig(res.shape, args.shape_out, comment=f"HandHull rig fitted by track --adapt-shape {n}")
-        print(f"wrote {args.shape_out}")
-    return res.shape.rig(args.side, rig.has_forearm, name=rig.name)
+
+    def save():  # called once every other input has been checked: a refusal leaves no rig file
+        if args.shape_out is not None:
+            write_rig(res.shape, args.shape_out, comment=f"HandHull rig fitted by track --adapt-shape {n}")
+            print(f"wrote {args.shape_out}")
+
+    return res.shape.rig(args.side, rig.has_forearm, name=rig.name), save
 
 
 def run(args) -> None:
@@ -177,11 +181,13 @@ def run(args) -> None:
     frames = parse_frame_range(args.frames)
     rig = load_rig(args, mode="off")  # the job applies --forearm, decided on the first frame's masks
     forearm = args.forearm
+    options = dict(solver_option(o) for o in args.option)  # checked before the shape's fit
+    save_shape = None
     if args.adapt_shape or args.shape_out:  # the forearm decided here: the shape is fitted with it
         from ..capture.border import forearm_rig
         from ..capture.masks import load_masks
 
-        rig = adapt_shape(
+        rig, save_shape = adapt_shape(
             args, cams, frames, forearm_rig(rig, args.forearm, load_masks(args.masks, cams, frame=frames[0]))
         )
         forearm = None  # the adapted rig as it is
@@ -190,7 +196,6 @@ def run(args) -> None:
         if rig.optional_links and forearm is not None:  # the start's wrist too; dropped if the arm is off
             rig = with_forearm(rig, True)
         init = load_pose(args.init, rig)
-    options = dict(solver_option(o) for o in args.option)
     bar = None
 
     def on_record(rec):
@@ -221,6 +226,8 @@ def run(args) -> None:
     )
     rig = job.rig
     writer = PosesWriter(args.out, rig)  # checks the output path; creates nothing yet
+    if save_shape is not None:
+        save_shape()
     try:
         while True:
             more = job.step()

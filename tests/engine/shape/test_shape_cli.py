@@ -151,6 +151,12 @@ def test_track_adapt_shape(capture, tmp_path, capsys):
     ]
     assert main([str(a) for a in bad]) == 2
     assert "--adapt-shape 9" in capsys.readouterr().err
+    # a refusal after the shape's fit (here: the poses' output under a file) leaves no rig file
+    (tmp_path / "file").write_text("x")
+    late = [*args[:-4], "--shape-out", tmp_path / "late.toml", "--out", tmp_path / "file" / "p.jsonl"]
+    assert main([str(a) for a in late]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert not (tmp_path / "late.toml").exists()
 
 
 def test_shape_estimates_the_hand_length_when_not_given(capture, tmp_path, capsys):
