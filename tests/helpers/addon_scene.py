@@ -36,6 +36,16 @@ LIMITS = {"translation_mm": 2.0, "rotation_deg": 4.0, "finger_mean_deg": 2.0, "f
 START_RATIO = 0.5
 
 
+def evaluated_world_mm(mesh_obj):
+    """Evaluated mesh vertices in world mm (depsgraph, modifiers applied)."""
+    bpy.context.view_layer.update()
+    ev = mesh_obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    co = np.empty(len(ev.data.vertices) * 3, np.float32)
+    ev.data.attributes["position"].data.foreach_get("vector", co)
+    mw = np.array(ev.matrix_world)
+    return (co.reshape(-1, 3) @ mw[:3, :3].T + mw[:3, 3]) * 1000.0
+
+
 def true_pose(rig):
     """A moderate pose: fingers flexed 5-35 deg, the wrist turned a little (fixed values)."""
     rng = np.random.default_rng(5)

@@ -17,19 +17,11 @@ from engine.errors import RigError
 from engine.model.kinematics import forward
 from engine.model.rig import KIND_ROTATION, load_rig
 from engine.model.surface import build_surface, posed_vertices
+from tests.helpers.addon_scene import evaluated_world_mm
 
 pytestmark = pytest.mark.blender
 #: The custom properties a HandHull armature of the hand alone has always had.
 HAND_PROPS = {"handhull_rig", "handhull_rig_file", "handhull_side", "handhull_hand_length_mm"}
-
-
-def _world_mm(mesh_obj):
-    bpy.context.view_layer.update()
-    ev = mesh_obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    co = np.empty(len(ev.data.vertices) * 3, np.float32)
-    ev.data.attributes["position"].data.foreach_get("vector", co)
-    mw = np.array(ev.matrix_world)
-    return (co.reshape(-1, 3) @ mw[:3, :3].T + mw[:3, 3]) * 1000.0
 
 
 def _random_pose(rig, rng):
@@ -106,7 +98,7 @@ def test_pose_bones_pose_round_trip_and_the_mesh_follows(side):
             int(np.argmax(err - _float32_bound(rig, q)))
         ]
         worst_deg = max(worst_deg, err[rig.dof_kind == KIND_ROTATION].max())
-        mm = np.abs(_world_mm(mesh) - posed_vertices(surface, forward(rig, q, base))).max()
+        mm = np.abs(evaluated_world_mm(mesh) - posed_vertices(surface, forward(rig, q, base))).max()
         worst_mm = max(worst_mm, mm)
     print(f"\nside {side}: round trip {worst_deg:.2e} deg, vertices {worst_mm:.4f} mm")
     assert worst_mm < 0.01
@@ -177,7 +169,7 @@ def test_add_forearm_to_an_armature_built_without_it():
     qa = np.concatenate([q, [40.0, -20.0]])
     posing.apply_pose(arm, rig, qa)
     bpy.context.view_layer.update()
-    got = _world_mm(mesh)
+    got = evaluated_world_mm(mesh)
     assert np.abs(got - posed_vertices(surface, forward(rig, qa, posing.armature_base_mm(arm)))).max() < 0.01
     with pytest.raises(RigError, match="has its forearm already"):
         rigbuild.add_forearm(arm, rig)

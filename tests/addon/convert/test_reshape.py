@@ -15,17 +15,9 @@ from engine.errors import RigError
 from engine.model.kinematics import forward
 from engine.model.rig import load_rig, rig_path
 from engine.model.surface import build_surface, posed_vertices
+from tests.helpers.addon_scene import evaluated_world_mm
 
 pytestmark = pytest.mark.blender
-
-
-def _world_mm(mesh_obj):
-    bpy.context.view_layer.update()
-    ev = mesh_obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    co = np.empty(len(ev.data.vertices) * 3, np.float32)
-    ev.data.attributes["position"].data.foreach_get("vector", co)
-    mw = np.array(ev.matrix_world)
-    return (co.reshape(-1, 3) @ mw[:3, :3].T + mw[:3, 3]) * 1000.0
 
 
 def _toml(value) -> str:
@@ -85,7 +77,7 @@ def test_reshape_keeps_the_keys_and_follows_the_new_shape(tmp_path):
     assert len(mesh.data.vertices) == surface.n_vertices
     bpy.context.scene.frame_set(5)
     want = posed_vertices(surface, forward(new, posing.read_pose(arm, new)))
-    np.testing.assert_allclose(_world_mm(mesh), want, atol=0.01)
+    np.testing.assert_allclose(evaluated_world_mm(mesh), want, atol=0.01)
 
 
 def test_a_rig_of_other_bones_is_refused_and_nothing_changes():

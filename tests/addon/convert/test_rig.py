@@ -13,19 +13,10 @@ from engine.errors import RigError
 from engine.model.kinematics import euler_matrix, forward
 from engine.model.rig import EULER_MODES, KIND_ROTATION, load_rig
 from engine.model.surface import build_surface, posed_vertices
+from tests.helpers.addon_scene import evaluated_world_mm
 
 pytestmark = pytest.mark.blender
 MAX_VERTEX_ERROR_MM = 0.01
-
-
-def _evaluated_world_mm(mesh_obj):
-    """Evaluated mesh vertices in world mm (depsgraph, modifiers applied)."""
-    bpy.context.view_layer.update()
-    ev = mesh_obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    co = np.empty(len(ev.data.vertices) * 3, np.float32)
-    ev.data.attributes["position"].data.foreach_get("vector", co)
-    mw = np.array(ev.matrix_world)
-    return (co.reshape(-1, 3) @ mw[:3, :3].T + mw[:3, 3]) * 1000.0
 
 
 def _random_pose(rig, rng):
@@ -133,7 +124,7 @@ def test_blender_mesh_equals_engine_surface(side):
     for _ in range(10):
         q = _random_pose(rig, rng)
         apply_pose(arm, rig, q)
-        err = np.abs(_evaluated_world_mm(mesh) - posed_vertices(surface, forward(rig, q, base))).max()
+        err = np.abs(evaluated_world_mm(mesh) - posed_vertices(surface, forward(rig, q, base))).max()
         worst = max(worst, err)
     print(f"\nside {side}: max vertex error Blender vs engine over 10 poses = {worst:.6f} mm")
     assert worst < MAX_VERTEX_ERROR_MM
@@ -155,7 +146,7 @@ def test_limit_constraints_clamp_like_the_engine():
     clamped = q.copy()
     clamped[rig.dof_index("index.pip.flex")] = 110.0
     clamped[rig.dof_index("index.mp.abd")] = 20.0
-    got = _evaluated_world_mm(mesh)
+    got = evaluated_world_mm(mesh)
     assert np.abs(got - posed_vertices(surface, forward(rig, clamped))).max() < MAX_VERTEX_ERROR_MM
     unclamped = clamped.copy()
     unclamped[rig.dof_index("index.pip.flex")] = 150.0
