@@ -22,7 +22,21 @@ PROG, SCRIPT = "python -m engine", "handhull"
 
 def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     """The ``python -m engine`` parser with every subcommand (imports each command's module)."""
-    from . import bench, calib, cameras, carve, fit, rig, shape, silhouettes, simulate, surface, table1, track
+    from . import (
+        bench,
+        calib,
+        cameras,
+        carve,
+        export,
+        fit,
+        rig,
+        shape,
+        silhouettes,
+        simulate,
+        surface,
+        table1,
+        track,
+    )
 
     p = Parser(prog=prog, description="HandHull engine: multi-view silhouettes to hand pose.")
     p.add_argument("--version", action="version", version=f"HandHull {__version__}")
@@ -40,6 +54,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         calib,
         silhouettes,
         fit,
+        export,
         table1,
         bench,
     ):

@@ -55,7 +55,7 @@ class Case:
 
     @property
     def command(self) -> str:
-        return " ".join(self.argv[:2]) if self.argv[0] in ("calib", "bench") else self.argv[0]
+        return " ".join(self.argv[:2]) if self.argv[0] in ("calib", "bench", "export") else self.argv[0]
 
 
 def build_workspace(b: Path) -> Path:

@@ -82,6 +82,8 @@ COMMANDS = {
     ),
     "table1": (("table1", "--out", "OUT"), "dir"),
     "bench": (("bench", "simulate", "--repeats", "1"), None),
+    "export keypoints": (("export", "keypoints", "{b}/pose.json", "--out", "OUT.csv"), "file"),
+    "export bvh": (("export", "bvh", "{b}/pose.json", "--out", "OUT.bvh"), "file"),
 }
 
 # -- bad option values: (command, option, values); a value may be a tuple of extra arguments --
@@ -324,18 +326,21 @@ OUTPUT_COMMANDS = (
     "calib board",
     "silhouettes",
     "table1",
+    "export keypoints",
+    "export bvh",
 )
 # (table1's figures come after a minute of fitting: only the paths it can check up front)
 SLOW_OUTPUTS = {"table1": ("under_a_file", "is_a_directory", "permission")}
 
 
 def _suffix(command, path):
-    ext = {"calib board": ".png", "carve": ".npz", "surface": ".obj", "track": ".jsonl"}.get(command, ".json")
+    ext = {"calib board": ".png", "carve": ".npz", "surface": ".obj", "track": ".jsonl"}
+    ext = {**ext, "export keypoints": ".csv", "export bvh": ".bvh"}.get(command, ".json")
     return path.replace("out.x", "out" + ext) if path.endswith("out.x") else path
 
 
 def _with_out(argv, out):
-    return tuple(out if a == "OUT" else (out + ".png" if a == "OUT.png" else a) for a in argv)
+    return tuple(out + a[3:] if a.startswith("OUT") else a for a in argv)
 
 
 def _replace_opt(argv, opt, value):
@@ -442,10 +447,12 @@ def generate() -> list:
             if command in SLOW_OUTPUTS and name not in SLOW_OUTPUTS[command]:
                 continue
             out = _suffix(command, file_out if kind == "file" else dir_out)
-            new = tuple(out if a in ("OUT", "OUT.png") else a for a in argv)
+            new = tuple(out if a.startswith("OUT") else a for a in argv)
             cases.append(Case(f"{command}:output:{name}", new, _output_setup(which), fault=fault))
     argv, _ = COMMANDS["calib run"]
     for name, path in (("report_under_a_file", "{d}/afile/r.json"), ("report_is_dir", "{d}/adir")):
         new = (*_with_out(argv, A), "--report", path)
         cases.append(Case(f"calib run:output:{name}", new, _output_setup("both")))
-    return cases
+    from tests.helpers.fuzz_export import export_cases
+
+    return cases + export_cases(POSE_FILES, _write_input)

@@ -131,6 +131,7 @@ TOP = (
     "calib",
     "silhouettes",
     "fit",
+    "export",
     "table1",
     "bench",
 )
@@ -140,7 +141,8 @@ def test_the_command_tree_is_complete():
     """The help tests below walk the parser: it must hold every command and every step."""
     paths = [p for p, _ in COMMANDS]
     assert [p[0] for p in paths if len(p) == 1] == list(TOP)
-    assert [p for p in paths if len(p) > 1] == [("calib", "board"), ("calib", "run")]
+    steps = [("calib", "board"), ("calib", "run"), ("export", "keypoints"), ("export", "bvh")]
+    assert [p for p in paths if len(p) > 1] == steps
 
 
 @pytest.mark.parametrize("path", [p for p, _ in COMMANDS], ids=" ".join)
@@ -207,7 +209,7 @@ def test_the_help_lists_every_command_in_order(capsys):
         "silhouettes",
         "fit",
     )
-    commands += ("table1", "bench")
+    commands += ("export", "table1", "bench")
     listed = [m.group(1) for m in re.finditer(r"^    (\S+)", out, re.M)]
     assert listed == list(commands)
 
