@@ -4,7 +4,8 @@ Only converts Blender state to engine inputs and back; the work is done by the e
 Registering imports no engine module (and so not numba): engine modules load on first use
 through :func:`addon.core.runtime.engine_module`. Order: the settings and preferences first (the
 operators and panels read them), the operators of each step, then the panels (the Animation
-panel, in ``ops/animation.py``, is a child of the main panel).
+panel, in ``ops/animation.py``, is a child of the main panel), and last the File > Import / Export
+entries (``ui/menus.py``), removed first on unregister.
 """
 
 _registered: list = []
@@ -32,6 +33,7 @@ def _classes():
 def register():
     import bpy
 
+    from .ui.menus import register_menus
     from .ui.properties import register_properties
 
     if _registered:
@@ -40,15 +42,18 @@ def register():
         bpy.utils.register_class(cls)
         _registered.append(cls)
     register_properties()
+    register_menus()
 
 
 def unregister():
     import bpy
 
+    from .ui.menus import unregister_menus
     from .ui.properties import unregister_properties
 
     if not _registered:
         return
+    unregister_menus()
     unregister_properties()
     for cls in reversed(_registered):
         bpy.utils.unregister_class(cls)

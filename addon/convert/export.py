@@ -1,4 +1,5 @@
-"""Export an armature's animation for a frame range: BVH (Blender's exporter) and FBX.
+"""Export an armature's animation for a frame range: BVH (Blender's exporter), FBX, and the 21
+keypoints per frame of a HandHull armature (the engine's CSV / NPY / NPZ).
 
 Either armature can be exported: the HandHull rig or a retarget target. BVH is written by
 ``bpy.ops.export_anim.bvh`` in Blender's axes (Z up) and units (metres times ``global_scale``);
@@ -7,6 +8,7 @@ file has ``6 + 3 (joints - 1)`` channels, each joint's rotation relative to its 
 armature's axes, in the bone's own Euler order (``rotate_mode="NATIVE"``). FBX is written by
 ``bpy.ops.export_scene.fbx`` with the armature (and its skinned meshes when ``with_mesh``),
 the animation baked over the range (the scene's range is set for the export and restored).
+(A BVH that needs no Blender is the engine's: ``python -m engine export bvh``.)
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import bpy
+import numpy as np
 
 from ..core.runtime import engine_module
 
@@ -108,3 +111,40 @@ def export_fbx(obj, path, frame_start, frame_end, context=None, with_mesh=True):
     if "FINISHED" not in result or not path.is_file():
         raise engine_module("errors").HandHullError(f"the FBX exporter did not write {path}")
     return path
+
+
+def export_keypoints(obj, path, frame_start, frame_end, context=None):
+    """Write the 21 keypoints of the HandHull armature ``obj`` on every frame of the range (the
+    engine's :mod:`engine.export.keypoints`: CSV, NPY or NPZ by the suffix, mm in the armature's
+    own frame, the numbers ``python -m engine export keypoints`` gives for the same poses).
+
+    Each frame's pose is read from the pose bones' channels after ``frame_set`` (keys and drivers
+    count; constraints do not, as in the engine's poses); the current frame is restored.
+    Returns the path.
+    """
+    from .posing import read_pose
+    from .rig import rig_from_object
+
+    ctx = context or bpy.context
+    errors = engine_module("errors")
+    kp = engine_module("export.keypoints")
+    if obj is None or obj.type != "ARMATURE":
+        raise errors.RigError(f"{getattr(obj, 'name', obj)!r} is not an armature: nothing to export")
+    rig = rig_from_object(obj)
+    if int(frame_end) < int(frame_start):
+        raise errors.HandHullError(
+            f"frame range {frame_start}-{frame_end} is empty: the end frame must not be before the start"
+        )
+    path = kp.check_keypoints_path(path)
+    engine_module("io.atomic").check_output(path, "file")
+    scene = ctx.scene
+    saved = scene.frame_current
+    frames = list(range(int(frame_start), int(frame_end) + 1))
+    poses = []
+    try:
+        for f in frames:
+            scene.frame_set(f)
+            poses.append(read_pose(obj, rig))
+    finally:
+        scene.frame_set(saved)
+    return kp.write_keypoints(path, frames, kp.motion_keypoints(rig, np.array(poses)))

@@ -1,4 +1,5 @@
-"""Registering: nothing of the engine (nor numba, nor cv2) is imported, nothing is left behind."""
+"""Registering: nothing of the engine (nor numba, nor cv2) is imported, nothing is left behind (the
+File > Import / Export entries included)."""
 
 import subprocess
 import sys
@@ -18,22 +19,32 @@ def ours():
     return sorted(m for m in sys.modules if m in ("numba", "llvmlite", "cv2", "engine")
                   or m.startswith(("engine.", "numba.", "cv2.")) or m.endswith("handhull.engine"))
 
+def menu_entries():
+    # our draw functions in File > Import / Export, once per time they are there
+    out = []
+    for menu in (bpy.types.TOPBAR_MT_file_import, bpy.types.TOPBAR_MT_file_export):
+        funcs = getattr(menu.draw, "_draw_funcs", [])
+        out += [f.__module__ + "." + f.__name__ for f in funcs if f.__module__.endswith("ui.menus")]
+    return out
+
 def leftovers():
     names = [n for n in dir(bpy.types) if n.startswith(("HANDHULL_", "HandHull"))]
     ops = [n for n in dir(bpy.ops.handhull) if not n.startswith("_")]
     props = [n for n in ("handhull",) if hasattr(bpy.types.Scene, n)]
-    return names + ops + props
+    return names + ops + props + menu_entries()
 
 assert leftovers() == [], leftovers()
 addon.register()
 assert ours() == [], ours()
 assert "HANDHULL_OT_estimate_range" in dir(bpy.types) and bpy.context.scene.handhull.level == 7
 assert "HANDHULL_PT_main" in dir(bpy.types)
+assert menu_entries() == ["addon.ui.menus.draw_import", "addon.ui.menus.draw_export"], menu_entries()
 addon.unregister()
 assert leftovers() == [], leftovers()
 addon.register()
 addon.register()  # registering again re-registers cleanly
 assert bpy.ops.handhull.add_rig.poll()
+assert len(menu_entries()) == 2, menu_entries()
 addon.unregister()
 addon.unregister()  # a second unregister is a no-op
 assert leftovers() == [], leftovers()
@@ -83,6 +94,7 @@ REGISTERED = [
     ("HANDHULL_OT_save_bonemap", "Save Bone Map"),
     ("HANDHULL_OT_export_bvh", "Export BVH"),
     ("HANDHULL_OT_export_fbx", "Export FBX"),
+    ("HANDHULL_OT_export_keypoints", "Export Keypoints"),
     ("HANDHULL_PT_animation", "Animation"),
     ("HANDHULL_OT_calibrate", "Calibrate Cameras"),
     ("HANDHULL_OT_cut_silhouettes", "Cut Silhouettes"),

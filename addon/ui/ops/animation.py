@@ -3,7 +3,9 @@
 Operators ``handhull.import_poses`` (key ``poses.jsonl`` on the rig), ``handhull.retarget`` (onto
 the chosen armature with the chosen bone map), ``handhull.save_bonemap`` (write the map as JSON
 to edit; choose "JSON file" to use it), ``handhull.export_bvh`` / ``handhull.export_fbx`` (the rig
-or the retarget target, over the panel's frame range). Each poll says why it is unavailable.
+or the retarget target, over the panel's frame range), ``handhull.export_keypoints`` (the rig's 21
+keypoints per frame of that range). Each poll says why it is unavailable. The same operators are
+the File > Import / Export entries (:mod:`addon.ui.menus`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,10 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 from ...convert import inputs
 from ...core.runtime import engine_module
 from .base import _first, _object_mode, _refuse, _Reporting
+
+#: The keypoint file suffixes (``engine.export.keypoints.SUFFIXES``, kept here so that drawing
+#: the file browser imports no engine module).
+KEYPOINT_SUFFIXES = (".csv", ".npy", ".npz")
 
 WHICH = [
     ("RIG", "HandHull rig", "The HandHull armature"),
@@ -173,6 +179,40 @@ class HANDHULL_OT_export_fbx(_ExportBase, bpy.types.Operator, ExportHelper):
         return export_fbx(obj, path, start, end, context)
 
 
+class HANDHULL_OT_export_keypoints(_Reporting, bpy.types.Operator, ExportHelper):
+    """Export the rig's 21 keypoints per frame of the range (mm, MediaPipe order): .csv, .npy, .npz"""
+
+    bl_idname = "handhull.export_keypoints"
+    bl_label = "Export Keypoints"
+    filename_ext = ".csv"
+    filter_glob: StringProperty(default="*.csv;*.npy;*.npz", options={"HIDDEN"})
+
+    @classmethod
+    def poll(cls, context):
+        return _refuse(cls, _first(_object_mode(context), inputs.why_no_rig(context)))
+
+    def check(self, context):
+        """Keep a name ending in .npy or .npz as it is (ExportHelper would add .csv)."""
+        if Path(self.filepath).suffix.lower() in KEYPOINT_SUFFIXES:
+            return False
+        return super().check(context)
+
+    def execute(self, context):
+        def run():
+            from ...convert.export import export_keypoints
+
+            s = inputs.settings(context)
+            arm = inputs.rig_object(context)
+            path = export_keypoints(
+                arm, Path(bpy.path.abspath(self.filepath)), s.frame_start, s.frame_end, context
+            )
+            self.report(
+                {"INFO"}, f"wrote 21 keypoints x frames {s.frame_start}-{s.frame_end} of {arm.name} to {path}"
+            )
+
+        return self.guard(run)
+
+
 class HANDHULL_PT_animation(bpy.types.Panel):
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
@@ -201,6 +241,7 @@ class HANDHULL_PT_animation(bpy.types.Panel):
             row.label(text=label)
             row.operator("handhull.export_bvh", text="BVH").which = which
             row.operator("handhull.export_fbx", text="FBX").which = which
+        box.operator("handhull.export_keypoints", text="Keypoints (CSV/NPY)")
 
 
 CLASSES = (
@@ -209,5 +250,6 @@ CLASSES = (
     HANDHULL_OT_save_bonemap,
     HANDHULL_OT_export_bvh,
     HANDHULL_OT_export_fbx,
+    HANDHULL_OT_export_keypoints,
     HANDHULL_PT_animation,
 )

@@ -315,6 +315,7 @@ def test_animation_panel_draws(source):
             "handhull.save_bonemap",
             "handhull.export_bvh",
             "handhull.export_fbx",
+            "handhull.export_keypoints",
         }
         assert ("prop", "bonemap_file") in log and ("prop", "retarget_target") in log
     finally:
