@@ -38,12 +38,13 @@ package's public interface.
 
 from .background import BACKGROUND_RATIO, chroma_background, learn_masks, plate_difference, refine_edges
 from .cleanup import clean_mask, fill_holes
-from .cut import contact_sheet, cut, cut_folder, iou, overlay
+from .cut import CutJob, contact_sheet, cut, cut_folder, iou, overlay
 from .media import IMAGE_SUFFIXES, VIDEO_SUFFIXES, FrameSource, find_sources, load_plates
 from .params import DEFAULTS, LEARN_DEFAULTS, METHODS, SilhouetteParams
 
 __all__ = [
     "BACKGROUND_RATIO",
+    "CutJob",
     "DEFAULTS",
     "IMAGE_SUFFIXES",
     "LEARN_DEFAULTS",

@@ -1,5 +1,6 @@
 """The cut from images to masks: one image (:func:`cut`), a folder of cameras (:func:`cut_folder`,
-written in the ``engine.capture.masks`` layout), previews and the overlap measure.
+written in the ``engine.capture.masks`` layout; :class:`CutJob` is the same as steps a UI runs),
+previews and the overlap measure.
 """
 
 from __future__ import annotations
@@ -83,7 +84,7 @@ def cut_folder(
     cameras=None,
     preview=None,
 ) -> dict:
-    """Cut every camera's frames to masks on disk.
+    """Cut every camera's frames to masks on disk (:class:`CutJob` run to the end).
 
     Parameters
     ----------
@@ -102,61 +103,165 @@ def cut_folder(
     -------
     {"cameras": [...], "frames": [...], "hand_fraction": {camera: mean fraction}}
     """
-    from ...io.atomic import check_output
-
-    params = params.checked()
-    check_output(out, "dir")
-    if preview is not None:
-        preview = _check_preview(preview)
-    sources = find_sources(images, offsets)
-    if cameras is not None:
-        missing = [c.name for c in cameras if c.name not in sources]
-        if missing:
-            raise MaskError(f"camera {missing[0]!r} has no images in {images}")
-        sources = {c.name: sources[c.name] for c in cameras}
-    names = list(sources)
-    single = next(iter(sources.values())).kind == "single"
-    if params.method == "plate":
-        if plates is None:
-            raise MaskError("the plate method needs --plates DIR (one <camera>.png of the empty scene each)")
-        plate_imgs = load_plates(plates, names)
-    frames = _output_frames(images, sources, frames, single)
-    sizes = {c.name: (c.height, c.width) for c in cameras} if cameras is not None else {}
-    fraction = {n: [] for n in names}
-    learned = {}
-    if params.method == "learn":
-        for n in names:
-            learned[n] = learn_masks([sources[n].read(f) for f in frames], params)
-    first_overlays = []
+    job = CutJob(images, out, plates, params, frames, offsets, cameras, preview)
     try:
-        with atomic_dir(out) as tmp_out:
-            plates_used = plate_imgs if params.method == "plate" else {}
-            overlays = first_overlays if preview is not None else None
-            _cut_frames(
-                tmp_out,
-                names,
-                sources,
-                frames,
-                sizes,
-                params,
-                plates_used,
-                learned,
-                fraction,
-                overlays,
-                single,
-            )
-            if preview is not None:
-                with atomic_file(preview) as tmp:
-                    if not cv2.imwrite(str(tmp), contact_sheet(first_overlays, names)):
-                        raise OutputError(f"cannot write preview {preview}")
-    finally:
-        for s in sources.values():
-            s.close()
-    return {
-        "cameras": names,
-        "frames": frames,
-        "hand_fraction": {n: float(np.mean(v)) for n, v in fraction.items()},
-    }
+        while job.step():
+            pass
+    except BaseException:
+        job.cancel()
+        raise
+    return job.result()
+
+
+class CutJob:
+    """:func:`cut_folder` as an object a UI steps (``step()`` -> False when done, ``progress``
+    0..1, ``cancel()``, ``result()``); the arguments are :func:`cut_folder`'s, all checked here,
+    before anything is written.
+
+    One step cuts one output frame of every camera (the learned background first learns one
+    camera per step). The masks go into a temporary folder beside ``out`` that becomes ``out``
+    after the last frame (:func:`engine.io.atomic.atomic_dir`), with the preview; a cancel or a
+    failure removes it, so ``out`` holds either every frame or nothing new.
+    """
+
+    def __init__(
+        self,
+        images,
+        out,
+        plates=None,
+        params: SilhouetteParams = DEFAULTS,
+        frames=None,
+        offsets=None,
+        cameras=None,
+        preview=None,
+    ):
+        from ...io.atomic import check_output
+
+        self.params = params.checked()
+        self.out = check_output(out, "dir")
+        self.preview = None if preview is None else _check_preview(preview)
+        sources = find_sources(images, offsets)
+        if cameras is not None:
+            missing = [c.name for c in cameras if c.name not in sources]
+            if missing:
+                raise MaskError(f"camera {missing[0]!r} has no images in {images}")
+            sources = {c.name: sources[c.name] for c in cameras}
+        self.sources, self.names = sources, list(sources)
+        try:
+            self.single = next(iter(sources.values())).kind == "single"
+            self.plates = {}
+            if self.params.method == "plate":
+                if plates is None:
+                    raise MaskError(
+                        "the plate method needs --plates DIR (one <camera>.png of the empty scene each)"
+                    )
+                self.plates = load_plates(plates, self.names)
+            self.frames = _output_frames(images, sources, frames, self.single)
+        except BaseException:
+            self._close_sources()
+            raise
+        self.sizes = {c.name: (c.height, c.width) for c in cameras} if cameras is not None else {}
+        self.fraction = {n: [] for n in self.names}
+        self.learned, self.overlays = {}, []
+        self.done = 0
+        self.finished = self.cancelled = False
+        self._ctx = self._tmp = None
+
+    @property
+    def total_steps(self) -> int:
+        return len(self.frames) + (len(self.names) if self.params.method == "learn" else 0)
+
+    @property
+    def steps_done(self) -> int:
+        return self.done + len(self.learned)
+
+    @property
+    def progress(self) -> float:
+        return 1.0 if self.finished else self.steps_done / max(1, self.total_steps)
+
+    def step(self) -> bool:
+        """Do one unit of work; False once the job is over (done, cancelled or failed)."""
+        if self.finished:
+            return False
+        if self.cancelled:
+            self._abort(None)
+            return False
+        try:
+            if self.params.method == "learn" and len(self.learned) < len(self.names):
+                n = self.names[len(self.learned)]
+                self.learned[n] = learn_masks([self.sources[n].read(f) for f in self.frames], self.params)
+                return True
+            if self._ctx is None:
+                self._ctx = atomic_dir(self.out)
+                self._tmp = self._ctx.__enter__()
+            self._cut(self.done)
+            self.done += 1
+            if self.done == len(self.frames):
+                self._commit()
+                return False
+            return True
+        except BaseException as e:
+            self._abort(e)
+            raise
+
+    def cancel(self) -> None:
+        """Stop now: the temporary folder is removed and nothing is left under ``out``."""
+        self.cancelled = True
+        if not self.finished:
+            self._abort(None)
+
+    def result(self) -> dict:
+        return {
+            "cameras": self.names,
+            "frames": self.frames,
+            "hand_fraction": {n: float(np.mean(v)) if v else 0.0 for n, v in self.fraction.items()},
+        }
+
+    def _cut(self, fi):
+        f = self.frames[fi]
+        masks = []
+        for n in self.names:
+            img = self.sources[n].read(f)
+            if n in self.sizes and img.shape[:2] != self.sizes[n]:
+                raise MaskError(
+                    f"camera {n!r}: images are {img.shape[1]}x{img.shape[0]} but the camera "
+                    f"is {self.sizes[n][1]}x{self.sizes[n][0]}"
+                )
+            if self.params.method == "learn":
+                m = self.learned[n][fi]
+            else:
+                m = cut(img, self.plates.get(n), self.params)
+            masks.append(m)
+            self.fraction[n].append(float((m > 0).mean()))
+            if fi == 0 and self.preview is not None:
+                self.overlays.append(overlay(img, m))
+        _save(self._tmp, self.names, masks, None if self.single else f)
+
+    def _commit(self):
+        try:
+            if self.preview is not None:
+                with atomic_file(self.preview) as tmp:
+                    if not cv2.imwrite(str(tmp), contact_sheet(self.overlays, self.names)):
+                        raise OutputError(f"cannot write preview {self.preview}")
+        except BaseException as e:
+            self._abort(e)
+            raise
+        ctx, self._ctx = self._ctx, None
+        self.finished = True
+        self._close_sources()
+        ctx.__exit__(None, None, None)
+
+    def _abort(self, exc):
+        self.finished = True
+        ctx, self._ctx = self._ctx, None
+        self._close_sources()
+        if ctx is not None:
+            e = exc if exc is not None else KeyboardInterrupt("cancelled")
+            ctx.__exit__(type(e), e, e.__traceback__)
+
+    def _close_sources(self):
+        for src in self.sources.values():
+            src.close()
 
 
 def _output_frames(images, sources, frames, single) -> list:
@@ -191,26 +296,6 @@ def _check_preview(preview) -> Path:
     if preview.suffix.lower() not in (".png", ".jpg", ".jpeg"):
         raise MaskError(f"preview {preview} must be a .png or .jpg file")
     return check_output(preview, "file")
-
-
-def _cut_frames(out, names, sources, frames, sizes, params, plates, learned, fraction, overlays, single):
-    """Cut and write every frame into ``out`` (a temporary folder); the first frame's overlays
-    go to ``overlays`` (a list, or None for no preview)."""
-    for fi, f in enumerate(frames):
-        masks = []
-        for n in names:
-            img = sources[n].read(f)
-            if n in sizes and img.shape[:2] != sizes[n]:
-                raise MaskError(
-                    f"camera {n!r}: images are {img.shape[1]}x{img.shape[0]} but the camera "
-                    f"is {sizes[n][1]}x{sizes[n][0]}"
-                )
-            m = learned[n][fi] if params.method == "learn" else cut(img, plates.get(n), params)
-            masks.append(m)
-            fraction[n].append(float((m > 0).mean()))
-            if fi == 0 and overlays is not None:
-                overlays.append(overlay(img, m))
-        _save(out, names, masks, None if single else f)
 
 
 def _save(out, names, masks, frame):
