@@ -117,6 +117,8 @@ class HANDHULL_PT_silhouettes(_Sub, bpy.types.Panel):
         row = box.row(align=True)
         row.operator("handhull.cut_silhouettes", icon="IMAGE_ZDEPTH")
         row.operator("handhull.preview_silhouette", icon="IMAGE_DATA")
+        if RUNNING:
+            box.label(text=f"{s.progress:.0f} % done (Esc cancels)")
         img = bpy.data.images.get("HandHull silhouette")
         if img is not None and img.preview is not None:
             box.template_icon(icon_value=img.preview.icon_id, scale=8.0)

@@ -120,5 +120,7 @@ def test_registers_every_class_in_order():
         "handhull.render_silhouettes_range",
         "handhull.estimate_frame",
         "handhull.estimate_range",
+        "handhull.calibrate",
+        "handhull.cut_silhouettes",
     ]
     assert not hasattr(bpy.types.Operator, "cancel") and all(callable(c.cancel) for c in job_ops)

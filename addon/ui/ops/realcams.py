@@ -1,5 +1,9 @@
 """Operators of the real-camera path: calibrate a rig, cut silhouettes, preview one camera's cut.
 
+*Calibrate* and *Cut Silhouettes* are long jobs (:mod:`addon.jobs.realcams`): modal from the UI
+(progress in the panel and the status bar, Esc cancels and nothing is written), synchronous from
+``execute()``.
+
 Blender state in, engine calls, Blender state out: ``engine.cameras.calib`` writes ``cameras.json``
 and the cameras are imported with ``addon.convert.cameras.import_cameras`` (into the "HandHull
 cameras" collection); ``engine.capture.silhouettes`` writes masks into the panel's Masks folder;
@@ -11,6 +15,7 @@ Settings live on ``scene.handhull`` (``calib_images_dir``, ``board_file``, ``ima
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import bpy
@@ -18,7 +23,7 @@ import numpy as np
 
 from ...convert import inputs
 from ...core.runtime import engine_module
-from .base import _refuse, _Reporting
+from .base import _first, _JobOperator, _not_running, _refuse, _Reporting
 
 PREVIEW_IMAGE = "HandHull silhouette"
 
@@ -36,12 +41,13 @@ def _why_no_dir(text, what):
     return None
 
 
-class HANDHULL_OT_calibrate(_Reporting, bpy.types.Operator):
+class HANDHULL_OT_calibrate(_JobOperator, bpy.types.Operator):
     """Calibrate the cameras from ChArUco board images (<folder>/<camera>/...) and import them"""
 
     bl_idname = "handhull.calibrate"
     bl_label = "Calibrate Cameras"
     bl_options = {"REGISTER", "UNDO"}
+    what = "calibrate"
 
     @classmethod
     def poll(cls, context):
@@ -49,39 +55,36 @@ class HANDHULL_OT_calibrate(_Reporting, bpy.types.Operator):
         why = _why_no_dir(s.calib_images_dir, "board images") or (
             None if s.board_file else "Set the board file (board.json) first"
         )
-        return _refuse(cls, why)
+        return _refuse(cls, _first(why, _not_running(context)))
 
-    def execute(self, context):
-        def run():
+    def make_job(self, context):
+        from ...jobs.realcams import CalibrateJob
+
+        s = inputs.settings(context)
+
+        def import_into(path):
             from ...convert.cameras import import_cameras
             from .cameras import _camera_collection
 
-            s = inputs.settings(context)
-            calib = engine_module("cameras.calib")
-            board = calib.load_board(_path(s.board_file))
-            dets, sizes = calib.detect_folder(_path(s.calib_images_dir), board)
-            res = calib.calibrate(dets, sizes, board)
-            out = _path(s.calib_images_dir) / "cameras.json"
-            engine_module("cameras.camera").save_cameras(out, res.cameras)
-            print(calib.format_report(res))
             coll = _camera_collection(context)
-            objs = import_cameras(out, context.scene, collection=coll, allow_distortion=True)
-            s.camera_collection = coll
-            worst = max(r.joint_rms_px for r in res.reports)
-            self.report(
-                {"INFO"},
-                f"calibrated {len(objs)} cameras (world {res.world}, worst RMS {worst:.2f} px); wrote {out}",
-            )
+            objs = import_cameras(path, context.scene, collection=coll, allow_distortion=True)
+            inputs.settings(context).camera_collection = coll
+            return objs
 
-        return self.guard(run)
+        folder = _path(s.calib_images_dir)
+        return CalibrateJob(context, folder, _path(s.board_file), folder / "cameras.json", import_into)
+
+    def log(self, job):
+        print(f"handhull: {self.what}: {job.status()}", file=sys.stderr, flush=True)
 
 
-class HANDHULL_OT_cut_silhouettes(_Reporting, bpy.types.Operator):
+class HANDHULL_OT_cut_silhouettes(_JobOperator, bpy.types.Operator):
     """Cut masks from camera images against clean plates into the Masks folder"""
 
     bl_idname = "handhull.cut_silhouettes"
     bl_label = "Cut Silhouettes"
     bl_options = {"REGISTER"}
+    what = "cut silhouettes"
 
     @classmethod
     def poll(cls, context):
@@ -91,21 +94,16 @@ class HANDHULL_OT_cut_silhouettes(_Reporting, bpy.types.Operator):
             or _why_no_dir(s.plates_dir, "clean plates")
             or inputs.why_no_masks_folder(context)
         )
-        return _refuse(cls, why)
+        return _refuse(cls, _first(why, _not_running(context)))
 
-    def execute(self, context):
-        def run():
-            s = inputs.settings(context)
-            rep = engine_module("capture.silhouettes").cut_folder(
-                _path(s.images_dir), inputs.masks_folder(context), _path(s.plates_dir)
-            )
-            self.report(
-                {"INFO"},
-                f"cut {len(rep['cameras'])} cameras x {len(rep['frames'])} frames into "
-                f"{inputs.masks_folder(context)}",
-            )
+    def make_job(self, context):
+        from ...jobs.realcams import CutSilhouettesJob
 
-        return self.guard(run)
+        s = inputs.settings(context)
+        return CutSilhouettesJob(_path(s.images_dir), inputs.masks_folder(context), _path(s.plates_dir))
+
+    def log(self, job):
+        print(f"handhull: {self.what}: {job.status()}", file=sys.stderr, flush=True)
 
 
 def _camera_name(context):

@@ -46,7 +46,15 @@ from .board import (
     make_board,
     write_board,
 )
-from .detect import IMAGE_SUFFIXES, VIDEO_SUFFIXES, Detection, camera_views, detect, detect_folder
+from .detect import (
+    IMAGE_SUFFIXES,
+    VIDEO_SUFFIXES,
+    Detection,
+    FolderDetection,
+    camera_views,
+    detect,
+    detect_folder,
+)
 from .report import CalibrationResult, CameraReport, format_report
 from .solve import DEFAULT_MIN_CORNERS, DEFAULT_MIN_VIEWS, calibrate, change_world
 
@@ -62,6 +70,7 @@ __all__ = [
     "CalibrationResult",
     "CameraReport",
     "Detection",
+    "FolderDetection",
     "board_image",
     "calibrate",
     "camera_views",

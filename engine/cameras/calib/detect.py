@@ -128,32 +128,96 @@ def detect_folder(folder, board: Board, every: int = 1, offsets=None) -> tuple:
         Every view read, with however many corners were found (maybe none).
     sizes : {camera: (width, height)}
     """
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise CalibrationError(f"calibration images folder {folder} not found")
-    cams = sorted(p for p in folder.iterdir() if p.is_dir())
-    if not cams:
-        raise CalibrationError(
-            f"{folder} holds no camera folders: put each camera's board images in {folder}/<camera name>/"
-        )
-    offsets = dict(offsets or {})
-    unknown = sorted(set(offsets) - {p.name for p in cams})
-    if unknown:
-        raise CalibrationError(f"frame offset given for unknown camera {unknown[0]!r}")
-    if not isinstance(every, int) or every < 1:
-        raise CalibrationError(f"every must be a positive integer, got {every!r}")
-    detections, sizes = {}, {}
-    for cam in cams:
-        dets = {}
-        for view, img in camera_views(cam, every, int(offsets.get(cam.name, 0))):
-            size = (img.shape[1], img.shape[0])
-            if sizes.setdefault(cam.name, size) != size:
-                raise CalibrationError(
-                    f"camera {cam.name!r}: view {view} is {size[0]}x{size[1]} but earlier "
-                    f"views are {sizes[cam.name][0]}x{sizes[cam.name][1]}"
-                )
-            dets[view] = detect(img, board)
-        if not dets:
-            raise CalibrationError(f"camera {cam.name!r}: no images or video in {cam}")
-        detections[cam.name] = dets
-    return detections, sizes
+    job = FolderDetection(folder, board, every, offsets)
+    while job.step():
+        pass
+    return job.result()
+
+
+def _view_count(cam: Path, every: int, offset: int) -> int:
+    """How many views :func:`camera_views` will yield for ``cam`` (a video's frame count as the
+    container states it; 0 when it cannot tell)."""
+    files = sorted(p for p in cam.iterdir() if p.is_file())
+    images = [p for p in files if p.suffix.lower() in IMAGE_SUFFIXES]
+    if images:
+        return len(images[::every])
+    videos = [p for p in files if p.suffix.lower() in VIDEO_SUFFIXES]
+    if len(videos) != 1:
+        return 0
+    cap = cv2.VideoCapture(str(videos[0]))
+    try:
+        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if cap.isOpened() else 0
+    finally:
+        cap.release()
+    return max(0, -(-(n - offset) // every))
+
+
+class FolderDetection:
+    """:func:`detect_folder` as steps a UI runs: one view of one camera per :meth:`step` (False
+    once every view is read), ``progress`` 0..1 (by the views counted up front), ``result()`` ->
+    (detections, sizes). The folder and its arguments are checked when it is made."""
+
+    def __init__(self, folder, board: Board, every: int = 1, offsets=None):
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise CalibrationError(f"calibration images folder {folder} not found")
+        cams = sorted(p for p in folder.iterdir() if p.is_dir())
+        if not cams:
+            raise CalibrationError(
+                f"{folder} holds no camera folders: put each camera's board images in {folder}/<camera name>/"
+            )
+        offsets = dict(offsets or {})
+        unknown = sorted(set(offsets) - {p.name for p in cams})
+        if unknown:
+            raise CalibrationError(f"frame offset given for unknown camera {unknown[0]!r}")
+        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+            raise CalibrationError(f"every must be a positive integer, got {every!r}")
+        self.board, self.every, self.offsets, self.cams = board, every, offsets, cams
+        self.total = sum(_view_count(c, every, int(offsets.get(c.name, 0))) for c in cams)
+        self.detections, self.sizes = {}, {}
+        self.done = 0
+        self.finished = False
+        self._cam = 0
+        self._views = None
+
+    @property
+    def progress(self) -> float:
+        return 1.0 if self.finished else min(self.done / max(1, self.total), 0.999)
+
+    def step(self) -> bool:
+        if self.finished:
+            return False
+        cam = self.cams[self._cam]
+        if self._views is None:
+            self._views = camera_views(cam, self.every, int(self.offsets.get(cam.name, 0)))
+            self.detections[cam.name] = {}
+        item = next(self._views, None)
+        if item is None:
+            self._views = None
+            if not self.detections[cam.name]:
+                raise CalibrationError(f"camera {cam.name!r}: no images or video in {cam}")
+            self._cam += 1
+            self.finished = self._cam == len(self.cams)
+            return not self.finished
+        view, img = item
+        size = (img.shape[1], img.shape[0])
+        if self.sizes.setdefault(cam.name, size) != size:
+            raise CalibrationError(
+                f"camera {cam.name!r}: view {view} is {size[0]}x{size[1]} but earlier "
+                f"views are {self.sizes[cam.name][0]}x{self.sizes[cam.name][1]}"
+            )
+        self.detections[cam.name][view] = detect(img, self.board)
+        self.done += 1
+        return True
+
+    def close(self) -> None:
+        """Stop reading (closes an open video)."""
+        if self._views is not None:
+            self._views.close()
+            self._views = None
+        self.finished = True
+
+    def result(self) -> tuple:
+        if not self.finished:
+            raise CalibrationError("the detection has not finished")
+        return self.detections, self.sizes

@@ -6,9 +6,6 @@ operator class's own Python methods bound to a plain object, with a recording ``
 window manager is :class:`FakeWM` (headless Blender has no window to put a timer on).
 """
 
-import inspect
-from types import SimpleNamespace
-
 import bpy
 import pytest
 
@@ -19,6 +16,7 @@ from addon.ui.ops.base import RUNNING
 from addon.ui.ops.estimate import HANDHULL_OT_estimate_range
 from addon.ui.ops.silhouettes import HANDHULL_OT_render_silhouettes_range
 from tests.helpers.addon_scene import make_scene, perturbed
+from tests.helpers.modal import TIMER, FakeWM, StandIn
 
 pytestmark = pytest.mark.blender
 
@@ -35,52 +33,6 @@ def no_job_left():
     RUNNING.clear()
     yield
     RUNNING.clear()
-
-
-class StandIn:
-    """An instance of operator class ``cls`` as far as its Python methods go."""
-
-    def __init__(self, cls):
-        self._cls = cls
-        self.reports = []
-
-    def report(self, kind, message):
-        self.reports.append((set(kind), message))
-
-    def __getattr__(self, name):
-        value = getattr(self._cls, name)
-        return value.__get__(self) if inspect.isfunction(value) else value
-
-
-class FakeWM:
-    """Records timers, modal handlers and progress calls."""
-
-    def __init__(self):
-        self.timers, self.removed, self.handlers, self.progress = [], [], [], []
-
-    def event_timer_add(self, step, window=None):
-        timer = SimpleNamespace(time_step=step)
-        self.timers.append(timer)
-        return timer
-
-    def event_timer_remove(self, timer):
-        self.removed.append(timer)
-
-    def modal_handler_add(self, op):
-        self.handlers.append(op)
-        return True
-
-    def progress_begin(self, a, b):
-        self.progress.append("begin")
-
-    def progress_update(self, v):
-        self.progress.append(v)
-
-    def progress_end(self):
-        self.progress.append("end")
-
-
-TIMER = SimpleNamespace(type="TIMER", value="NOTHING")
 
 
 def _start(cls):
