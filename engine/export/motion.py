@@ -51,6 +51,43 @@ def file_hand_length(path):
     return found[0][1] if found else None
 
 
+def file_rig(path):
+    """The rig the poses of ``path`` name: the first pose's ``rig`` (a rig file of ``rigs/``;
+    hand31 when left out), ``side`` (R when left out) and ``hand_length_mm``, with its forearm
+    when a line carries the forearm's DOFs. The lines themselves are checked by
+    :func:`load_motion`."""
+    import re
+
+    from ..model.rig import RIGS_DIR, load_rig
+    from ..tracking.records import poses_rig
+
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in SEQUENCE_SUFFIXES + POSE_SUFFIXES:
+        raise PoseError(f"{path}: not poses.jsonl (.jsonl) or a pose file (.json)")
+    if not path.is_file():
+        raise PoseError(f"poses file {path} not found")
+    text = path.read_text(encoding="utf-8")
+    docs = [text] if suffix in POSE_SUFFIXES else text.splitlines()
+    first = None
+    for n, doc in enumerate(docs, 1):
+        if not doc.strip():
+            continue
+        d = loads(doc, PoseError, f"{path}:{n}")
+        if not (isinstance(d, dict) and "stopped" in d and "frame" not in d):
+            first = d
+            break
+    if not isinstance(first, dict):
+        raise PoseError(f"{path} holds no frames: nothing to read")
+    name, side = first.get("rig", "hand31"), first.get("side", "R")
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]{1,64}", name) or name.startswith("."):
+        raise PoseError(f"{path}: rig {name!r} is not the name of a rig file in {RIGS_DIR}")
+    if side not in ("R", "L"):
+        raise PoseError(f"{path}: side {side!r} is not R or L")
+    rig = load_rig(RIGS_DIR / f"{name}.toml", side=side, hand_length_mm=file_hand_length(path))
+    return poses_rig(path, rig)
+
+
 def _hand_lengths(path, suffix) -> list:
     text = Path(path).read_text(encoding="utf-8")
     docs = [text] if suffix in POSE_SUFFIXES else text.splitlines()

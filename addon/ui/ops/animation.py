@@ -17,6 +17,7 @@ from bpy.props import EnumProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ...convert import inputs
+from ...convert.rig import is_rig_object
 from ...core.runtime import engine_module
 from .base import _first, _object_mode, _refuse, _Reporting
 
@@ -52,8 +53,16 @@ def _export_object(context, which):
     return inputs.rig_object(context) if which == "RIG" else inputs.settings(context).retarget_target
 
 
+def _why_no_import_rig(context):
+    """Import Poses keys the rig in use, or builds one when the scene has none; several rigs and
+    none chosen is the one refusal."""
+    if inputs.rig_object(context) is None and any(is_rig_object(o) for o in context.scene.objects):
+        return inputs.why_no_rig(context)
+    return None
+
+
 class HANDHULL_OT_import_poses(_Reporting, bpy.types.Operator, ImportHelper):
-    """Key a tracked sequence (poses.jsonl from `python -m engine track`) on the rig, with its fit quality"""
+    """Key a tracked poses.jsonl on the rig with its fit quality (with no rig in the scene, add the file's)"""
 
     bl_idname = "handhull.import_poses"
     bl_label = "Import Poses (.jsonl)"
@@ -63,19 +72,42 @@ class HANDHULL_OT_import_poses(_Reporting, bpy.types.Operator, ImportHelper):
 
     @classmethod
     def poll(cls, context):
-        return _refuse(cls, _first(_object_mode(context), inputs.why_no_rig(context)))
+        return _refuse(cls, _first(_object_mode(context), _why_no_import_rig(context)))
 
     def execute(self, context):
         def run():
             from ...convert.sequence import key_sequence_file
 
-            frames, _, quality = key_sequence_file(
-                inputs.rig_object(context), Path(bpy.path.abspath(self.filepath))
-            )
+            path = Path(bpy.path.abspath(self.filepath))
+            arm = inputs.rig_object(context)
+            added = ""
+            if arm is None:
+                arm = _rig_for_file(context, path)
+                added = f" on a new rig {arm.name}"
+            frames, _, quality = key_sequence_file(arm, path)
             lost = sum(bool(q.get("lost")) for q in quality)
-            self.report({"INFO"}, f"keyed {len(frames)} frames ({frames.min()}-{frames.max()}), {lost} lost")
+            self.report(
+                {"INFO"}, f"keyed {len(frames)} frames ({frames.min()}-{frames.max()}){added}, {lost} lost"
+            )
 
         return self.guard(run)
+
+
+def _rig_for_file(context, path):
+    """Build, at the 3D cursor, the rig ``path``'s poses name (``engine.export.motion.file_rig``),
+    once the whole file has been read without a refusal; it becomes the rig in use."""
+    from ...convert.rig import build_rig
+
+    motion = engine_module("export.motion")
+    rig = motion.file_rig(path)
+    motion.load_motion(path, rig)  # refuses a bad file before anything changes
+    arm, _ = build_rig(rig, context=context)
+    for o in context.view_layer.objects:
+        o.select_set(False)
+    arm.select_set(True)
+    context.view_layer.objects.active = arm
+    inputs.settings(context).rig = arm
+    return arm
 
 
 class HANDHULL_OT_retarget(_Reporting, bpy.types.Operator):

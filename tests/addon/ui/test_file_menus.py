@@ -136,3 +136,33 @@ def test_blender_bvh_export_headless_bvh_and_blender_import_agree(scene, tmp_pat
         heads = np.array([(mw @ np.append(imported.pose.bones[n].head, 1.0))[:3] for n in rig.bone_names])
         worst = max(worst, np.abs(heads * 1000.0 - M[:, :3, 3]).max())
     assert worst < 0.01, worst
+
+
+def test_import_without_a_rig_adds_the_files_rig(tmp_path):
+    from addon.convert.inputs import rig_object
+    from addon.convert.posing import read_pose
+    from addon.convert.rig import build_rig, rig_from_object
+
+    addon.register()
+    try:
+        rig = load_rig("hand31", side="L", hand_length_mm=172.0)
+        poses = sample_motion(rig, 4)
+        path = tmp_path / "left.jsonl"
+        write_poses(path, rig, poses, first=1)
+        bad = tmp_path / "bad.jsonl"
+        bad.write_text(path.read_text() + '{"frame": 9, "rig": "hand31", "side": "L", "dofs": {"x": 1}}\n')
+        assert bpy.ops.handhull.import_poses.poll()  # no rig: the file's is added
+        with pytest.raises(RuntimeError, match="unknown DOF 'x'"):
+            bpy.ops.handhull.import_poses(filepath=str(bad))
+        assert [o for o in bpy.context.scene.objects] == []  # refused before anything changed
+        assert bpy.ops.handhull.import_poses(filepath=str(path)) == {"FINISHED"}
+        arm = rig_object(bpy.context)
+        assert arm is not None and arm.name == "hand31.L" and arm["handhull_hand_length_mm"] == 172.0
+        bpy.context.scene.frame_set(3)
+        np.testing.assert_allclose(read_pose(arm, rig_from_object(arm)), poses[2], atol=1e-4)
+        build_rig(load_rig("hand31"), location=(0.3, 0.0, 0.0))
+        bpy.context.scene.handhull.rig = None
+        bpy.context.view_layer.objects.active = None
+        assert not bpy.ops.handhull.import_poses.poll()  # two rigs and none chosen
+    finally:
+        addon.unregister()
