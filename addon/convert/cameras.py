@@ -299,17 +299,25 @@ def export_cameras(path, scene, objects=None) -> list:
 def import_cameras(
     path, scene, collection=None, allow_distortion: bool = False, set_scene_resolution: bool = True
 ) -> list:
-    """Create or update one camera object per entry of ``cameras.json``.
+    """Create or update one camera object per entry of ``cameras.json``
+    (:func:`cameras_to_blender` of the file's cameras); a bad file changes nothing."""
+    cams = engine_module("cameras.camera").load_cameras(path)
+    return cameras_to_blender(cams, scene, collection, allow_distortion, set_scene_resolution)
 
-    Every camera is validated before any object is touched, so a bad file changes nothing.
+
+def cameras_to_blender(
+    cams, scene, collection=None, allow_distortion: bool = False, set_scene_resolution: bool = True
+) -> list:
+    """Create or update one camera object per engine camera of ``cams``.
+
+    Every camera is validated before any object is touched, so a bad one changes nothing.
     With ``set_scene_resolution`` and all cameras sharing one size and pixel aspect, the scene's
     render settings are set to it (100 %), so the viewport's camera frame matches the image.
 
     Returns
     -------
-    list of bpy.types.Object, in file order.
+    list of bpy.types.Object, in the order of ``cams``.
     """
-    cams = engine_module("cameras.camera").load_cameras(path)
     settings = [blender_settings(c, allow_distortion) for c in cams]
     for c in cams:
         _check_target_name(c.name)
