@@ -270,10 +270,8 @@ def _start(frames_masks, cameras, base, side, hand_length_mm, forearm, poses, le
     if hand_length_mm is None:  # the hand's size from the first frame (one scale of the rig)
         rig = load_rig(base, side=side, forearm=forearm)
         hull = carve(frames_masks[0], cameras, level=level)
-        # from rest at the file's length, then the scale from there (the LM's search from rest does
-        # not take estimate_scale: its short fits index the DOFs only)
-        q = fit(hull, rig, masks=frames_masks[0], cameras=cameras).pose
-        res = fit(hull, rig, init=q, masks=frames_masks[0], cameras=cameras, estimate_scale=True)
+        # from rest, the search and the refinement estimating the scale with the pose
+        res = fit(hull, rig, masks=frames_masks[0], cameras=cameras, estimate_scale=True)
         hand_length_mm = res.hand_length_mm
     rig0 = M.HandShape(float(hand_length_mm), base=base).rig(side, forearm)
     if poses is not None:

@@ -245,8 +245,11 @@ class GlobalSearch:
         all). Returns (cost, q, s)."""
         iters = C.SEARCH_ALL_ITERS if iters is None else iters
         if held_iters:
+            # the global DOFs, and the hand's scale when it is estimated (a size, as global as
+            # the placement): the free mask spans every parameter, the scale's included
             held = np.zeros(self.P, bool)
-            held[self.rig.dof_link == 0] = True
+            held[: self.rig.n_dofs] = self.rig.dof_link == 0
+            held[self.rig.n_dofs :] = True
             self._begin_track(q, s, held)
         else:
             self._begin_track(q, s, free)

@@ -180,6 +180,20 @@ def test_steppable_job_and_history():
     assert np.isfinite(res.cost) and res.stats()["solver"] == "lm"
 
 
+@pytest.mark.parametrize("length", [170.0, 200.0])
+def test_hand_size_estimated_from_rest(length):
+    # the global search with the scale free (its short fits once indexed the free mask by the
+    # DOFs alone and raised IndexError): size and pose found together from the rest pose
+    rig = load_rig(hand_length_mm=length)
+    surf = build_surface(rig)
+    q = make_pose(rig, "open", 3, surface=surf)
+    masks = simulate(rig, q, CAMS, surf)
+    hull = carve(masks, CAMS, level=8)
+    res = fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS, estimate_scale=True)
+    assert abs(res.hand_length_mm - length) < 2.0
+    assert np.median(np.abs(res.pose - q)[FINGER]) < 1.0
+
+
 @pytest.mark.parametrize("length", [170.0, 205.0])
 def test_hand_size_estimation(length):
     rig = load_rig(hand_length_mm=length)
