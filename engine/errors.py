@@ -21,6 +21,11 @@ class CameraError(HandHullError):
     """A camera calibration or cameras.json is malformed."""
 
 
+class CameraFormatError(CameraError):
+    """A camera file of another tool (anipose, EasyMocap, OpenCV, COLMAP) is missing, malformed or
+    holds what the engine cannot represent (:mod:`engine.cameras.formats`)."""
+
+
 class MaskError(HandHullError):
     """Silhouette masks are missing, unreadable or do not match the cameras."""
 
