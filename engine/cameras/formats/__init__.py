@@ -44,7 +44,10 @@ _FOLDER_FILES = {
 
 
 def _say(path) -> str:
-    return f"cannot tell the camera format of {path}; say which with fmt (--from/--to): " + ", ".join(FORMATS)
+    return (
+        f"cannot tell the camera format of {path}; name it (fmt=..., or --from/--to on the command line): "
+        + ", ".join(FORMATS)
+    )
 
 
 def guess_format(path) -> str:
