@@ -54,7 +54,9 @@ def read(path, units: str, size=None) -> list:
             )
         missing = [f for f in FIELDS if f not in table]
         if missing:
-            raise CameraFormatError(f"{where}: camera lacks {', '.join(missing)}")
+            raise CameraFormatError(
+                f"{where}: camera lacks {', '.join(missing)} (aniposelib writes {', '.join(FIELDS)})"
+            )
         name = table["name"]
         if isinstance(name, bool) or not isinstance(name, (str, int)):
             raise CameraFormatError(f"{where}: name must be a string, got {name!r}")
@@ -64,7 +66,7 @@ def read(path, units: str, size=None) -> list:
         w, h = image_size(sz[0], sz[1], where)
         K = numbers(table["matrix"], (3, 3), where, "matrix")
         dist = opencv_dist(table["distortions"], where, "distortions")
-        R = rotation_from_vector(numbers(table["rotation"], (3,), where, "rotation"))
+        R = rotation_from_vector(numbers(table["rotation"], (3,), where, "rotation (a Rodrigues vector)"))
         t = numbers(table["translation"], (3,), where, "translation") * scale
         cams.append(build(str(name), w, h, K, R, t, dist, where))
     return check_unique(cams, str(path))

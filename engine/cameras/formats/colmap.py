@@ -64,9 +64,10 @@ def _camera(tokens, where):
             "(FULL_OPENCV with k4 = k5 = k6 = 0): undistort the images or calibrate with OPENCV"
         )
     try:
-        w, h = image_size(float(tokens[2]), float(tokens[3]), where)
+        wh = float(tokens[2]), float(tokens[3])
     except ValueError:
         raise CameraFormatError(f"{where}: WIDTH and HEIGHT must be numbers") from None
+    w, h = image_size(*wh, where)
     names = MODELS[model]
     if len(tokens) - 4 != len(names):
         raise CameraFormatError(

@@ -90,7 +90,7 @@ def read(folder, units: str, size=None) -> list:
         else:
             raise CameraFormatError(
                 f"{wi}: no image size (H_{name}, W_{name}); EasyMocap's calibration leaves it out: "
-                "give the size (--size WxH)"
+                "give the image size (size=(W, H); --image-size WxH)"
             )
         rkey = _need(extri, [f"R_{name}", f"Rot_{name}"], name)
         if rkey.startswith("R_"):

@@ -73,7 +73,8 @@ def read_one(path, units: str, size=None):
         w, h = size
     else:
         raise CameraFormatError(
-            f"{where}: no image size (image_width, image_height); give the size (--size WxH)"
+            f"{where}: no image size (image_width, image_height); "
+            "give the image size (size=(W, H); --image-size WxH)"
         )
     K = numbers(store.array(kkey), (3, 3), where, kkey)
     dist = opencv_dist(store.array(dkey), where, dkey)

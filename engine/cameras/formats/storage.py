@@ -9,6 +9,7 @@ digits (they read back exactly), numbers-like strings quoted.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -29,17 +30,22 @@ class Storage:
         self.path = Path(path)
         self.where = str(path)
         text = read_text(path, "OpenCV FileStorage file")
-        if self.path.suffix.lower() != ".xml" and not text.lstrip().startswith(("%YAML", "<?xml")):
+        added = self.path.suffix.lower() != ".xml" and not text.lstrip().startswith(("%YAML", "<?xml"))
+        if added:
             text = "%YAML:1.0\n" + text  # a plain YAML file: OpenCV insists on its header
+        why = ""
         try:
             fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
             ok = fs.isOpened() and fs.root().isMap()
-        except (cv2.error, SystemError):  # cv2 raises SystemError with the parse error as cause
+        except (cv2.error, SystemError) as e:  # cv2 raises SystemError with the parse error as cause
             ok = False
+            m = re.search(r"'\((\d+)\): ([^']*)'", str(e.__cause__ or e))
+            if m:
+                why = f" (line {int(m.group(1)) - added}: {m.group(2)})"
         if not ok:
             raise CameraFormatError(
                 f"{self.where} is not an OpenCV FileStorage file (YAML starting '%YAML:1.0' or XML "
-                "'<opencv_storage>') with named entries"
+                f"'<opencv_storage>') with named entries{why}"
             )
         self.fs = fs
 
