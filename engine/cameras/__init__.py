@@ -1,5 +1,5 @@
 """Calibrated cameras in the OpenCV pinhole convention (x right, y down, z forward;
 x_pix = K (R X + t)), ``cameras.json`` I/O, camera layouts, the one projection kernel with lens
-distortion, triangulation of a point from its pixels in several views, and ChArUco
-calibration.
+distortion, triangulation of a point from its pixels in several views, ChArUco calibration,
+and the camera files of other tools (anipose, EasyMocap, OpenCV, COLMAP: ``formats``).
 """
