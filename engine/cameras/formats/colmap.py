@@ -54,6 +54,13 @@ def _lines(path):
             yield k, line
 
 
+def _id(text, where, what) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise CameraFormatError(f"{where}: {what} must be a whole number, got {text!r}") from None
+
+
 def _camera(tokens, where):
     if len(tokens) < 4:
         raise CameraFormatError(f"{where}: expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS...")
@@ -114,9 +121,10 @@ def read(folder, units: str, size=None) -> list:
         if line:
             tokens = line.split()
             where = f"{cams_path}:{k}"
-            if tokens[0] in intrinsics:
-                raise CameraFormatError(f"{where}: CAMERA_ID {tokens[0]} is listed twice")
-            intrinsics[tokens[0]] = _camera(tokens, where)
+            cid = _id(tokens[0], where, "CAMERA_ID")
+            if cid in intrinsics:
+                raise CameraFormatError(f"{where}: CAMERA_ID {cid} is listed twice")
+            intrinsics[cid] = _camera(tokens, where)
     images = []
     lines = _lines(images_path)
     for k, line in lines:
@@ -135,15 +143,16 @@ def read(folder, units: str, size=None) -> list:
             raise CameraFormatError(f"{where}: QW QX QY QZ TX TY TZ must be numbers") from None
         R = quaternion(values[:4], where, "QW QX QY QZ")
         t = numbers(values[4:], (3,), where, "TX TY TZ") * UNITS_MM[units]
-        if tokens[8] not in intrinsics:
-            raise CameraFormatError(f"{where}: CAMERA_ID {tokens[8]} is not in cameras.txt")
+        cid = _id(tokens[8], where, "CAMERA_ID")
+        if cid not in intrinsics:
+            raise CameraFormatError(f"{where}: CAMERA_ID {cid} is not in cameras.txt")
         points = next(lines, (k + 1, ""))  # the second line of an image: its 2-D points
         if len(points[1].split()) % 3:
             raise CameraFormatError(
                 f"{images_path}:{points[0]}: the points line of image {tokens[0]} is not (X, Y, POINT3D_ID) "
                 "triples; each image needs two lines (the second empty when it has no points)"
             )
-        images.append((tokens[9], R, t, intrinsics[tokens[8]], where))
+        images.append((tokens[9], R, t, intrinsics[cid], where))
     if not images:
         raise CameraFormatError(f"{images_path}: no images in it")
     names = _camera_names([im[0] for im in images])

@@ -223,6 +223,11 @@ COLMAP_CASES = {
         r"images.txt:5: expected IMAGE_ID .* \(10 values\), got 11",
     ),
     "twice": (COLMAP_CAMERAS + "4 PINHOLE 10 10 5 5 5 5\n", COLMAP_IMAGES, r"CAMERA_ID 4 is listed twice"),
+    "camera_id": (
+        COLMAP_CAMERAS.replace("4 OPENCV", "four OPENCV"),
+        COLMAP_IMAGES,
+        r"CAMERA_ID must be a whole number, got 'four'",
+    ),
     "no_images": (COLMAP_CAMERAS, "# nothing\n", r"images.txt: no images in it"),
     "width": (
         COLMAP_CAMERAS.replace("641 481", "641.5 481"),
