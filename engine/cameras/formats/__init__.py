@@ -29,6 +29,16 @@ from .storage import SUFFIXES
 
 #: The formats, by name (what ``--from``/``--to`` take).
 FORMATS = ("handhull", "anipose", "easymocap", "opencv", "colmap")
+#: A one-line label per format (for menus and messages).
+LABELS = {
+    "handhull": "HandHull cameras.json",
+    "anipose": "anipose / FreeMoCap calibration.toml",
+    "easymocap": "EasyMocap intri.yml + extri.yml (folder)",
+    "opencv": "OpenCV FileStorage .yml/.xml per camera (folder, or one file)",
+    "colmap": "COLMAP text model cameras.txt + images.txt (folder)",
+}
+#: Formats always held in a folder (``opencv`` is a folder, or one file for one camera).
+FOLDER_FORMATS = ("easymocap", "colmap")
 _MODULES = {
     "handhull": handhull,
     "anipose": anipose,

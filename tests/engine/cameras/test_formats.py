@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from engine.cameras.camera import make_camera, make_layout
-from engine.cameras.formats import FORMATS, guess_format, read_cameras, write_cameras
+from engine.cameras.formats import FOLDER_FORMATS, FORMATS, LABELS, guess_format, read_cameras, write_cameras
 from engine.cameras.formats.common import (
     quaternion_from_rotation,
     rotation_from_quaternion,
@@ -174,10 +174,11 @@ def test_the_format_is_guessed_from_the_name(name, fmt, tmp_path):
 
 
 def test_folders_are_guessed_from_their_files(tmp_path):
+    assert set(LABELS) == set(FORMATS) and set(FOLDER_FORMATS) < set(FORMATS)
     cams = distorted_rig(2)
     for fmt in ("easymocap", "opencv", "colmap"):
         write_cameras(tmp_path / fmt, cams, fmt)
-        assert guess_format(tmp_path / fmt) == fmt
+        assert guess_format(tmp_path / fmt) == fmt and (tmp_path / fmt).is_dir()
     # a member file names its folder, for reading and for writing
     assert_same(read_cameras(tmp_path / "easymocap" / "extri.yml"), cams)
     write_cameras(tmp_path / "new" / "images.txt", cams)
