@@ -25,6 +25,7 @@ A = "{d}/out"  # the case's output (a file or folder name)
 COMMANDS = {
     "rig": (("rig",), None),
     "cameras": (("cameras", "--count", "3", "--size", "96x72", "--out", "OUT"), "file"),
+    "cameras convert": (("cameras", "convert", "{b}/cameras.json", "OUT"), "file"),
     "surface": (("surface", "--pose", "{b}/pose.json", "--out", "OUT"), "file"),
     "simulate": (
         ("simulate", "--pose", "{b}/pose.json", "--cameras", "{b}/cameras.json", "--out", "OUT"),
@@ -229,6 +230,7 @@ CAMERA_COMMANDS = {
     "fit": ("name_dotdot", "fx_huge", "t_huge", "k1_huge", "deep", "fx_huge_int", "size_huge", "not_json"),
     "track": ("name_dotdot", "fx_huge", "k1_huge", "deep", "fx_huge_int", "size_huge", "directory"),
     "silhouettes": ("name_dotdot", "name_slash", "fx_huge", "deep", "fx_huge_int", "mask_size_mismatch"),
+    "cameras convert": ("not_json", "name_dotdot", "t_huge", "k1_huge", "deep", "binary", "directory"),
 }
 
 # -- broken pose files ---------------------------------------------------------------------------
@@ -316,6 +318,7 @@ OUTPUTS = {
 }
 OUTPUT_COMMANDS = (
     "cameras",
+    "cameras convert",
     "surface",
     "simulate",
     "carve",
@@ -401,7 +404,10 @@ def generate() -> list:
     for command, names in CAMERA_COMMANDS.items():
         argv, _ = COMMANDS[command]
         for name in names:
-            new = _with_out(_replace_opt(argv, "--cameras", "{d}/cameras.json"), A)
+            if command == "cameras convert":  # its input is a positional argument
+                new = ("cameras", "convert", "{d}/cameras.json", A + ".toml")
+            else:
+                new = _with_out(_replace_opt(argv, "--cameras", "{d}/cameras.json"), A)
             cases.append(
                 Case(
                     f"{command}:cameras:{name}",
