@@ -13,7 +13,7 @@ _registered: list = []
 
 def _classes():
     from .ui import panels, prefs, properties
-    from .ui.ops import animation, cameras, estimate, realcams, results, rig, shape, silhouettes
+    from .ui.ops import animation, camera_files, cameras, estimate, realcams, results, rig, shape, silhouettes
 
     return (
         *properties.CLASSES,
@@ -27,6 +27,7 @@ def _classes():
         *panels.CLASSES,
         *animation.CLASSES,
         *realcams.CLASSES,
+        *camera_files.CLASSES,
     )
 
 

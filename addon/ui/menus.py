@@ -1,8 +1,9 @@
 """HandHull's entries in Blender's File > Import and File > Export menus.
 
 Each entry is an operator of the panel (the same code, the same refusals): import ``poses.jsonl``
-(keys it on the rig) and cameras; export BVH and FBX of the rig's animation over the panel's frame
-range, the rig's 21 keypoints per frame (CSV / NPY / NPZ) and the cameras in use.
+(keys it on the rig) and cameras in every format of ``engine.cameras.formats``
+(:mod:`addon.ui.ops.camera_files`); export BVH and FBX of the rig's animation over the panel's frame
+range, the rig's 21 keypoints per frame (CSV / NPY / NPZ) and the cameras in use, in those formats.
 :func:`register_menus` appends the two draw functions, :func:`unregister_menus` removes them
 (both may be called twice: Blender's ``Menu.remove`` ignores a function it does not hold).
 """
@@ -14,13 +15,21 @@ import bpy
 #: (operator, menu text, icon) of File > Import and File > Export.
 IMPORT_ENTRIES = (
     ("handhull.import_poses", "HandHull Poses (.jsonl)", "ARMATURE_DATA"),
-    ("handhull.import_cameras", "HandHull Cameras (cameras.json)", "OUTLINER_OB_CAMERA"),
+    (
+        "handhull.import_camera_file",
+        "HandHull Cameras (cameras.json, anipose, EasyMocap, OpenCV, COLMAP)",
+        "OUTLINER_OB_CAMERA",
+    ),
 )
 EXPORT_ENTRIES = (
     ("handhull.export_bvh", "HandHull Animation (.bvh)", "ARMATURE_DATA"),
     ("handhull.export_fbx", "HandHull Animation (.fbx)", "ARMATURE_DATA"),
     ("handhull.export_keypoints", "HandHull Keypoints (.csv, .npy)", "EMPTY_DATA"),
-    ("handhull.export_cameras", "HandHull Cameras (cameras.json)", "OUTLINER_OB_CAMERA"),
+    (
+        "handhull.export_camera_file",
+        "HandHull Cameras (cameras.json, anipose, EasyMocap, OpenCV, COLMAP)",
+        "OUTLINER_OB_CAMERA",
+    ),
 )
 
 

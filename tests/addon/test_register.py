@@ -99,6 +99,8 @@ REGISTERED = [
     ("HANDHULL_OT_calibrate", "Calibrate Cameras"),
     ("HANDHULL_OT_cut_silhouettes", "Cut Silhouettes"),
     ("HANDHULL_OT_preview_silhouette", "Preview Silhouette"),
+    ("HANDHULL_OT_import_camera_file", "Import Cameras"),
+    ("HANDHULL_OT_export_camera_file", "Export Cameras"),
 ]
 
 
