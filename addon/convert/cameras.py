@@ -305,6 +305,15 @@ def import_cameras(
     return cameras_to_blender(cams, scene, collection, allow_distortion, set_scene_resolution)
 
 
+def check_importable(cams, allow_distortion: bool = False) -> list:
+    """Refuse (``CameraError``) any of ``cams`` that :func:`cameras_to_blender` could not create,
+    touching nothing; returns their :func:`blender_settings`."""
+    settings = [blender_settings(c, allow_distortion) for c in cams]
+    for c in cams:
+        _check_target_name(c.name)
+    return settings
+
+
 def cameras_to_blender(
     cams, scene, collection=None, allow_distortion: bool = False, set_scene_resolution: bool = True
 ) -> list:
@@ -318,9 +327,7 @@ def cameras_to_blender(
     -------
     list of bpy.types.Object, in the order of ``cams``.
     """
-    settings = [blender_settings(c, allow_distortion) for c in cams]
-    for c in cams:
-        _check_target_name(c.name)
+    settings = check_importable(cams, allow_distortion)
     objs = [camera_to_blender(c, scene, collection, allow_distortion=allow_distortion) for c in cams]
     sizes = {(s["width"], s["height"], s["pixel_aspect_x"], s["pixel_aspect_y"]) for s in settings}
     if set_scene_resolution and len(sizes) == 1:

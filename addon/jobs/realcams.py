@@ -50,16 +50,17 @@ class CalibrateJob(_OneUnitJob):
 
     Parameters
     ----------
-    context : bpy.types.Context
     images_dir, board_file, out : Path
         The views, ``board.json`` and the ``cameras.json`` to write.
     import_into : callable or None
-        ``import_into(path) -> list of objects``: puts the written cameras into the scene.
+        ``import_into(cameras) -> list of objects``: puts the engine cameras into the scene; it is
+        called only after they have all been checked for Blender
+        (:func:`addon.convert.cameras.check_importable`) and ``out`` has been written.
 
     The board, the folder and the output are checked when the job is made.
     """
 
-    def __init__(self, context, images_dir, board_file, out, import_into=None):
+    def __init__(self, images_dir, board_file, out, import_into=None):
         super().__init__()
         calib = engine_module("cameras.calib")
         self.calib = calib
@@ -103,10 +104,13 @@ class CalibrateJob(_OneUnitJob):
         kind, value = self._solved
         if kind == "error":
             raise value
+        from ..convert.cameras import check_importable
+
         self.phase, self.res = "writing the cameras", value
-        engine_module("cameras.camera").save_cameras(self.out, value.cameras)
         print(self.calib.format_report(value))
-        self.objects = self.import_into(self.out) if self.import_into is not None else []
+        check_importable(value.cameras, allow_distortion=True)  # before the file, before the scene
+        engine_module("cameras.camera").save_cameras(self.out, value.cameras)
+        self.objects = self.import_into(value.cameras) if self.import_into is not None else []
         self.done_frames.append(0)
         return False
 

@@ -5,7 +5,7 @@
 ``execute()``.
 
 Blender state in, engine calls, Blender state out: ``engine.cameras.calib`` writes ``cameras.json``
-and the cameras are imported with ``addon.convert.cameras.import_cameras`` (into the "HandHull
+and the cameras are imported with ``addon.convert.cameras.cameras_to_blender`` (into the "HandHull
 cameras" collection); ``engine.capture.silhouettes`` writes masks into the panel's Masks folder;
 the preview puts one camera's image with its mask overlaid into the image datablock "HandHull
 silhouette".
@@ -62,17 +62,17 @@ class HANDHULL_OT_calibrate(_JobOperator, bpy.types.Operator):
 
         s = inputs.settings(context)
 
-        def import_into(path):
-            from ...convert.cameras import import_cameras
+        def import_into(cams):
+            from ...convert.cameras import cameras_to_blender
             from .cameras import _camera_collection
 
             coll = _camera_collection(context)
-            objs = import_cameras(path, context.scene, collection=coll, allow_distortion=True)
+            objs = cameras_to_blender(cams, context.scene, collection=coll, allow_distortion=True)
             inputs.settings(context).camera_collection = coll
             return objs
 
         folder = _path(s.calib_images_dir)
-        return CalibrateJob(context, folder, _path(s.board_file), folder / "cameras.json", import_into)
+        return CalibrateJob(folder, _path(s.board_file), folder / "cameras.json", import_into)
 
     def log(self, job):
         print(f"handhull: {self.what}: {job.status()}", file=sys.stderr, flush=True)
