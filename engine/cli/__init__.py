@@ -22,7 +22,21 @@ PROG, SCRIPT = "python -m engine", "handhull"
 
 def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     """The ``python -m engine`` parser with every subcommand (imports each command's module)."""
-    from . import bench, calib, cameras, carve, fit, rig, shape, silhouettes, simulate, surface, table1, track
+    from . import (
+        bench,
+        calib,
+        cameras,
+        carve,
+        fit,
+        rig,
+        shape,
+        silhouettes,
+        simulate,
+        surface,
+        table1,
+        takes,
+        track,
+    )
 
     p = Parser(prog=prog, description="HandHull engine: multi-view silhouettes to hand pose.")
     p.add_argument("--version", action="version", version=f"HandHull {__version__}")
@@ -36,6 +50,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         surface,
         carve,
         track,
+        takes,
         shape,
         calib,
         silhouettes,
