@@ -22,8 +22,6 @@ from engine.batch.plan import load_batch
 from engine.batch.run import Settings, run_batch
 from tests.helpers.takes import hold_first_attempt, make_batch, outputs
 
-pytest.importorskip("distributed", reason="dask[distributed] (requirements.txt) is not installed")
-
 SETTINGS = Settings(level=6, solver="torque", chunk=5, overlap=2)
 GOOD = ("a", "b")
 TIMEOUT = 180  # s, for a whole batch on the cluster
@@ -44,14 +42,10 @@ def reference(batch, tmp_path_factory):
     return out, report
 
 
-def _cluster():
-    client, cluster = open_client(workers=2, timeout=60)
-    return client, cluster
-
-
-@pytest.fixture
+@pytest.fixture(scope="module")
 def cluster():
-    client, cluster = _cluster()
+    """2 worker processes (nannies: a killed one is restarted), one task thread each."""
+    client, cluster = open_client(workers=2, timeout=60)
     try:
         yield client
     finally:
@@ -89,12 +83,11 @@ def test_two_workers_give_the_sequential_results(batch, reference, cluster, tmp_
     assert _status(saved) == _status(report)
 
 
-def test_a_killed_worker_costs_nothing(batch, reference, tmp_path):
+def test_a_killed_worker_costs_nothing(batch, reference, cluster, tmp_path):
     ref_out, _ = reference
     flags = tmp_path / "flags"
     flags.mkdir()
     out = tmp_path / "out"
-    client, cluster = _cluster()
     killed = {}
 
     def killer():
@@ -110,11 +103,10 @@ def test_a_killed_worker_costs_nothing(batch, reference, tmp_path):
     try:
         thread.start()
         hook = functools.partial(hold_first_attempt, str(flags), "a", 1)
-        report = run_batch(batch, out, DaskRunner(client, hook=hook, timeout=TIMEOUT), SETTINGS)
+        report = run_batch(batch, out, DaskRunner(cluster, hook=hook, timeout=TIMEOUT), SETTINGS)
     finally:
         (flags / "release").touch()
         thread.join(timeout=10)
-        close_client(client, cluster)
     assert "pid" in killed  # the chunk was held and its worker killed
     assert _status(report) == {"a": "done", "b": "done", "bad": "failed"}
     assert outputs(out, GOOD) == outputs(ref_out, GOOD)
