@@ -97,6 +97,12 @@ def _message(e) -> str:
     return text if isinstance(e, HandHullError) else f"{type(e).__name__}: {text}"
 
 
+def _frame_s(records) -> float:
+    if not records:
+        return 0.0
+    return float(sorted(r.carve_ms + r.fit_ms for r in records)[len(records) // 2]) / 1000.0
+
+
 def _facts(res) -> dict:
     return {
         "index": res.index,
@@ -104,6 +110,9 @@ def _facts(res) -> dict:
         "first": res.frames[0] if res.frames else None,
         "frames": len(res.frames),
         "seconds": round(res.seconds, 3),
+        # the first frame (a chunk's global search) and the median of the others, for the benchmark
+        "first_frame_s": round(_frame_s(res.records[:1]), 4),
+        "frame_s": round(_frame_s(res.records[1:]), 4),
         "mask_bytes": res.mask_bytes,
         "result_bytes": len(pickle.dumps(res)),
         "host": res.host,

@@ -12,7 +12,7 @@ from ..errors import HandHullError
 from ..synth.poses import ALL_CLASSES
 
 #: The benchmarks, in the order of ``--help``.
-BENCHMARKS = ("simulate", "carve", "policy", "track", "accuracy", "peer")
+BENCHMARKS = ("simulate", "carve", "policy", "track", "takes", "accuracy", "peer")
 
 
 def add_command(sub) -> None:
@@ -224,6 +224,10 @@ def run(args) -> None:
         from ..bench.track import print_table, run_bench_track
 
         print_table(run_bench_track())
+    elif args.what == "takes":
+        from ..bench.takes import print_table, run_bench_takes
+
+        print_table(run_bench_takes())
     elif args.what == "accuracy":
         run_accuracy(args)
     elif args.what == "peer":
