@@ -38,7 +38,7 @@ def host_cores() -> int:
         return os.cpu_count() or 1
 
 
-def open_client(scheduler: str | None = None, workers: int | None = None, timeout: float = 60.0):
+def open_client(scheduler: str | None = None, workers: int | None = None, timeout: float = 30.0):
     """(client, cluster or None): a ``LocalCluster`` of ``workers`` processes (default: the cores)
     with one task thread each, or the scheduler at ``scheduler``; refuses within ``timeout`` s."""
     try:

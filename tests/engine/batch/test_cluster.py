@@ -12,14 +12,16 @@ import functools
 import json
 import os
 import signal
+import socket
 import threading
 import time
 
 import pytest
 
-from engine.batch.cluster import DaskRunner, InProcess, close_client, open_client
+from engine.batch.cluster import DaskRunner, InProcess, close_client, host_cores, open_client
 from engine.batch.plan import load_batch
 from engine.batch.run import Settings, run_batch
+from engine.errors import HandHullError
 from tests.helpers.takes import hold_first_attempt, make_batch, outputs
 
 SETTINGS = Settings(level=6, solver="torque", chunk=5, overlap=2)
@@ -60,8 +62,8 @@ def test_two_workers_give_the_sequential_results(batch, reference, cluster, tmp_
     ref_out, ref_report = reference
     runner = DaskRunner(cluster, timeout=TIMEOUT)
     assert runner.workers == 2
-    # 2 cores shared by 2 worker processes: one numba thread each
-    assert runner.threads == ((os.uname().nodename, 1),)
+    # the cores shared by the 2 worker processes (on the 2-core CI machine: one numba thread each)
+    assert runner.threads == ((socket.gethostname(), max(1, host_cores() // 2)),)
     report = run_batch(batch, tmp_path, runner, SETTINGS)
     assert _status(report) == _status(ref_report) == {"a": "done", "b": "done", "bad": "failed"}
     assert outputs(tmp_path, GOOD) == outputs(ref_out, GOOD)
@@ -74,7 +76,7 @@ def test_two_workers_give_the_sequential_results(batch, reference, cluster, tmp_
     facts = [c for t in report["takes"] if t["name"] in GOOD for c in t["chunks"] if c["kind"] == "chunk"]
     assert sorted((c["index"], c["first"]) for c in facts) == [(0, 1), (0, 1), (1, 4), (1, 4)]
     assert len({c["pid"] for c in facts}) == 2
-    assert all(c["threads"] == 1 for c in facts)
+    assert all(c["threads"] == max(1, host_cores() // 2) for c in facts)
     # the failing take: reported with its chunk and reason, nothing written, the others went on
     bad = next(t for t in report["takes"] if t["name"] == "bad")
     assert "chunk 0 (frames 1-5)" in bad["reason"] and "voxel model is empty" in bad["reason"]
@@ -117,3 +119,8 @@ def test_a_killed_worker_costs_nothing(batch, reference, cluster, tmp_path):
     assert rerun["pid"] != killed["pid"]  # it ran again elsewhere
     frames = [d["frame"] for d in outputs(out, ("a",))["a"][0]]
     assert frames == list(range(1, 9))
+
+
+def test_an_unreachable_scheduler_is_one_clear_error():
+    with pytest.raises(HandHullError, match="cannot reach the Dask scheduler tcp://127.0.0.1:9"):
+        open_client("tcp://127.0.0.1:9", timeout=2)
