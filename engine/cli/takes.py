@@ -57,7 +57,11 @@ def add_command(sub) -> None:
         "--in-process", action="store_true", help="no Dask: the chunks one after the other here"
     )
     s.add_argument(
-        "--timeout", type=float, default=None, metavar="S", help="give up on takes not done after S seconds"
+        "--timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="on a cluster: give up on the takes not done after S seconds (they fail)",
     )
     s.set_defaults(func=run)
 
