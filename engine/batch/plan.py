@@ -34,7 +34,8 @@ from ..errors import HandHullError
 #: of 2 minutes makes 30 tasks to spread.
 CHUNK = 120
 #: Frames two consecutive chunks share by default: the later chunk's first frames are its global
-#: search settling; 12 leaves room to find a frame where both chunks agree (:mod:`.seams`).
+#: search settling (1 to 7 frames before it met a long run, measured: :mod:`.seams`); 12 leaves
+#: room to find a frame where both chunks agree.
 OVERLAP = 12
 TAKE_KEYS = ("name", "masks", "frames", "cameras", "rig", "side", "hand_length", "forearm")
 _REQUIRED = ("name", "masks", "frames", "cameras")

@@ -6,9 +6,12 @@ B started with the global search at the first of them, so its first frames may s
 disagreement of a frame is the largest difference of any DOF between the two estimates
 (:func:`disagreement`, degrees or mm), infinite where either looks lost. The seam is the shared
 frame of least disagreement (the later one on a tie): A's records before it, B's from it on. Both
-chunks fitted the same masks, so once B has settled the two estimates meet (measured on the test
-motion: 0.0001-0.003 deg and mm apart after 2-3 frames); switching there moves the output by at
-most :data:`SEAM_TOL` more than the motion itself.
+chunks fitted the same masks, so once B has settled the two estimates meet: measured on the test
+motion (every second frame, 6 cameras at 160 x 120, level 6), chunks started at frames 20, 30 and
+40 met one long run to 1e-4 after 1 to 7 frames (the one at 40 was 19-61 deg off before it
+met it); one started at 10 stayed 0.1-1.2 apart over its 10 frames (it had a best frame at 0.09).
+Switching where they agree within :data:`SEAM_TOL` moves the output by at most that much more
+than the motion itself.
 
 When no shared frame agrees within :data:`SEAM_TOL`, one of the chunks is somewhere else. Then a
 *bridge* (a chunk of its own, run like the others, ``kind="bridge"``) tracks B's remaining frames
@@ -28,9 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Largest DOF difference (degrees or mm) at which two estimates of one frame are the same pose:
-#: far above what two settled chunks differ by (module doc: at most 0.003) and far below a wrong
-#: fit's (degrees to tens of degrees), so a switch never shows.
+#: Largest DOF difference (degrees or mm) at which two estimates of one frame are the same pose for
+#: a seam: above what settled chunks differ by (module doc: 1e-4, or 0.1 where the objective is
+#: flat at low resolution) and far below a wrong fit's (degrees to tens of degrees).
 SEAM_TOL = 0.5
 
 
