@@ -32,7 +32,7 @@ TIMEOUT = 180  # s, for a whole batch on the cluster
 @pytest.fixture(scope="module")
 def batch(tmp_path_factory):
     root = tmp_path_factory.mktemp("takes")
-    path = make_batch(root, {"a": (20, 8), "b": (60, 8), "bad": (40, 8)}, blank=("bad", 2))
+    path = make_batch(root, {"a": (20, 8), "b": (60, 8), "bad": (40, 4)}, blank=("bad", 2))
     return load_batch(path)
 
 
@@ -79,7 +79,7 @@ def test_two_workers_give_the_sequential_results(batch, reference, cluster, tmp_
     assert all(c["threads"] == max(1, host_cores() // 2) for c in facts)
     # the failing take: reported with its chunk and reason, nothing written, the others went on
     bad = next(t for t in report["takes"] if t["name"] == "bad")
-    assert "chunk 0 (frames 1-5)" in bad["reason"] and "voxel model is empty" in bad["reason"]
+    assert "chunk 0 (frames 1-4)" in bad["reason"] and "voxel model is empty" in bad["reason"]
     assert not (tmp_path / "bad").exists()
     saved = json.loads((tmp_path / "batch.json").read_text())
     assert _status(saved) == _status(report)
