@@ -21,8 +21,5 @@ def test_the_model_counts_chunks_rounds_and_storage():
         assert r["bound"] == "compute"
     # a slow store bounds it instead
     (slow,) = model_rows(0.5, 0.04, 20e6, 1e3, machines=(64,), mb_s=1.0)
-    assert (
-        slow["bound"] == "storage"
-        and slow["session h"] == slow["storage h"][:-1]
-        or slow["bound"] == "storage"
-    )
+    assert slow["bound"] == "storage"
+    assert float(slow["session h"]) == round(n * length * (20e6 + 1e3) / 1e6 / 3600, 2)
