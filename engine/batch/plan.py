@@ -183,4 +183,5 @@ def load_batch(path) -> list:
     if not isinstance(defaults, dict) or {"name", "frames"} & set(defaults):
         raise HandHullError(f"batch file {path}: defaults must be an object without name and frames")
     seen: set = set()
-    return [_take(d, defaults, path.parent, seen) for d in data["takes"]]
+    base = path.absolute().parent  # absolute: a worker elsewhere may have another working folder
+    return [_take(d, defaults, base, seen) for d in data["takes"]]

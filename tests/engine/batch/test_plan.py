@@ -72,6 +72,13 @@ def test_batch_file_defaults_and_relative_paths(tmp_path):
     )
 
 
+def test_a_relative_batch_file_gives_absolute_paths(tmp_path, monkeypatch):
+    _write(tmp_path, {"takes": [{"name": "t", "masks": "m", "frames": "1", "cameras": "c.json"}]})
+    monkeypatch.chdir(tmp_path)
+    (t,) = load_batch("batch.json")  # a worker may run in another folder
+    assert t.masks == tmp_path / "m" and t.cameras == tmp_path / "c.json"
+
+
 T = {"name": "a", "masks": "m", "frames": "1", "cameras": "c"}
 
 
