@@ -223,6 +223,29 @@ MUTANTS = (
         ),
         (("tests/addon/convert/test_export.py::test_fbx_round_trip", "issue"),),
     ),
+    Mutant(
+        "seam-at-first-shared-frame",
+        "python -m engine takes joins chunks at the later chunk's first frame, where its global "
+        "search may not have settled, instead of where the two chunks agree.",
+        (
+            Edit(
+                "engine/batch/seams.py",
+                "        frame, d = choose_seam(cur, b.records)\n",
+                "        frame, d = b.records[0].frame, 0.0  # MUTANT seam-at-first-shared-frame\n",
+            ),
+        ),
+        (
+            (
+                "tests/engine/batch/test_plan.py::test_seam_at_the_best_agreeing_frame_whatever_the_order",
+                "issue",
+            ),
+            (
+                "tests/engine/batch/test_takes_lm.py"
+                "::test_chunks_start_with_the_search_and_the_seam_does_not_jump",
+                "issue",
+            ),
+        ),
+    ),
 )
 
 #: Tests that take minutes (Cycles renders, building and installing the extension zip).
