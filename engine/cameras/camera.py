@@ -3,7 +3,11 @@
 Convention (the only one in the engine): world units mm; camera frame x right, y down, z
 forward; ``x_cam = R @ X + t``; ``pixel = K @ x_cam / z`` after OpenCV's radial-tangential
 distortion ``dist = [k1, k2, p1, p2, k3]`` of the normalised point (the one kernel of
-:mod:`engine.cameras.projection`, which also states the near plane); pixel centres at integer
+:mod:`engine.cameras.projection`, which also states the near plane). A camera with
+``lens = "fisheye"`` follows OpenCV's fisheye model instead (``fisheye_dist = [k1, k2, k3, k4]``,
+``dist`` all zero; :mod:`engine.cameras.fisheye`, which also turns it into the virtual pinhole
+that carving and fitting use); ``cameras.json`` holds ``"lens"`` and ``"fisheye_dist"`` only for
+such a camera, so pinhole files are unchanged. Pixel centres at integer
 coordinates, so the image spans [-0.5, W - 0.5] x [-0.5, H - 0.5]; masks are indexed
 ``[row, col]`` = ``[y, x]`` with row 0 at the top. Blender <-> OpenCV lives in ``addon/``.
 """
@@ -57,7 +61,11 @@ class Camera:
     t : (3,) float64, mm
         World -> camera translation.
     dist : (5,) float64
-        k1, k2, p1, p2, k3.
+        k1, k2, p1, p2, k3 (all zero for a fisheye camera).
+    lens : {"pinhole", "fisheye"}
+        The projection model (module doc).
+    fisheye_dist : (4,) float64 or None
+        OpenCV fisheye k1, k2, k3, k4 when ``lens == "fisheye"``, else None.
     """
 
     name: str
@@ -67,6 +75,8 @@ class Camera:
     R: np.ndarray
     t: np.ndarray
     dist: np.ndarray
+    lens: str = "pinhole"
+    fisheye_dist: np.ndarray | None = None
 
     @property
     def center(self) -> np.ndarray:
@@ -75,7 +85,12 @@ class Camera:
 
     @property
     def has_distortion(self) -> bool:
-        return bool(np.any(self.dist != 0.0))
+        """Any lens distortion: radial-tangential terms, or a fisheye lens."""
+        return self.is_fisheye or bool(np.any(self.dist != 0.0))
+
+    @property
+    def is_fisheye(self) -> bool:
+        return self.lens == "fisheye"
 
     def to_camera(self, points: np.ndarray) -> np.ndarray:
         """World (n, 3) mm -> camera frame (n, 3) mm."""
@@ -83,11 +98,16 @@ class Camera:
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """World points (n, 3) mm -> pixels (n, 2) (x = column, y = row); NaN at or behind the
-        near plane (camera depth ``z <= NEAR_MM`` = 1 mm, :mod:`engine.cameras.projection`)."""
+        near plane (camera depth ``z <= NEAR_MM`` = 1 mm, :mod:`engine.cameras.projection`); a
+        fisheye camera through :func:`engine.cameras.fisheye.project_fisheye`."""
+        if self.is_fisheye:
+            from .fisheye import project_fisheye
+
+            return project_fisheye(points, self.R, self.t, self.K, self.fisheye_dist)
         return project_points(points, self.R, self.t, self.K, self.dist)
 
     def to_dict(self) -> dict:
-        return {
+        d = {
             "name": self.name,
             "width": int(self.width),
             "height": int(self.height),
@@ -96,6 +116,10 @@ class Camera:
             "t": self.t.tolist(),
             "dist": self.dist.tolist(),
         }
+        if self.is_fisheye:
+            del d["dist"]
+            d.update(lens="fisheye", fisheye_dist=self.fisheye_dist.tolist())
+        return d
 
 
 def distort(xn, yn, dist):
@@ -105,8 +129,10 @@ def distort(xn, yn, dist):
     return distort_points(xn, yn, dist)
 
 
-def make_camera(name, width, height, K, R, t, dist=None) -> Camera:
-    """Validated :class:`Camera` (raises :class:`CameraError` naming the camera and field)."""
+def make_camera(name, width, height, K, R, t, dist=None, lens="pinhole", fisheye_dist=None) -> Camera:
+    """Validated :class:`Camera` (raises :class:`CameraError` naming the camera and field).
+
+    ``lens="fisheye"`` needs ``fisheye_dist`` (4 numbers k1..k4) and no non-zero ``dist``."""
     where = f"camera {name!r}"
     if not isinstance(name, str) or not _NAME_RE.match(name) or name in (".", ".."):
         raise CameraError(
@@ -165,9 +191,33 @@ def make_camera(name, width, height, K, R, t, dist=None) -> Camera:
                 f"{where}: distortion {dist.tolist()} is out of range (|k1|, |k2|, |k3| <= "
                 f"{MAX_RADIAL:g}, |p1|, |p2| <= {MAX_TANGENTIAL:g}); recalibrate"
             )
-    for a in (K, R, arrays["t"], dist):
+    kb = _check_lens(where, lens, dist, fisheye_dist)
+    for a in (K, R, arrays["t"], dist) + (() if kb is None else (kb,)):
         a.setflags(write=False)
-    return Camera(name, int(width), int(height), K, R, arrays["t"], dist)
+    return Camera(name, int(width), int(height), K, R, arrays["t"], dist, lens, kb)
+
+
+def _check_lens(where, lens, dist, fisheye_dist):
+    """The validated ``fisheye_dist`` of a fisheye lens ((4,) float64), None for a pinhole."""
+    if lens not in ("pinhole", "fisheye"):
+        raise CameraError(f"{where}: lens must be 'pinhole' or 'fisheye', got {lens!r}")
+    if lens == "pinhole":
+        if fisheye_dist is not None:
+            raise CameraError(f"{where}: fisheye_dist is given but the lens is 'pinhole'")
+        return None
+    if np.any(dist != 0.0):
+        raise CameraError(
+            f"{where}: a fisheye camera takes fisheye_dist [k1, k2, k3, k4], not the pinhole's dist"
+        )
+    try:
+        kb = np.array(fisheye_dist, dtype=np.float64).ravel() if fisheye_dist is not None else None
+    except (TypeError, ValueError):
+        kb = None
+    if kb is None or kb.size != 4 or not np.isfinite(kb).all():
+        raise CameraError(f"{where}: a fisheye camera needs fisheye_dist: 4 finite numbers k1..k4")
+    if np.abs(kb).max() > MAX_RADIAL:
+        raise CameraError(f"{where}: fisheye_dist {kb.tolist()} is out of range (|k| <= {MAX_RADIAL:g})")
+    return kb
 
 
 def load_cameras(path) -> list:
@@ -189,10 +239,22 @@ def cameras_from_dict(data, where="cameras") -> list:
         missing = [f for f in ("name", "width", "height", "K", "R", "t") if f not in c]
         if missing:
             raise CameraError(f"{where}: camera #{k + 1} ({c.get('name', '?')}) lacks {', '.join(missing)}")
-        extra = sorted(set(c) - {"name", "width", "height", "K", "R", "t", "dist"})
+        extra = sorted(set(c) - {"name", "width", "height", "K", "R", "t", "dist", "lens", "fisheye_dist"})
         if extra:
             raise CameraError(f"{where}: camera {c['name']!r} has unknown field {extra[0]!r}")
-        cams.append(make_camera(c["name"], c["width"], c["height"], c["K"], c["R"], c["t"], c.get("dist")))
+        cams.append(
+            make_camera(
+                c["name"],
+                c["width"],
+                c["height"],
+                c["K"],
+                c["R"],
+                c["t"],
+                c.get("dist"),
+                c.get("lens", "pinhole"),
+                c.get("fisheye_dist"),
+            )
+        )
     names = [c.name for c in cams]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:

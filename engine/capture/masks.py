@@ -8,6 +8,12 @@ transparency), the alpha channel is the silhouette when it varies, and an RGBA i
 is the same everywhere (all opaque or all clear) is refused, since it holds no silhouette. A mask
 read from a file must show some background: one that is hand everywhere is refused ("no
 background in view X"), since a view that sees no background carves nothing away.
+
+Fisheye cameras. Masks on disk are the fisheye pictures; carving and fitting take the virtual
+pinhole of each fisheye camera (:func:`engine.cameras.fisheye.pinhole_views`): :func:`load_masks`
+given such a virtual camera reads the fisheye mask, checks it against the fisheye's size and
+remaps it (conservatively, :func:`engine.cameras.fisheye.remap_mask`). :func:`check_masks` refuses
+a fisheye camera itself, which the pinhole carver and solvers cannot project.
 """
 
 from __future__ import annotations
@@ -59,20 +65,23 @@ def load_masks(folder, cameras, frame: int | None = None) -> list:
             f"{len(missing)} of {len(paths)} masks missing, first {missing[0]} "
             f"(one mask per camera, named after it{hint})"
         )
+    from ..cameras.fisheye import remap_mask, source_of
+
     masks = []
     for cam, p in zip(cameras, paths):
         m = read_mask(p)
-        if m.shape != (cam.height, cam.width):
+        src = source_of(cam) or cam  # a virtual pinhole's mask is its fisheye's picture
+        if m.shape != (src.height, src.width):
             raise MaskError(
                 f"mask {p} is {m.shape[1]}x{m.shape[0]} but camera {cam.name!r} is "
-                f"{cam.width}x{cam.height}; render the masks at the cameras' resolution"
+                f"{src.width}x{src.height}; render the masks at the cameras' resolution"
             )
         if m.min() > 0:
             raise MaskError(
                 f"no background in view {cam.name} ({p} is hand everywhere): check the mask or the "
                 "threshold that cut it"
             )
-        masks.append(m)
+        masks.append(m if src is cam else remap_mask(m, cam))
     return masks
 
 
@@ -103,6 +112,11 @@ def check_masks(masks, cameras) -> list:
         raise MaskError(f"{len(masks)} masks for {len(cameras)} cameras: give one mask per camera")
     out = []
     for m, cam in zip(masks, cameras):
+        if getattr(cam, "is_fisheye", False):
+            raise MaskError(
+                f"camera {cam.name!r} has a fisheye lens: carve and fit with its virtual pinhole "
+                "(engine.cameras.fisheye.pinhole_views; load_masks remaps the masks for it)"
+            )
         m = np.asarray(m)
         if m.shape != (cam.height, cam.width):
             raise MaskError(

@@ -1,4 +1,5 @@
-"""``python -m engine calib board|run``: print a ChArUco board; calibrate cameras from its views (mm, px)."""
+"""``python -m engine calib board|run|offsets``: print a ChArUco board; calibrate cameras from its
+views (mm, px; ``--fisheye`` lenses too); estimate cameras' frame offsets from the board moving."""
 
 from __future__ import annotations
 
@@ -17,8 +18,18 @@ from ..cameras.calib import (
     make_board,
     write_board,
 )
+from ..cameras.calib.fisheye import calibrate_fisheye
 from ..cameras.calib.solve import check_counts
 from ..cameras.camera import save_cameras
+from ..cameras.offsets import (
+    DEFAULT_MAX_SHIFT,
+    apply_offsets,
+    board_poses,
+    estimate_offsets,
+    load_offsets,
+    normalised,
+    save_offsets,
+)
 from ..errors import CalibrationError
 from ..io.atomic import atomic_files
 from .common import camera_offset, output
@@ -72,11 +83,37 @@ def add_command(subparsers) -> None:
         metavar="CAMERA=N",
         help="video frame offset of a camera started later (its frame N is frame 0)",
     )
+    s.add_argument(
+        "--offsets",
+        default=None,
+        metavar="FILE",
+        help="offsets.json of the cameras' frame offsets (from 'calib offsets'); --offset overrides",
+    )
+    s.add_argument(
+        "--estimate-offsets",
+        action="store_true",
+        help="estimate the cameras' frame offsets from the board seen moving (videos), save them as "
+        "offsets.json beside --out and calibrate with them",
+    )
+    s.add_argument("--fisheye", action="store_true", help="fisheye lenses (OpenCV's fisheye model, k1..k4)")
     s.add_argument("--k3", action="store_true", help="estimate k3 too (default: k3 = 0)")
     s.add_argument("--no-distortion", action="store_true", help="assume distortion-free cameras")
     s.add_argument("--refine-intrinsics", action="store_true", help="refine intrinsics jointly too")
     s.add_argument("--report", default=None, help="also write the report as JSON here")
     s.set_defaults(func=run_calibration)
+    s = sub.add_parser("offsets", help="estimate the cameras' frame offsets from the board seen moving")
+    s.add_argument(
+        "--images", required=True, help="folder of camera folders (one video or numbered frames each)"
+    )
+    s.add_argument("--board", required=True, help="board.json (from 'calib board')")
+    s.add_argument("--out", required=True, help="offsets.json to write")
+    s.add_argument(
+        "--reference", default=None, help="camera of offset 0 (default: the one seeing the board most)"
+    )
+    s.add_argument("--max-shift", type=int, default=DEFAULT_MAX_SHIFT, help="largest shift tried, frames")
+    s.add_argument("--min-corners", type=int, default=DEFAULT_MIN_CORNERS, help="corners a frame needs")
+    s.add_argument("--fisheye", action="store_true", help="fisheye lenses")
+    s.set_defaults(func=run_offsets)
 
 
 def run_board(args) -> None:
@@ -98,24 +135,76 @@ def run_calibration(args) -> None:
     check_counts(args.min_corners, args.min_views, args.every)
     if args.world != "board" and not (args.world.startswith("camera:") and len(args.world) > 7):
         raise CalibrationError(f"--world must be 'board' or 'camera:NAME', got {args.world!r}")
+    if args.fisheye and (args.k3 or args.no_distortion or args.refine_intrinsics):
+        raise CalibrationError(
+            "--fisheye fits k1..k4 per camera: drop --k3, --no-distortion, --refine-intrinsics"
+        )
+    offsets = given_offsets(args)
+    if args.estimate_offsets and offsets:
+        raise CalibrationError("--estimate-offsets estimates the offsets: drop --offset / --offsets")
+    offsets_out = Path(args.out).with_name("offsets.json") if args.estimate_offsets else None
+    if offsets_out is not None:
+        output(offsets_out)
     board = load_board(args.board)
-    dets, sizes = detect_folder(args.images, board, every=args.every, offsets=dict(args.offset))
-    res = calibrate(
-        dets,
-        sizes,
-        board,
-        world=args.world,
-        world_view=args.world_view,
-        min_corners=args.min_corners,
-        min_views=args.min_views,
-        fix_k3=not args.k3,
-        zero_distortion=args.no_distortion,
-        refine_intrinsics=args.refine_intrinsics,
-    )
+    if args.estimate_offsets:
+        dets, sizes = detect_folder(args.images, board)
+        offsets, ref = _estimate(dets, sizes, board, args, None, DEFAULT_MAX_SHIFT)
+        dets = apply_offsets(dets, normalised(offsets), args.every)
+    else:
+        dets, sizes = detect_folder(args.images, board, every=args.every, offsets=offsets)
+    if args.fisheye:
+        res = calibrate_fisheye(
+            dets, sizes, board, args.world, args.world_view, args.min_corners, args.min_views
+        )
+    else:
+        res = calibrate(
+            dets,
+            sizes,
+            board,
+            world=args.world,
+            world_view=args.world_view,
+            min_corners=args.min_corners,
+            min_views=args.min_views,
+            fix_k3=not args.k3,
+            zero_distortion=args.no_distortion,
+            refine_intrinsics=args.refine_intrinsics,
+        )
     paths = [args.out] + ([args.report] if args.report else [])
     with atomic_files(*paths) as temps:  # both or neither
         save_cameras(temps[0], res.cameras)
         if args.report:
             Path(temps[1]).write_text(json.dumps(res.to_dict(), indent=1) + "\n", encoding="utf-8")
+    if offsets_out is not None:
+        save_offsets(offsets_out, offsets, ref)
+        print(f"wrote {offsets_out}")
     print(format_report(res))
     print(f"wrote {len(res.cameras)} cameras to {args.out}")
+
+
+def given_offsets(args) -> dict:
+    """The frame offsets of ``--offsets FILE`` updated by each ``--offset CAMERA=N``."""
+    offsets = {} if getattr(args, "offsets", None) is None else load_offsets(args.offsets)
+    offsets.update(dict(args.offset))
+    return offsets
+
+
+def _estimate(dets, sizes, board, args, reference, max_shift):
+    """Estimate and print the offsets -> (offsets relative to the reference, the reference)."""
+    poses = board_poses(dets, sizes, board, args.min_corners, "fisheye" if args.fisheye else "pinhole")
+    offsets, costs = estimate_offsets(poses, board, reference=reference, max_shift=max_shift)
+    ref = next(c for c, v in offsets.items() if v == 0 and c not in costs)
+    print(f"{'camera':<14} {'offset':>7} {'frames':>7} {'cost mm':>8} {'next mm':>8}   (reference {ref})")
+    for c, v in offsets.items():
+        best, runner, n = costs.get(c, (0.0, float("nan"), len(poses[c])))
+        print(f"{c:<14} {v:>+7d} {n:>7d} {best:>8.2f} {runner:>8.2f}")
+    return offsets, ref
+
+
+def run_offsets(args) -> None:
+    output(args.out)
+    check_counts(args.min_corners, 1)
+    board = load_board(args.board)
+    dets, sizes = detect_folder(args.images, board)
+    offsets, ref = _estimate(dets, sizes, board, args, args.reference, args.max_shift)
+    save_offsets(args.out, offsets, ref)
+    print(f"wrote {args.out} (offsets shifted so the smallest is 0: {normalised(offsets)})")

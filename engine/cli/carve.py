@@ -12,9 +12,9 @@ from ..voxels.carve import (
     MAX_LEVEL,
     MIN_LEVEL,
     PARTIAL_POLICIES,
-    carve_files,
+    carve,
 )
-from .common import output
+from .common import load_rig_cameras, output
 
 
 def parse_origin(text):
@@ -83,14 +83,16 @@ def run(args) -> int:
     output(args.out)
     if args.frame is not None and args.frame < 0:
         raise HandHullError(f"--frame must be a frame number >= 0, got {args.frame}")
-    hull = carve_files(
-        args.cameras,
-        args.masks,
+    from ..capture.masks import load_masks
+
+    cams = load_rig_cameras(args.cameras)  # fisheye cameras as their virtual pinholes
+    hull = carve(
+        load_masks(args.masks, cams, frame=args.frame),
+        cams,
         level=args.level,
         partial=args.partial,
         root_edge_mm=args.root_edge,
         origin_mm=parse_origin(args.origin),
-        frame=args.frame,
     )
     hull.save(args.out)
     print(f"{args.out}: {hull.summary()}")

@@ -94,6 +94,16 @@ def load_rig(args, masks=None, mode=None):
     return forearm_rig(rig, getattr(args, "forearm", "off") if mode is None else mode, masks)
 
 
+def load_rig_cameras(path) -> list:
+    """``cameras.json`` as the carver and the solvers take it: every fisheye camera replaced by
+    its virtual pinhole (:func:`engine.cameras.fisheye.pinhole_views`; masks read for it with
+    :func:`engine.capture.masks.load_masks` are remapped)."""
+    from ..cameras.camera import load_cameras
+    from ..cameras.fisheye import pinhole_views
+
+    return pinhole_views(load_cameras(path))
+
+
 def mkparent(path) -> None:
     """Create the folder an output file goes in."""
     Path(path).parent.mkdir(parents=True, exist_ok=True)

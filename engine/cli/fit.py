@@ -11,7 +11,7 @@ import sys
 import time
 
 from ..errors import FitError
-from .common import add_rig_args, load_rig, output
+from .common import add_rig_args, load_rig, load_rig_cameras, output
 
 
 def add_command(sub) -> None:
@@ -61,7 +61,7 @@ def check_solver_args(args) -> None:
 
 
 def run(args) -> None:
-    from ..cameras.camera import load_cameras
+    from ..cameras.fisheye import fit_masks
     from ..capture.masks import load_masks
     from ..model.pose import load_pose, save_pose
     from ..solvers import fit
@@ -69,7 +69,7 @@ def run(args) -> None:
 
     output(args.out)
     check_solver_args(args)
-    cams = load_cameras(args.cameras)
+    cams = load_rig_cameras(args.cameras)
     masks = load_masks(args.masks, cams)
     rig = load_rig(args, masks)
     init = None if args.init is None else load_pose(args.init, rig)
@@ -83,7 +83,7 @@ def run(args) -> None:
         options["max_iter"] = args.max_iter
     if args.adaptive:
         options["adaptive"] = True
-    res = fit(hull, rig, init=init, solver=args.solver, masks=masks, cameras=cams, **options)
+    res = fit(hull, rig, init=init, solver=args.solver, masks=fit_masks(masks), cameras=cams, **options)
     stats = res.stats()
     stats.update(level=args.level, voxels=int(len(hull.ijk)), carve_ms=round(1000 * t_carve, 3))
     stats["forearm"] = rig.has_forearm

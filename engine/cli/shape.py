@@ -60,13 +60,13 @@ def add_command(sub) -> None:
 def run(args) -> None:
     from pathlib import Path
 
-    from ..cameras.camera import load_cameras
     from ..capture.border import resolve_forearm
     from ..capture.frames import parse_frame_range
     from ..capture.masks import load_masks
     from ..model.rig import load_rig
     from ..shape import fit_shape, write_rig
     from ..shape.fit import MIN_FRAMES, SCHEDULE
+    from .common import load_rig_cameras
 
     out = Path(args.out)
     if out.suffix != ".toml":
@@ -85,7 +85,7 @@ def run(args) -> None:
     if args.max_frames < MIN_FRAMES or (args.iterations is not None and args.iterations < 0):
         raise HandHullError(f"--max-frames must be >= {MIN_FRAMES} and --iterations >= 0")
     load_rig(args.rig)  # a bad base rig is refused before any work
-    cams = load_cameras(args.cameras)
+    cams = load_rig_cameras(args.cameras)  # fisheye cameras as their virtual pinholes
     frames = parse_frame_range(args.frames)
     if len(frames) < MIN_FRAMES:
         raise HandHullError(f"--frames {args.frames}: the shape fit needs at least {MIN_FRAMES} frames")

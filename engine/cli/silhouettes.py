@@ -7,6 +7,7 @@ Layouts and methods: :mod:`engine.capture.silhouettes`; ``--frames`` takes the r
 from __future__ import annotations
 
 from ..capture.silhouettes import METHODS, SilhouetteParams, cut_folder
+from .calib import given_offsets
 from .common import camera_offset
 
 
@@ -49,6 +50,12 @@ def add_command(subparsers) -> None:
         metavar="CAMERA=N",
         help="a camera's frame N is output frame 0 (cameras started at different times)",
     )
+    s.add_argument(
+        "--offsets",
+        default=None,
+        metavar="FILE",
+        help="offsets.json of every camera's frame offset (from 'calib offsets'); --offset overrides",
+    )
     s.add_argument("--cameras", default=None, help="cameras.json: only these cameras, sizes checked")
     s.add_argument("--preview", default=None, help="PNG contact sheet of mask overlays (first frame)")
     s.set_defaults(func=run)
@@ -81,7 +88,7 @@ def run(args) -> None:
         args.plates,
         params,
         frames=frames,
-        offsets=dict(args.offset),
+        offsets=given_offsets(args),
         cameras=cams,
         preview=args.preview,
     )

@@ -16,7 +16,7 @@ import sys
 from ..errors import HandHullError
 from ..tracking.quality import LOST_OUTSIDE, LOST_RESIDUAL_MM
 from ..tracking.sequence import RECOVERY
-from .common import add_rig_args, load_rig
+from .common import add_rig_args, load_rig, load_rig_cameras
 
 #: The options of each temporal filter (argparse dests).
 FILTER_OPTIONS = {"one-euro": ("min_cutoff", "beta", "rate"), "savgol": ("window", "order")}
@@ -170,14 +170,13 @@ def adapt_shape(args, cams, frames, rig):
 
 
 def run(args) -> None:
-    from ..cameras.camera import load_cameras
     from ..capture.frames import parse_frame_range
     from ..model.forearm import with_forearm
     from ..model.pose import load_pose
     from ..tracking.records import PosesWriter
     from ..tracking.sequence import SequenceJob
 
-    cams = load_cameras(args.cameras)
+    cams = load_rig_cameras(args.cameras)  # fisheye cameras as their virtual pinholes
     frames = parse_frame_range(args.frames)
     rig = load_rig(args, mode="off")  # the job applies --forearm, decided on the first frame's masks
     forearm = args.forearm

@@ -4,7 +4,10 @@ A pixel is foreground when its centre (integer coordinates, OpenCV convention) l
 on the edge of a projected front-facing triangle. For a closed mesh the front faces cover the
 whole silhouette, so back faces are skipped. Vertices are projected with the camera's
 distortion through the one kernel of :mod:`engine.cameras.projection`; edges stay straight
-between projected vertices (exact for dist = 0). Triangles with a vertex that is not projectable
+between projected vertices (exact for dist = 0). A fisheye camera
+(:mod:`engine.cameras.fisheye`) is rendered the same way, its vertices projected through the
+fisheye model (:meth:`Camera.project`): a mesh edge of a few mm spans a few pixels, over which
+the fisheye's bend of a straight edge is far below a pixel. Triangles with a vertex that is not projectable
 (camera depth ``<= NEAR_MM`` = 1 mm, that module's near-plane rule) are skipped (the hand must be
 in front).
 """
@@ -78,6 +81,19 @@ def _raster_one(verts, faces, intr, R, t, dist, near, h, w, mask):
         _, u, v = world_to_pixel(R, t, intr, dist, verts[i, 0], verts[i, 1], verts[i, 2], near)
         uv[i, 0] = u
         uv[i, 1] = v
+    _fill(verts, faces, uv, R, t, h, w, mask)
+
+
+@njit(parallel=True, cache=True)
+def _raster_uv_all(verts, faces, uv, R, t, sizes, out):
+    for k in prange(R.shape[0]):
+        _fill(verts, faces, uv[k], R[k], t[k], sizes[k, 0], sizes[k, 1], out[k])
+
+
+@njit(cache=True)
+def _fill(verts, faces, uv, R, t, h, w, mask):
+    """Fill the front faces of a mesh whose vertices project to ``uv`` (n, 2) px (NaN: not
+    projectable) into ``mask`` (h, w) uint8."""
     cx, cy, cz = camera_centre(R, t)
     for f in range(faces.shape[0]):
         x0, y0, x1, y1, x2, y2, area = front_triangle(verts, uv, faces[f], cx, cy, cz)
@@ -125,7 +141,11 @@ def rasterize(vertices: np.ndarray, faces: np.ndarray, cameras) -> list:
     intr, R, t, dist, sizes = stack_cameras(cameras)
     hmax, wmax = int(sizes[:, 0].max()), int(sizes[:, 1].max())
     out = np.zeros((len(cameras), hmax, wmax), np.uint8)
-    _raster_all(verts, faces, intr, R, t, dist, NEAR_MM, sizes, out)
+    if any(c.is_fisheye for c in cameras):  # vertices through each camera's own model
+        uv = np.ascontiguousarray([c.project(verts) for c in cameras], dtype=np.float64)
+        _raster_uv_all(verts, faces, uv, R, t, sizes, out)
+    else:
+        _raster_all(verts, faces, intr, R, t, dist, NEAR_MM, sizes, out)
     return [out[k, : c.height, : c.width] for k, c in enumerate(cameras)]
 
 

@@ -343,7 +343,9 @@ class SequenceJob:
         if self.solver is not None:
             kw["solver"] = self.solver
         if self.silhouettes is not False:
-            kw.update(masks=cur.masks, cameras=self.cameras)
+            from ..cameras.fisheye import fit_masks
+
+            kw.update(masks=fit_masks(cur.masks), cameras=self.cameras)  # a fisheye's centre samples
         if min_iter is not None:
             kw["max_iter"] = max(int(kw.get("max_iter", min_iter)), min_iter)
         return make_fit(cur.hull, self.rig, init=init, surface=self.surface, base=self.base, **kw)
