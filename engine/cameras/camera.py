@@ -23,6 +23,7 @@ import numpy as np
 
 from ..errors import CameraError
 from ..jsonio import read_json
+from .fisheye_lens import project_fisheye
 from .projection import distort_points, project_points
 
 #: Centre of the default hand (hand31, 189 mm) at rest, mm: where layouts aim by default.
@@ -99,10 +100,8 @@ class Camera:
     def project(self, points: np.ndarray) -> np.ndarray:
         """World points (n, 3) mm -> pixels (n, 2) (x = column, y = row); NaN at or behind the
         near plane (camera depth ``z <= NEAR_MM`` = 1 mm, :mod:`engine.cameras.projection`); a
-        fisheye camera through :func:`engine.cameras.fisheye.project_fisheye`."""
+        fisheye camera through :func:`engine.cameras.fisheye_lens.project_fisheye`."""
         if self.is_fisheye:
-            from .fisheye import project_fisheye
-
             return project_fisheye(points, self.R, self.t, self.K, self.fisheye_dist)
         return project_points(points, self.R, self.t, self.K, self.dist)
 

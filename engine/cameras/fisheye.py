@@ -1,10 +1,7 @@
 """Fisheye lenses (OpenCV's fisheye model) and the virtual pinhole camera that stands in for one.
 
-Model (``cv2.fisheye``, no skew): ``(x, y, z) = R @ X + t`` (mm, camera frame of
-:mod:`engine.cameras.camera`); ``r = sqrt(x^2 + y^2) / z`` and ``theta = atan(r)``, the angle off
-the optical axis; ``theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)``;
-pixels ``u = fx theta_d / r * x / z + cx``, ``v = fy theta_d / r * y / z + cy``. Points with camera
-depth ``z <= NEAR_MM`` are not projectable (NaN), as for every camera of the engine.
+The lens model (projection, viewing rays) is :mod:`engine.cameras.fisheye_lens`, re-exported
+here. Units mm and px; frames those of :mod:`engine.cameras.camera`.
 
 Downstream of calibration (carving, fitting, tracking) the engine works with pinhole cameras:
 :func:`virtual_pinhole` gives a fisheye camera's stand-in, a distortion-free pinhole with the same
@@ -14,7 +11,14 @@ by :func:`remap_mask`, conservatively: every fisheye pixel that is foreground ma
 pixel its square touches, so a point of the hand seen in a fisheye foreground pixel projects into
 a foreground virtual pixel (the carved hull keeps it). :func:`pinhole_views` maps a whole rig;
 :func:`engine.capture.masks.load_masks` remaps masks read for a virtual camera, so a command does
-``cams = pinhole_views(load_cameras(path))`` once and everything after it is unchanged.
+``cams = pinhole_views(load_cameras(path))`` once (:func:`engine.cli.common.load_rig_cameras`)
+and everything after it is unchanged. The conservative masks are up to a pixel fat, which would
+bias a fit's silhouette term, so each also carries its samples at the virtual pixel centres
+(:class:`FisheyeMask`, :func:`fit_masks`): carve with the masks, fit with ``fit_masks(masks)``.
+Measured (tests/engine/cameras/test_fisheye.py): every surface vertex of a posed hand inside the
+hull carved from fisheye masks (1.0 against 0.9998 for the pinhole twin), the hull 10 % larger;
+finger error of the fit 0.48 deg against 0.40 from the pinhole twin's masks (0.92 with the
+conservative masks in the fit).
 """
 
 from __future__ import annotations
@@ -26,67 +30,27 @@ import numpy as np
 
 from ..errors import CameraError
 from .camera import MAX_PIXELS, MAX_SIDE_PX, Camera, make_camera
-from .projection import NEAR_MM
+from .fisheye_lens import fisheye_rays, project_fisheye, theta_d
+
+__all__ = [
+    "MAX_ANGLE_DEG",
+    "FisheyeMask",
+    "VirtualCamera",
+    "fisheye_rays",
+    "fit_masks",
+    "pinhole_views",
+    "project_fisheye",
+    "remap_mask",
+    "remap_masks",
+    "source_of",
+    "theta_d",
+    "virtual_pinhole",
+]
 
 #: The virtual pinhole sees the fisheye picture up to this angle off the optical axis, deg: a
 #: pinhole's image grows as tan(theta) (x 3.7 at 75 deg), so wider rays (rarely where a hand is:
 #: aim the cameras at it) are left out, and fisheye pixels beyond it are not remapped.
 MAX_ANGLE_DEG = 75.0
-#: Newton steps when inverting theta_d(theta) (quadratic convergence: 1e-15 rad in < 8 steps).
-NEWTON_STEPS = 12
-
-
-def theta_d(theta, k):
-    """Distorted angle of the fisheye model (arrays of rad) -> rad."""
-    t2 = theta * theta
-    return theta * (1.0 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3]))))
-
-
-def _dtheta_d(theta, k):
-    t2 = theta * theta
-    return 1.0 + t2 * (3 * k[0] + t2 * (5 * k[1] + t2 * (7 * k[2] + t2 * 9 * k[3])))
-
-
-def project_fisheye(points, R, t, K, k) -> np.ndarray:
-    """World points (n, 3) mm -> fisheye pixels (n, 2); NaN at or behind the near plane.
-
-    ``K`` (3, 3) intrinsics, ``k`` (4,) OpenCV fisheye k1..k4 (module doc)."""
-    p = np.asarray(points, dtype=np.float64)
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise CameraError(f"points must have shape (n, 3), got {p.shape}")
-    c = p @ np.asarray(R, dtype=np.float64).T + np.asarray(t, dtype=np.float64)
-    z = c[:, 2]
-    ok = z > NEAR_MM
-    zs = np.where(ok, z, 1.0)
-    a, b = c[:, 0] / zs, c[:, 1] / zs
-    r = np.hypot(a, b)
-    th = np.arctan(r)
-    scale = np.where(r > 1e-12, theta_d(th, np.asarray(k, dtype=np.float64)) / np.maximum(r, 1e-300), 1.0)
-    u = K[0, 0] * a * scale + K[0, 2]
-    v = K[1, 1] * b * scale + K[1, 2]
-    out = np.column_stack([u, v])
-    out[~ok] = np.nan
-    return out
-
-
-def fisheye_rays(u, v, K, k, theta_max=None):
-    """Fisheye pixels (arrays) -> unit viewing rays (..., 3) in the camera frame.
-
-    Inverts ``theta_d`` by Newton's method from ``theta = theta_d``; rays at more than
-    ``theta_max`` rad off the axis (default: any beyond pi) come back NaN."""
-    xd = (np.asarray(u, dtype=np.float64) - K[0, 2]) / K[0, 0]
-    yd = (np.asarray(v, dtype=np.float64) - K[1, 2]) / K[1, 1]
-    rd = np.hypot(xd, yd)
-    k = np.asarray(k, dtype=np.float64)
-    th = rd.copy()
-    for _ in range(NEWTON_STEPS):
-        th = th - (theta_d(th, k) - rd) / _dtheta_d(th, k)
-    limit = math.pi if theta_max is None else theta_max
-    bad = ~(np.isfinite(th) & (th >= 0) & (th <= limit) & (np.abs(theta_d(th, k) - rd) < 1e-9))
-    s = np.where(rd > 1e-12, np.sin(th) / np.maximum(rd, 1e-300), 1.0)
-    rays = np.stack([xd * s, yd * s, np.cos(th)], axis=-1)
-    rays[bad] = np.nan
-    return rays
 
 
 def _check_monotonic(cam, theta_max):

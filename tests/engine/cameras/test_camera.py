@@ -171,7 +171,8 @@ def _good():
         ({"t": [0, 0]}, r"t has shape \(2,\)"),
         ({"dist": [0.1, 0.2]}, "dist needs 4 or 5"),
         ({"name": "a/b"}, "name"),
-        ({"lens": 35}, "unknown field 'lens'"),
+        ({"focal_mm": 35}, "unknown field 'focal_mm'"),
+        ({"lens": 35}, "lens must be 'pinhole' or 'fisheye'"),
     ],
 )
 def test_bad_cameras_are_refused(tmp_path, change, message):

@@ -140,7 +140,7 @@ def test_the_command_tree_is_complete():
     """The help tests below walk the parser: it must hold every command and every step."""
     paths = [p for p, _ in COMMANDS]
     assert [p[0] for p in paths if len(p) == 1] == list(TOP)
-    assert [p for p in paths if len(p) > 1] == [("calib", "board"), ("calib", "run")]
+    assert [p for p in paths if len(p) > 1] == [("calib", "board"), ("calib", "run"), ("calib", "offsets")]
 
 
 @pytest.mark.parametrize("path", [p for p, _ in COMMANDS], ids=" ".join)
