@@ -177,6 +177,11 @@ def blender_settings(cam, allow_distortion: bool = False) -> dict:
     cams = engine_module("cameras.camera")
     if not isinstance(cam, cams.Camera):
         _fail(f"expected an engine Camera, got {type(cam).__name__}")
+    if getattr(cam, "lens", "pinhole") != "pinhole":
+        _fail(
+            f"camera {cam.name!r} has a {cam.lens} lens, which a Blender camera here cannot model; "
+            "import the engine's virtual pinhole of it (engine.cameras.fisheye.virtual_pinhole) instead"
+        )
     cam = cams.make_camera(cam.name, cam.width, cam.height, cam.K, cam.R, cam.t, cam.dist)  # re-validate
     where = f"camera {cam.name!r}"
     if cam.has_distortion and not allow_distortion:

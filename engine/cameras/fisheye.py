@@ -93,6 +93,9 @@ class FisheyeMask(np.ndarray):
     pixel). Any other array operation gives a plain array."""
 
     centres: np.ndarray | None = None
+    #: The fisheye mask it was remapped from (where it touches the picture's border: the
+    #: ``--forearm auto`` rule, :mod:`engine.capture.border`).
+    fisheye: np.ndarray | None = None
 
 
 def fit_masks(masks) -> list:
@@ -226,6 +229,7 @@ def remap_mask(mask, virt) -> FisheyeMask:
     flat = np.concatenate([np.where(m.ravel() > 0, 255, 0).astype(np.uint8), [0]])
     out = out.view(FisheyeMask)
     out.centres = flat[virt.nearest]  # index -1: the appended background
+    out.fisheye = m
     return out
 
 

@@ -16,6 +16,9 @@ palm or closed fingers leave two pictures (a camera too close, or framed tightly
 and turns the forearm on (the fit then pays for a forearm it cannot see: ``--forearm off`` is the
 answer); an arm hidden in a sleeve of the background's colour leaves it off, as it should.
 
+A fisheye camera's mask remapped into its virtual pinhole (:mod:`engine.cameras.fisheye`) is
+judged on the fisheye picture it came from, whose border is where the arm leaves the view.
+
 The rule decides once per capture, on its first frame's masks: :func:`resolve_forearm` (a mode
 to on/off) and :func:`forearm_rig` (a rig to the rig of that mode) are what the command line,
 the tracker (:class:`engine.tracking.sequence.SequenceJob`'s ``forearm``) and Blender all use.
@@ -72,6 +75,8 @@ def arm_in_view(
     """Does the subject run out of the pictures as an arm does (module doc: the ``auto`` rule)?"""
     touching = 0
     for m in masks:
+        src = getattr(m, "fisheye", None)  # a remapped fisheye mask: the fisheye picture's border
+        m = m if src is None else src
         run = border_run(m)
         touching += run >= min_px and run >= fraction * np.sqrt(np.count_nonzero(m))
     return bool(touching >= min(min_views, len(masks)))

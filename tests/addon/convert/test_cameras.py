@@ -170,6 +170,16 @@ def test_distortion_kept_only_when_allowed():
     assert bcam.PROP_DIST not in obj
 
 
+def test_fisheye_cameras_refused_even_with_distortion_allowed():
+    scene = bpy.context.scene
+    cam = make_layout("ring", 1, 500, 64, 48)[0]
+    fish = make_camera("f", 64, 48, cam.K, cam.R, cam.t, lens="fisheye", fisheye_dist=[0.02, 0, 0, 0])
+    for allow in (False, True):
+        with pytest.raises(CameraError, match="fisheye lens"):
+            bcam.camera_to_blender(fish, scene, allow_distortion=allow)
+    assert bpy.data.objects.get("f") is None
+
+
 # -- refusals ---------------------------------------------------------------------------------
 
 

@@ -218,3 +218,18 @@ def test_fit_from_fisheye_masks_is_as_good_as_from_pinhole_masks(rigs):
     # measured: pinhole 0.40 deg, fisheye 0.48 (the conservative masks in the fit: 0.92)
     assert med["pinhole"] < 1.0
     assert med["fisheye"] < med["pinhole"] + 0.3
+
+
+def test_forearm_rule_reads_the_fisheye_border(rigs):
+    """An arm leaving the fisheye picture touches its border, not the virtual image's."""
+    from engine.capture.border import arm_in_view
+
+    _, fish, virt = rigs
+    masks = []
+    for _ in fish:
+        m = np.zeros((480, 640), np.uint8)
+        m[200:280, 250:640] = 255  # a band running out of the right edge
+        masks.append(m)
+    remapped = remap_masks(masks, virt)
+    assert arm_in_view(masks) and arm_in_view(remapped)
+    assert not arm_in_view([np.asarray(r) for r in remapped])  # the virtual border is not touched

@@ -6,10 +6,10 @@ axis (the lens's periphery), and every pair shares 3 views in the middle. The de
 board's corners projected through the true lens with 0.15 px noise; the command-line test renders
 images (each pixel's ray traced to the board) and detects the board in them.
 
-Tolerances, from the errors measured on this rig (seed 2): focal 0.02-0.05 %, principal point
-0.05-0.5 px, radial error ``f |theta_d' - theta_d|`` up to 60 deg 0.07-0.36 px, camera centres
-1.3-1.5 mm and rotations 0.16-0.20 deg relative to cam01 (the world here), which is what the
-principal point's uncertainty (0.5 px at f = 300 px is 0.1 deg) allows.
+Tolerances, from the errors measured on this rig (seed 2): focal 0.005-0.065 %, principal point
+0.13-0.48 px, radial error ``f |theta_d' - theta_d|`` up to 60 deg 0.12-0.42 px, camera centres
+0.31-0.87 mm and rotations 0.09-0.11 deg relative to cam01 (the world here), about what the
+principal point's uncertainty allows (0.5 px at f = 300 px is 0.1 deg).
 """
 
 import math
@@ -120,11 +120,11 @@ def test_fisheye_round_trip_recovers_the_rig(rig_and_result):
     cams, _, res = rig_and_result
     err = errors(cams, res.cameras)
     print(err.round(3))
-    assert err[:, 0].max() < 0.15  # focal, %
-    assert err[:, 1].max() < 1.0  # principal point, px
+    assert err[:, 0].max() < 0.12  # focal, %
     assert err[:, 2].max() < 0.6  # radial, px
-    assert err[:, 3].max() < 2.5  # centres, mm
-    assert err[:, 4].max() < 0.35  # rotations, deg
+    assert err[:, 1].max() < 0.7  # principal point, px
+    assert err[:, 3].max() < 1.5  # centres, mm
+    assert err[:, 4].max() < 0.2  # rotations, deg
     assert 0.15 < res.rms_px < 0.3  # the 0.15 px noise: sqrt(2) x 0.15 = 0.21 px
     assert [r.views for r in res.reports] == [len(v) for v in rig_and_result[1].values()]
 

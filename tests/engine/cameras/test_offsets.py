@@ -14,7 +14,7 @@ import pytest
 
 from engine.cameras import calib
 from engine.cameras.calib import CalibrationError, Detection
-from engine.cameras.camera import look_at, make_camera
+from engine.cameras.camera import load_cameras, look_at, make_camera
 from engine.cameras.offsets import (
     apply_offsets,
     board_poses,
@@ -211,3 +211,36 @@ def test_cli_calib_offsets(tmp_path, capsys):
     assert rc == 0, text
     assert load_offsets(out) == normalised(TRUTH)
     assert "cam02" in text and "+3" in text and "-2" in text
+    # calib run --estimate-offsets: the offsets saved beside cameras.json and used for the solve
+    cams_out = tmp_path / "cal" / "cameras.json"
+    cams_out.parent.mkdir()
+    base = [
+        "calib",
+        "run",
+        "--images",
+        str(tmp_path / "views"),
+        "--board",
+        str(tmp_path / "board" / "board.json"),
+    ]
+    rep = [tmp_path / "synced.json", tmp_path / "unsynced.json"]
+    assert main([*base, "--estimate-offsets", "--out", str(cams_out), "--report", str(rep[0])]) == 0
+    capsys.readouterr()
+    assert load_offsets(cams_out.parent / "offsets.json") == normalised(TRUTH)
+    assert len(load_cameras(cams_out)) == 3
+    assert main([*base, "--out", str(tmp_path / "c2.json"), "--report", str(rep[1])]) == 0
+    capsys.readouterr()
+    synced, unsynced = (json.loads(p.read_text())["rms_px"] for p in rep)
+    assert synced < 0.5 and unsynced > 4 * synced  # frames matched: one rigid rig fits every view
+    assert main([*base, "--estimate-offsets", "--offset", "cam02=1", "--out", str(tmp_path / "x.json")]) == 2
+    assert "drop --offset" in capsys.readouterr().err
+
+
+def test_given_offsets_merge_file_and_options(tmp_path):
+    from argparse import Namespace
+
+    from engine.cli.calib import given_offsets
+
+    save_offsets(tmp_path / "o.json", TRUTH, "cam01")
+    args = Namespace(offsets=str(tmp_path / "o.json"), offset=[("cam03", 7)])
+    assert given_offsets(args) == {"cam01": 2, "cam02": 5, "cam03": 7}
+    assert given_offsets(Namespace(offsets=None, offset=[])) == {}
