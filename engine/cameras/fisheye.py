@@ -15,10 +15,11 @@ a foreground virtual pixel (the carved hull keeps it). :func:`pinhole_views` map
 and everything after it is unchanged. The conservative masks are up to a pixel fat, which would
 bias a fit's silhouette term, so each also carries its samples at the virtual pixel centres
 (:class:`FisheyeMask`, :func:`fit_masks`): carve with the masks, fit with ``fit_masks(masks)``.
-Measured (tests/engine/cameras/test_fisheye.py): every surface vertex of a posed hand inside the
-hull carved from fisheye masks (1.0 against 0.9998 for the pinhole twin), the hull 10 % larger;
-finger error of the fit 0.48 deg against 0.40 from the pinhole twin's masks (0.92 with the
-conservative masks in the fit).
+Measured (tests/engine/cameras/test_fisheye.py, 8 cameras at 640 x 480, f = 330 px): every
+surface vertex of a posed hand that all the fisheye pictures see lies inside the hull carved from
+them (the pinhole twin of the same K, whose pictures are narrower, keeps 94-99.96 %), with 7-9 %
+more voxels than the twin's hull; finger error of the fit 0.48 deg against 0.40 from the twin's
+masks (0.92 with the conservative masks in the fit).
 """
 
 from __future__ import annotations
