@@ -7,8 +7,9 @@ rejection (the rule of the pinhole calibration: beyond max(:data:`OUTLIER_MIN_PX
 calibration. (3) A breadth-first walk over views seen by two cameras chains the poses into every
 camera's pose in the world frame. (4) A joint refinement of every camera pose, board pose and
 (by default) every camera's intrinsics: Levenberg-Marquardt on the pixel residuals through the fisheye model,
-Huber-weighted (:data:`HUBER_PX`), with dense normal equations, so at most :data:`MAX_VIEWS`
-views are kept (spread evenly over the view ids) for it.
+Huber-weighted (:data:`HUBER_PX`), numeric Jacobians per observation, each step solved by the
+Schur complement over the board poses (dense over the cameras' unknowns, 6 x 6 blocks per board
+pose); at most :data:`MAX_VIEWS` views a camera are kept (spread evenly over the view ids).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ OUTLIER_FACTOR = 4.0
 OUTLIER_MIN_PX = 0.3
 #: Residuals over this are down-weighted (Huber), px: well above refined-corner noise.
 HUBER_PX = 1.0
-#: Views in the joint refinement (dense normal equations: 6 unknowns a view).
+#: Views a camera keeps (the refinement's cost grows with the views: numeric Jacobians).
 MAX_VIEWS = 300
 #: Levenberg-Marquardt iterations of the joint refinement.
 ITERATIONS = 30
@@ -150,13 +151,16 @@ def _refine(obs, cam_pose, view_pose, intr, anchor, refine_intrinsics=True):
     state = {("c", c): cam_pose[c] for c in cams} | {("v", v): view_pose[v] for v in views}
     state |= {("i", c): np.r_[intr[c][0][[0, 1, 0, 1], [0, 1, 2, 2]], intr[c][1]] for c in cams}
     fixed = ("c" if anchor[0] == "camera" else "v", anchor[1])  # the world's anchor
-    free = [k for k in state if k[0] != "i" and k != fixed]
+    side = [k for k in state if k[0] == "c" and k != fixed]  # camera-side unknowns, then views
     if refine_intrinsics:
-        free += [("i", c) for c in cams]
-    size = {k: 8 if k[0] == "i" else 6 for k in free}
-    start, P = {}, 0
-    for k in free:
-        start[k], P = P, P + size[k]
+        side += [("i", c) for c in cams]
+    size = {k: 8 if k[0] == "i" else 6 for k in side}
+    start, Pc = {}, 0
+    for k in side:
+        start[k], Pc = Pc, Pc + size[k]
+    free_v = [v for v in views if ("v", v) != fixed]
+    vidx = {v: n for n, v in enumerate(free_v)}
+    nv = len(free_v)
 
     def moved(key, value, d):
         if key[0] == "i":
@@ -182,38 +186,57 @@ def _refine(obs, cam_pose, view_pose, intr, anchor, refine_intrinsics=True):
     res = residuals(state)
     cur = cost(res)
     for _ in range(ITERATIONS):
-        A = np.zeros((P, P))
-        g = np.zeros(P)
+        # normal equations in blocks: cameras (dense), cameras x views, views (6 x 6 each)
+        Acc, gc = np.zeros((Pc, Pc)), np.zeros(Pc)
+        Acv, Avv, gv = np.zeros((Pc, nv, 6)), np.zeros((nv, 6, 6)), np.zeros((nv, 6))
         for (c, v), r in res.items():
             e = np.linalg.norm(r.reshape(-1, 2), axis=1)
             w = np.repeat(np.where(e <= HUBER_PX, 1.0, HUBER_PX / np.maximum(e, 1e-12)), 2)
             blocks = []
             for key in (("c", c), ("i", c), ("v", v)):
-                if key not in start:
+                if key not in start and not (key[0] == "v" and key[1] in vidx):
                     continue
-                J = np.empty((len(r), size[key]))
-                for j in range(size[key]):
-                    d = np.zeros(size[key])
+                n = 8 if key[0] == "i" else 6
+                J = np.empty((len(r), n))
+                for j in range(n):
+                    d = np.zeros(n)
                     d[j] = h * (abs(state[key][j]) + 1.0) if key[0] == "i" else h
                     trial = dict(state)
                     trial[key] = moved(key, state[key], d)
                     J[:, j] = (project(trial, c, v) - r) / d[j]
-                blocks.append((start[key], J))
-            for a, Ja in blocks:
-                g[a : a + Ja.shape[1]] += Ja.T @ (w * r)
-                for b, Jb in blocks:
-                    A[a : a + Ja.shape[1], b : b + Jb.shape[1]] += Ja.T @ (w[:, None] * Jb)
+                blocks.append((key, J))
+            wJ = [(key, w[:, None] * J) for key, J in blocks]
+            for (ka, Ja), (_, WJa) in zip(blocks, wJ):
+                if ka[0] == "v":
+                    k = vidx[ka[1]]
+                    gv[k] += WJa.T @ r
+                    Avv[k] += Ja.T @ WJa
+                    continue
+                a = start[ka]
+                gc[a : a + Ja.shape[1]] += WJa.T @ r
+                for kb, Jb in blocks:
+                    if kb[0] == "v":
+                        Acv[a : a + Ja.shape[1], vidx[kb[1]]] += WJa.T @ Jb
+                    else:
+                        b = start[kb]
+                        Acc[a : a + Ja.shape[1], b : b + Jb.shape[1]] += WJa.T @ Jb
         done = False
         while True:
-            try:
-                step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-9), -g)
+            try:  # Levenberg-Marquardt step by the Schur complement over the board poses
+                Vd = Avv + lam * (Avv * np.eye(6) + 1e-9 * np.eye(6))
+                Vinv = np.linalg.inv(Vd)
+                W = np.einsum("pvi,vij->pvj", Acv, Vinv)
+                S = Acc + lam * np.diag(np.diag(Acc) + 1e-9) - np.einsum("pvj,qvj->pq", W, Acv)
+                dc = np.linalg.solve(S, -gc + np.einsum("pvj,vj->p", W, gv)) if Pc else np.zeros(0)
+                dv = np.einsum("vij,vj->vi", Vinv, -gv - np.einsum("pvi,p->vi", Acv, dc))
             except np.linalg.LinAlgError:
-                step = None
-            if step is not None:
-                trial = {
-                    k: (moved(k, state[k], step[start[k] : start[k] + size[k]]) if k in start else x)
-                    for k, x in state.items()
-                }
+                dc = None
+            if dc is not None:
+                trial = dict(state)
+                for k in side:
+                    trial[k] = moved(k, state[k], dc[start[k] : start[k] + size[k]])
+                for v, n in vidx.items():
+                    trial[("v", v)] = moved(("v", v), state[("v", v)], dv[n])
                 tres = residuals(trial)
                 tcost = cost(tres)
                 if tcost < cur:

@@ -201,8 +201,11 @@ def test_cli_calib_run_fisheye_from_images(tmp_path, capsys):
     text = capsys.readouterr().out
     est = load_cameras(out)
     err = errors(cams, est)
-    print(text, err.round(3))
-    assert err[:, 0].max() < 0.5 and err[:, 1].max() < 2.0 and err[:, 2].max() < 1.5
-    assert err[:, 3].max() < 5.0 and err[:, 4].max() < 0.6
+    with capsys.disabled():
+        print(text, err.round(3))
+    # measured: focal <= 0.05 %, principal point <= 0.67 px, radial <= 0.09 px, centres <= 1.6 mm,
+    # rotations <= 0.15 deg (3 cameras, 21 views each, joint RMS 0.09 px)
+    assert err[:, 0].max() < 0.2 and err[:, 1].max() < 1.2 and err[:, 2].max() < 0.3
+    assert err[:, 3].max() < 3.0 and err[:, 4].max() < 0.3
     assert main([*args, "--out", str(tmp_path / "x.json"), "--k3"]) == 2
     assert "drop --k3" in capsys.readouterr().err
