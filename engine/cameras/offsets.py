@@ -168,7 +168,9 @@ def estimate_offsets(poses, board, reference: str | None = None, max_shift: int 
     -------
     offsets : {camera: int}
         Frame ``f + offsets[c]`` of camera c shows what frame ``f`` of the reference shows.
-    costs : {camera: (best mm, runner-up mm, frames used)}
+    costs : {camera: (best mm, runner-up mm, frames used, partner camera)}
+        A camera that never sees the board with the reference is placed through a camera that
+        does (its partner): its offset is the partner's plus the shift between the two.
 
     Raises
     ------
@@ -186,33 +188,50 @@ def estimate_offsets(poses, board, reference: str | None = None, max_shift: int 
     elif reference not in poses:
         raise CalibrationError(f"reference camera {reference!r} is not one of {', '.join(cams)}")
     corners = _outer_corners(board)
-    offsets, costs = {reference: 0}, {}
-    for c in cams:
-        if c == reference:
-            continue
-        scored = {}
-        for s in range(-max_shift, max_shift + 1):
-            cost, n = shift_cost(poses[reference], poses[c], s, corners)
-            if math.isfinite(cost):
-                scored[s] = (cost, n)
-        if not scored:
+    offsets, costs, pending = {reference: 0}, {}, [c for c in cams if c != reference]
+    while pending:
+        progress = False
+        for c in list(pending):
+            # against every camera placed so far (the reference first): the partner seeing the
+            # board with it in the most frames decides
+            best = None
+            for r in offsets:
+                scored = _scores(poses[r], poses[c], max_shift, corners)
+                if scored and (best is None or scored[min(scored, key=scored.get)][1] > best[2]):
+                    best = (r, scored, scored[min(scored, key=scored.get)][1])
+            if best is None:
+                continue
+            r, scored, _ = best
+            order = sorted(scored, key=lambda s: (scored[s][0], abs(s)))
+            shift, runner = order[0], scored[order[1]][0] if len(order) > 1 else math.inf
+            if not scored[shift][0] < UNIQUE_RATIO * runner:
+                raise CalibrationError(
+                    f"cameras {r!r} and {c!r} never see the board moving (shift {shift} costs "
+                    f"{scored[shift][0]:.2g} mm, the next best {runner:.2g} mm): wave the board about, "
+                    "speeding up and slowing down, where both cameras see it"
+                )
+            offsets[c] = offsets[r] + int(shift)
+            costs[c] = (scored[shift][0], runner, scored[shift][1], r)
+            pending.remove(c)
+            progress = True
+        if not progress:
             raise CalibrationError(
-                f"camera {c!r} never sees the board at the same time as {reference!r} (in {MIN_OVERLAP} "
-                f"frames or more, at any shift within {max_shift} frames): film the board moving "
-                "where both see it, or raise the largest shift"
+                f"camera {pending[0]!r} never sees the board at the same time as any of "
+                f"{', '.join(offsets)} (in {MIN_OVERLAP} frames or more, at any shift within {max_shift} "
+                "frames): film the board moving where it and another camera both see it, or raise "
+                "the largest shift"
             )
-        order = sorted(scored, key=lambda s: (scored[s][0], abs(s)))
-        best = order[0]
-        runner = scored[order[1]][0] if len(order) > 1 else math.inf
-        costs[c] = (scored[best][0], runner, scored[best][1])
-        if len(order) < 2 or not scored[best][0] < UNIQUE_RATIO * runner:
-            raise CalibrationError(
-                f"cameras {reference!r} and {c!r} never see the board moving (shift {best} costs "
-                f"{scored[best][0]:.2g} mm, the next best {runner:.2g} mm): wave the board about, "
-                "speeding up and slowing down, where both cameras see it"
-            )
-        offsets[c] = int(best)
     return {c: offsets[c] for c in cams}, costs
+
+
+def _scores(ref_poses, cam_poses, max_shift, corners) -> dict:
+    """{shift: (cost mm, frames)} of every shift with enough frames in common."""
+    out = {}
+    for s in range(-max_shift, max_shift + 1):
+        cost, n = shift_cost(ref_poses, cam_poses, s, corners)
+        if math.isfinite(cost):
+            out[s] = (cost, n)
+    return out
 
 
 def normalised(offsets) -> dict:

@@ -193,10 +193,13 @@ def _estimate(dets, sizes, board, args, reference, max_shift):
     poses = board_poses(dets, sizes, board, args.min_corners, "fisheye" if args.fisheye else "pinhole")
     offsets, costs = estimate_offsets(poses, board, reference=reference, max_shift=max_shift)
     ref = next(c for c, v in offsets.items() if v == 0 and c not in costs)
-    print(f"{'camera':<14} {'offset':>7} {'frames':>7} {'cost mm':>8} {'next mm':>8}   (reference {ref})")
+    print(
+        f"{'camera':<14} {'offset':>7} {'frames':>7} {'cost mm':>8} {'next mm':>8}  against"
+        f"   (reference {ref})"
+    )
     for c, v in offsets.items():
-        best, runner, n = costs.get(c, (0.0, float("nan"), len(poses[c])))
-        print(f"{c:<14} {v:>+7d} {n:>7d} {best:>8.2f} {runner:>8.2f}")
+        best, runner, n, partner = costs.get(c, (0.0, float("nan"), len(poses[c]), "-"))
+        print(f"{c:<14} {v:>+7d} {n:>7d} {best:>8.2f} {runner:>8.2f}  {partner}")
     return offsets, ref
 
 

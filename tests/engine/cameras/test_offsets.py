@@ -108,8 +108,8 @@ def test_offsets_recovered_on_a_shifted_sequence(fisheye):
     offsets, costs = estimate_offsets(poses, BOARD, reference="cam01", max_shift=10)
     assert offsets == TRUTH
     for c in ("cam02", "cam03"):
-        best, runner, n = costs[c]
-        assert best < 2.0 and runner > 4 * best and n >= 60  # mm: clearly apart
+        best, runner, n, partner = costs[c]
+        assert best < 2.0 and runner > 4 * best and n >= 60 and partner == "cam01"  # mm: clearly apart
     # any reference gives the same matching of frames
     other, _ = estimate_offsets(poses, BOARD, reference="cam02", max_shift=10)
     assert {c: v - other["cam01"] for c, v in other.items()} == TRUTH
@@ -131,12 +131,21 @@ def test_refused_when_the_board_never_moves():
         estimate_offsets(poses, BOARD, reference="cam01", max_shift=10)
 
 
-def test_refused_when_two_cameras_never_see_the_board_together():
+def test_a_camera_never_with_the_reference_is_placed_through_another():
     cams = rig()
     # cam02 sees the board only in its first 40 frames, the reference only in its last 40
     hide = lambda name, j: (name == "cam02" and j >= 40) or (name == "cam01" and j < 50)  # noqa: E731
     poses = board_poses(sequence(cams, TRUTH, hide=hide), {c.name: SIZE for c in cams}, BOARD)
-    with pytest.raises(CalibrationError, match="never sees the board at the same time"):
+    offsets, costs = estimate_offsets(poses, BOARD, reference="cam01", max_shift=5)
+    assert offsets == TRUTH and costs["cam02"][3] == "cam03"
+
+
+def test_refused_when_a_camera_never_sees_the_board_with_another():
+    cams = rig()
+    # cam02 sees the board only in its first 40 frames, the others only in their last 40
+    hide = lambda name, j: (name == "cam02") == (j >= 40) or (name != "cam02" and j < 50)  # noqa: E731
+    poses = board_poses(sequence(cams, TRUTH, hide=hide), {c.name: SIZE for c in cams}, BOARD)
+    with pytest.raises(CalibrationError, match="'cam02' never sees the board at the same time as any of"):
         estimate_offsets(poses, BOARD, reference="cam01", max_shift=5)
 
 
