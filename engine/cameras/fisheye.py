@@ -31,7 +31,7 @@ import numpy as np
 
 from ..errors import CameraError
 from .camera import MAX_PIXELS, MAX_SIDE_PX, Camera, make_camera
-from .fisheye_lens import fisheye_rays, project_fisheye, theta_d
+from .fisheye_lens import _dtheta_d, fisheye_rays, project_fisheye, theta_d
 
 __all__ = [
     "MAX_ANGLE_DEG",
@@ -137,9 +137,7 @@ def virtual_pinhole(cam, scale: float = 1.0, max_angle_deg: float = MAX_ANGLE_DE
     # the pixel lattice at half-pixel steps: corners, edge midpoints and centres of every pixel
     gu = np.arange(2 * w + 1) * 0.5 - 0.5
     gv = np.arange(2 * h + 1) * 0.5 - 0.5
-    rays = fisheye_rays(gu[None, :], gv[:, None], cam.K, cam.fisheye_dist, theta_max)
-    zs = np.where(rays[..., 2] > 1e-9, rays[..., 2], np.nan)
-    xn, yn = rays[..., 0] / zs, rays[..., 1] / zs  # NaN beyond theta_max
+    xn, yn = _to_normalised(gu[None, :], gv[:, None], cam, theta_max)  # NaN beyond theta_max
     fx, fy = scale * cam.K[0, 0], scale * cam.K[1, 1]
     lo_x, hi_x = np.nanmin(xn), np.nanmax(xn)
     lo_y, hi_y = np.nanmin(yn), np.nanmax(yn)
@@ -154,27 +152,35 @@ def virtual_pinhole(cam, scale: float = 1.0, max_angle_deg: float = MAX_ANGLE_DE
     virt = make_camera(cam.name, W, H, K, cam.R, cam.t)
     pu, pv = fx * xn + cx, fy * yn + cy  # lattice in virtual pixels
     box = np.empty((4, h, w), np.int32)
-    pu3 = _windows(pu)  # (h, w, 9): each pixel's 3 x 3 lattice points
-    pv3 = _windows(pv)
-    bad = ~(np.isfinite(pu3).all(-1) & np.isfinite(pv3).all(-1))
-    pu3[bad], pv3[bad] = 0.0, 0.0
-    # a virtual pixel c covers [c - 0.5, c + 0.5]; a hair of slack for the edges' bend between
-    # lattice points (far below a pixel: the lattice is at half-pixel steps)
-    for i, (a, f, n) in enumerate(((pu3, np.min, W), (pu3, np.max, W), (pv3, np.min, H), (pv3, np.max, H))):
-        slack = -0.02 if f is np.min else 0.02
-        box[i] = np.floor(f(a, -1) + 0.5 + slack).clip(0, n - 1)
+    # per pixel the bounding box of its 3 x 3 lattice points; a virtual pixel c covers
+    # [c - 0.5, c + 0.5]; a hair of slack for the edges' bend between lattice points (far below a
+    # pixel: the lattice is at half-pixel steps)
+    bad = np.zeros((h, w), bool)
+    for i, (a, n) in enumerate(((pu, W), (pv, H))):
+        lo = np.full((h, w), np.inf)
+        hi = np.full((h, w), -np.inf)
+        for di in range(3):
+            for dj in range(3):
+                win = a[di : di + 2 * h : 2, dj : dj + 2 * w : 2]
+                bad |= ~np.isfinite(win)
+                np.fmin(lo, win, out=lo)
+                np.fmax(hi, win, out=hi)
+        lo[bad], hi[bad] = 0.0, 0.0
+        box[2 * i] = np.floor(lo + 0.5 - 0.02).clip(0, n - 1)
+        box[2 * i + 1] = np.floor(hi + 0.5 + 0.02).clip(0, n - 1)
     box[0][bad], box[1][bad] = 1, 0  # beyond the virtual view: marks nothing
     box.setflags(write=False)
     # the fisheye pixel under each virtual pixel centre
     gx = (np.arange(W) - cx) / fx
     gy = (np.arange(H) - cy) / fy
-    pts = np.stack(np.broadcast_arrays(gx[None, :], gy[:, None], 1.0), -1).reshape(-1, 3)
-    uv = np.floor(project_fisheye(100.0 * pts, np.eye(3), np.zeros(3), cam.K, cam.fisheye_dist) + 0.5)
-    with np.errstate(invalid="ignore"):
-        ok = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
-        ok &= np.arctan(np.hypot(pts[:, 0], pts[:, 1])) <= theta_max
+    r = np.hypot(gx[None, :], gy[:, None])
+    th = np.arctan(r)
+    s = np.where(r > 1e-12, theta_d(th, cam.fisheye_dist) / np.maximum(r, 1e-300), 1.0)
+    u = np.floor(cam.K[0, 0] * s * gx[None, :] + cam.K[0, 2] + 0.5).ravel()
+    v = np.floor(cam.K[1, 1] * s * gy[:, None] + cam.K[1, 2] + 0.5).ravel()
+    ok = (u >= 0) & (u < w) & (v >= 0) & (v < h) & (th <= theta_max).ravel()
     nearest = np.full(W * H, -1, np.int32)
-    nearest[ok] = (uv[ok, 1] * w + uv[ok, 0]).astype(np.int32)
+    nearest[ok] = (v[ok] * w + u[ok]).astype(np.int32)
     nearest = nearest.reshape(H, W)
     nearest.setflags(write=False)
     return VirtualCamera(
@@ -191,10 +197,25 @@ def virtual_pinhole(cam, scale: float = 1.0, max_angle_deg: float = MAX_ANGLE_DE
     )
 
 
-def _windows(a):
-    """(2h + 1, 2w + 1) lattice -> (h, w, 9) the 3 x 3 points of each pixel."""
-    h, w = (a.shape[0] - 1) // 2, (a.shape[1] - 1) // 2
-    return np.stack([a[i : i + 2 * h : 2, j : j + 2 * w : 2] for i in range(3) for j in range(3)], -1)
+def _to_normalised(u, v, cam, theta_max):
+    """Fisheye pixels (arrays, broadcast) -> pinhole normalised (x / z, y / z), NaN beyond
+    ``theta_max`` rad: theta_d inverted by a table (theta_d rises on [0, theta_max]: checked by
+    the caller) and two Newton steps (1e-12 rad)."""
+    k = cam.fisheye_dist
+    xd = (np.asarray(u, np.float64) - cam.K[0, 2]) / cam.K[0, 0]
+    yd = (np.asarray(v, np.float64) - cam.K[1, 2]) / cam.K[1, 1]
+    rd = np.hypot(xd, yd)
+    tt = np.linspace(0.0, theta_max, 4097)
+    td = theta_d(tt, k)
+    rising = np.flatnonzero(np.diff(td) <= 0)
+    stop = len(tt) if not len(rising) else int(rising[0]) + 1  # a table np.interp can use
+    th = np.interp(rd, td[:stop], tt[:stop], right=np.nan)
+    for _ in range(2):
+        th = th - (theta_d(th, k) - rd) / _dtheta_d(th, k)
+    with np.errstate(invalid="ignore"):
+        s = np.where(rd > 1e-12, np.tan(th) / np.maximum(rd, 1e-300), 1.0)
+        s = np.where(th <= theta_max, s, np.nan)
+    return xd * s, yd * s
 
 
 def pinhole_views(cameras, scale: float = 1.0, max_angle_deg: float = MAX_ANGLE_DEG) -> list:
