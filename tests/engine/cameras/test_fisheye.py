@@ -233,3 +233,28 @@ def test_forearm_rule_reads_the_fisheye_border(rigs):
     remapped = remap_masks(masks, virt)
     assert arm_in_view(masks) and arm_in_view(remapped)
     assert not arm_in_view([np.asarray(r) for r in remapped])  # the virtual border is not touched
+
+
+def test_carve_and_fit_commands_take_fisheye_cameras(rigs, scene, tmp_path, capsys):
+    """cameras.json with fisheye cameras and the fisheye masks on disk: carve and fit as usual."""
+    from engine.cli import main
+    from engine.model.pose import load_pose, save_pose
+    from engine.voxels.hull import load_hull
+
+    _, fish, virt = rigs
+    q, verts, _, fm = scene
+    save_cameras(tmp_path / "cameras.json", fish)
+    save_masks(tmp_path / "masks", fish, fm)
+    common = ["--cameras", str(tmp_path / "cameras.json"), "--masks", str(tmp_path / "masks")]
+    assert main(["carve", *common, "--level", "7", "--out", str(tmp_path / "hull.npz")]) == 0
+    hull = load_hull(tmp_path / "hull.npz")
+    assert hull.contains(verts).mean() >= 0.999
+    direct = carve(remap_masks(fm, virt), virt, level=7)
+    assert np.array_equal(np.sort(hull.ijk, axis=0), np.sort(direct.ijk, axis=0))
+    q0 = tracking_init(RIG, q, np.random.default_rng([11, 0]), deg=8.0, rot_deg=6.0, mm=5.0)
+    save_pose(tmp_path / "init.json", RIG, q0)
+    args = ["fit", *common, "--level", "7", "--forearm", "off", "--init", str(tmp_path / "init.json")]
+    assert main([*args, "--out", str(tmp_path / "pose.json")]) == 0
+    capsys.readouterr()
+    est = load_pose(tmp_path / "pose.json", RIG)
+    assert np.median(np.abs(est - q)[FINGER]) < 1.0 < np.median(np.abs(q0 - q)[FINGER])
