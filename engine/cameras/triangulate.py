@@ -15,6 +15,7 @@ repeated until the inlier set stops changing. Units: mm, pixels.
 
 from __future__ import annotations
 
+import math
 from itertools import combinations
 
 import numpy as np
@@ -36,6 +37,12 @@ def undistort_normalised(uv, camera) -> np.ndarray:
     """Pixels (n, 2) of ``camera`` -> normalised undistorted coordinates (n, 2) (x / z, y / z)."""
     uv = np.asarray(uv, np.float64).reshape(-1, 2)
     K = camera.K
+    if camera.is_fisheye:  # the fisheye model's rays (NaN beyond 90 deg off the axis)
+        from .fisheye_lens import fisheye_rays
+
+        rays = fisheye_rays(uv[:, 0], uv[:, 1], K, camera.fisheye_dist, math.pi / 2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return rays[:, :2] / np.where(rays[:, 2:] > 0, rays[:, 2:], np.nan)
     xd = (uv[:, 0] - K[0, 2]) / K[0, 0]
     yd = (uv[:, 1] - K[1, 2]) / K[1, 1]
     if not camera.has_distortion:

@@ -258,3 +258,14 @@ def test_carve_and_fit_commands_take_fisheye_cameras(rigs, scene, tmp_path, caps
     capsys.readouterr()
     est = load_pose(tmp_path / "pose.json", RIG)
     assert np.median(np.abs(est - q)[FINGER]) < 1.0 < np.median(np.abs(q0 - q)[FINGER])
+
+
+def test_triangulation_through_fisheye_lenses(rigs):
+    from engine.cameras.triangulate import triangulate
+
+    _, fish, _ = rigs
+    rng = np.random.default_rng(4)
+    for X in np.array([100.0, 95.0, 0.0]) + rng.uniform(-60, 60, (10, 3)):
+        uv = np.array([c.project(X[None])[0] for c in fish])
+        got, inl, err = triangulate(uv, fish)
+        assert np.allclose(got, X, atol=1e-6) and inl.all() and err.max() < 1e-6
