@@ -119,7 +119,6 @@ def rig_and_result():
 def test_fisheye_round_trip_recovers_the_rig(rig_and_result):
     cams, _, res = rig_and_result
     err = errors(cams, res.cameras)
-    print(err.round(3))
     assert err[:, 0].max() < 0.12  # focal, %
     assert err[:, 2].max() < 0.6  # radial, px
     assert err[:, 1].max() < 0.7  # principal point, px
@@ -201,8 +200,7 @@ def test_cli_calib_run_fisheye_from_images(tmp_path, capsys):
     text = capsys.readouterr().out
     est = load_cameras(out)
     err = errors(cams, est)
-    with capsys.disabled():
-        print(text, err.round(3))
+    assert "joint RMS" in text and "3 cameras" in text
     # measured: focal <= 0.05 %, principal point <= 0.67 px, radial <= 0.09 px, centres <= 1.6 mm,
     # rotations <= 0.15 deg (3 cameras, 21 views each, joint RMS 0.09 px)
     assert err[:, 0].max() < 0.2 and err[:, 1].max() < 1.2 and err[:, 2].max() < 0.3
