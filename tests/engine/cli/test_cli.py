@@ -127,6 +127,7 @@ TOP = (
     "surface",
     "carve",
     "track",
+    "takes",
     "shape",
     "calib",
     "silhouettes",
@@ -145,6 +146,7 @@ def test_the_command_tree_is_complete():
         ("cameras", "convert"),
         ("calib", "board"),
         ("calib", "run"),
+        ("calib", "offsets"),
         ("export", "keypoints"),
         ("export", "bvh"),
     ]
@@ -210,6 +212,7 @@ def test_the_help_lists_every_command_in_order(capsys):
         "surface",
         "carve",
         "track",
+        "takes",
         "shape",
         "calib",
         "silhouettes",
