@@ -7,6 +7,10 @@ parser, the handler is ``args.func``); :mod:`.common` holds what they share. Not
 Errors in the input (HandHullError and its kinds, missing files, bad arguments) print one line
 on stderr and exit with code 2, never a traceback. ``--version`` prints the version
 (``engine.__version__``). The console script ``handhull`` (``pyproject.toml``) is the same command.
+
+A command that makes numba compile (the first run after an install, or after a kernel changed)
+prints ``compiling kernels (first run only)`` on stderr once, as the compile starts
+(:func:`engine.warmup.announce_compiles`); kernels loaded from the cache print nothing.
 """
 
 from __future__ import annotations
@@ -22,7 +26,21 @@ PROG, SCRIPT = "python -m engine", "handhull"
 
 def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     """The ``python -m engine`` parser with every subcommand (imports each command's module)."""
-    from . import bench, calib, cameras, carve, fit, rig, shape, silhouettes, simulate, surface, table1, track
+    from . import (
+        bench,
+        calib,
+        cameras,
+        carve,
+        fit,
+        rig,
+        shape,
+        silhouettes,
+        simulate,
+        surface,
+        table1,
+        track,
+        warmup,
+    )
 
     p = Parser(prog=prog, description="HandHull engine: multi-view silhouettes to hand pose.")
     p.add_argument("--version", action="version", version=f"HandHull {__version__}")
@@ -42,6 +60,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         fit,
         table1,
         bench,
+        warmup,
     ):
         command.add_command(sub)
     return p
@@ -56,7 +75,13 @@ def main(argv=None, prog: str = PROG) -> int:
 
     def run():
         args = parser.parse_args(argv)
-        args.func(args)
+        from ..warmup import announce_compiles
+
+        listener = announce_compiles()
+        try:
+            args.func(args)
+        finally:
+            listener.close()
 
     return guarded(run)
 
