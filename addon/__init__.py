@@ -4,7 +4,10 @@ Only converts Blender state to engine inputs and back; the work is done by the e
 Registering imports no engine module (and so not numba): engine modules load on first use
 through :func:`addon.core.runtime.engine_module`. Order: the settings and preferences first (the
 operators and panels read them), the operators of each step, then the panels (the Animation
-panel, in ``ops/animation.py``, is a child of the main panel).
+panel, in ``ops/animation.py``, is a child of the main panel). Registering also starts the
+background compile of the engine's kernels (``core/kernels.py``: a child process, so that the
+first *Estimate* does not freeze the UI) and a timer that redraws the panel when it ends;
+unregistering stops both.
 """
 
 _registered: list = []
@@ -36,19 +39,29 @@ def register():
 
     if _registered:
         unregister()
+    from .core import kernels
+    from .ui.panels import watch_kernels
+
     for cls in _classes():
         bpy.utils.register_class(cls)
         _registered.append(cls)
     register_properties()
+    if kernels.start() == "compiling" and not bpy.app.timers.is_registered(watch_kernels):
+        bpy.app.timers.register(watch_kernels, first_interval=1.0)
 
 
 def unregister():
     import bpy
 
+    from .core import kernels
+    from .ui.panels import watch_kernels
     from .ui.properties import unregister_properties
 
     if not _registered:
         return
+    if bpy.app.timers.is_registered(watch_kernels):
+        bpy.app.timers.unregister(watch_kernels)
+    kernels.stop()
     unregister_properties()
     for cls in reversed(_registered):
         bpy.utils.unregister_class(cls)

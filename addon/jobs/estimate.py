@@ -23,11 +23,18 @@ onto the armature's rig by name, ``engine.model.pose.convert_pose``).
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from ..convert.inputs import SINGLE, check_frames, mask_layout
+from ..core import kernels
 from ..core.runtime import apply_threads, engine_module
 from .base import Job
+
+#: The longest a step waits for the background compile (``addon.core.kernels``): a modal tick
+#: holds the UI about this long while the kernels compile.
+WAIT_TICK_S = 0.04
 
 
 def frame_list_text(frames, most=8) -> str:
@@ -127,6 +134,7 @@ class EstimateRangeJob(Job):
         self.recovered_frames: list = []
         self.lost_frames: list = []
         self._threads_set = False
+        self.waited_s, self._wait_from = 0.0, None  # seconds waited for the background compile
 
     @property
     def progress(self) -> float:
@@ -143,6 +151,13 @@ class EstimateRangeJob(Job):
         )
 
     def _step(self):
+        if kernels.state() == "compiling":  # the background compile runs: wait, a tick stays short
+            if self._wait_from is None:
+                self._wait_from = time.monotonic()
+            kernels.wait(WAIT_TICK_S)
+            return True
+        if self._wait_from is not None:
+            self.waited_s, self._wait_from = time.monotonic() - self._wait_from, None
         if not self._threads_set:
             apply_threads()
             self._threads_set = True
@@ -168,8 +183,15 @@ class EstimateRangeJob(Job):
             self.lost_frames.append(rec.frame)
         self.done_frames.append(rec.frame)
 
+    @property
+    def waiting_for_kernels(self) -> bool:
+        """True while the job waits for the background compile (no frame started yet)."""
+        return not self.finished and not self._threads_set and kernels.state() == "compiling"
+
     def status(self) -> str:
         s = super().status()
+        if self.waiting_for_kernels:
+            return f"waiting for the kernels to compile (first run only), {kernels.elapsed_s():.0f} s"
         if self.lost_frames:
             s += f"; {len(self.lost_frames)} look lost ({frame_list_text(self.lost_frames)})"
         return s

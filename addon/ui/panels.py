@@ -1,7 +1,9 @@
 """The "HandHull" tab of the 3D Viewport sidebar: one panel per step of the job.
 
 Drawing reads Blender state only (no engine import): Rig, Cameras, Silhouettes, Estimate,
-Results.
+Results. The main panel also shows the kernels' state (``addon.core.kernels``: compiling in the
+background after enable, ready, failed); :func:`watch_kernels`, a timer, redraws it until the
+compile ends.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import bpy
 from ..convert import inputs
 from ..convert.keyframes import OUTSIDE_PROP
 from ..convert.sequence import LOST_PROP
+from ..core import kernels
 from .ops.base import RUNNING
 
 
@@ -34,6 +37,26 @@ class HANDHULL_PT_main(_Panel, bpy.types.Panel):
                 col.label(text=f"Running: {s.progress:.0f} % (Esc cancels)")
         elif s.status:
             col.label(text=s.status)
+        now = kernels.state()
+        col.label(
+            text=kernels.status_text(), icon={"compiling": "TIME", "failed": "ERROR"}.get(now, "CHECKMARK")
+        )
+
+
+def _redraw_views():
+    wm = getattr(bpy.context, "window_manager", None)
+    for window in getattr(wm, "windows", ()):
+        for area in window.screen.areas:
+            if area.type == "VIEW_3D":
+                area.tag_redraw()
+
+
+def watch_kernels():
+    """``bpy.app.timers`` callback: redraw the panel each second while the kernels compile, and
+    once when they are done; then stop (returns None)."""
+    running = kernels.state() == "compiling"
+    _redraw_views()
+    return 1.0 if running else None
 
 
 class _Sub(_Panel):

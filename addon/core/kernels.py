@@ -1,0 +1,195 @@
+"""The engine's numba kernels compiled in a background process after enable, so that the first
+*Estimate* does not freeze the UI while numba compiles (about 25 s on a fresh install).
+
+:func:`start` (called by ``addon.register``) sets numba's cache folder (``runtime.configure_runtime``)
+and runs ``engine.warmup.warm_all`` in a child process: the same Python (``sys.executable``), the
+same ``sys.path`` and the engine imported under the same package name from the same files, so
+numba's cache entries it writes (keyed by source file, signature and CPU) are the ones this
+process loads on first use. The child only fills the cache; this process never waits on numba's
+compiler lock for it. It is skipped when a stamp (``handhull_kernels.json`` in the cache folder)
+says the cache was filled for these engine files, this numba and this Python; the stamp is
+written when a child succeeds.
+
+:func:`state` -> ``"compiling"``, ``"ready"``, ``"failed"`` or ``"idle"`` (never started: the
+first estimate compiles in-process, as before); :func:`status_text` is the panel's line;
+:func:`wait` lets a job wait a little (a modal tick stays short). A failed child is not fatal:
+the estimate then compiles the kernels itself. Disabling the add-on stops a running child
+(numba writes each cache file whole, so a stopped child leaves no broken entry).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from .ids import ROOT
+
+#: The extension's folder (holds ``addon/`` and ``engine/``).
+FOLDER = Path(__file__).resolve().parents[2]
+STAMP = "handhull_kernels.json"
+#: What the child runs: argv[1] is JSON {"root", "folder", "path"}.
+CHILD = """
+import importlib, json, sys, types
+cfg = json.loads(sys.argv[1])
+sys.path[:] = cfg["path"]
+root = cfg["root"]
+if root:
+    parts = root.split(".")
+    for i in range(1, len(parts) + 1):
+        name = ".".join(parts[:i])
+        if name not in sys.modules:
+            m = types.ModuleType(name)
+            m.__path__ = [cfg["folder"]] if i == len(parts) else []
+            sys.modules[name] = m
+else:
+    sys.path.insert(0, cfg["folder"])
+warm = importlib.import_module((root + "." if root else "") + "engine.warmup")
+print(json.dumps({"seconds": warm.warm_all()}), flush=True)
+"""
+
+#: Process state (never saved): the child, when it started and ended, its log file, the verdict.
+CHILD_STATE: dict = {"proc": None, "started": None, "ended": None, "log": None, "state": "idle", "error": ""}
+
+
+def cache_folder() -> Path:
+    """Where numba's cache lives: ``NUMBA_CACHE_DIR``, else ``__pycache__`` beside the engine."""
+    chosen = os.environ.get("NUMBA_CACHE_DIR")
+    return Path(chosen) if chosen else FOLDER / "engine" / "__pycache__"
+
+
+def fingerprint() -> str:
+    """A hash of what numba's cache depends on: every engine source file (path, size, mtime),
+    the numba version, this Python and the cache folder."""
+    from importlib import metadata
+
+    h = hashlib.sha256()
+    try:
+        h.update(metadata.version("numba").encode())
+    except metadata.PackageNotFoundError:
+        h.update(b"numba ?")
+    h.update(f"{sys.version}|{sys.executable}|{cache_folder()}".encode())
+    for p in sorted((FOLDER / "engine").rglob("*.py")):
+        st = p.stat()
+        h.update(f"{p.relative_to(FOLDER).as_posix()}|{st.st_size}|{st.st_mtime_ns}".encode())
+    return h.hexdigest()
+
+
+def _stamp_matches(fp=None) -> bool:
+    try:
+        data = json.loads((cache_folder() / STAMP).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return data.get("fingerprint") == (fp or fingerprint())
+
+
+def _write_stamp(fp: str, seconds) -> None:
+    path = cache_folder() / STAMP
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"fingerprint": fp, "seconds": seconds}), encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError:  # a read-only cache folder: the child's work is still in numba's cache
+        pass
+
+
+def start(force: bool = False) -> str:
+    """Start the background compile unless it runs or the stamp says the cache is filled; returns
+    :func:`state`. ``force`` ignores the stamp (the tests' way to see a real compile)."""
+    from .runtime import configure_runtime
+
+    if CHILD_STATE["state"] == "compiling":
+        return state()
+    configure_runtime()
+    fp = fingerprint()
+    if not force and _stamp_matches(fp):
+        CHILD_STATE.update(state="ready", error="", proc=None)
+        return "ready"
+    log = Path(tempfile.mkstemp(prefix="handhull_kernels_", suffix=".log")[1])
+    cfg = json.dumps({"root": ROOT, "folder": str(FOLDER), "path": list(sys.path)})
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", CHILD, cfg], stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
+        )
+    CHILD_STATE.update(
+        proc=proc, started=time.monotonic(), ended=None, log=log, state="compiling", error="", fingerprint=fp
+    )
+    return "compiling"
+
+
+def _log_tail(lines: int = 1) -> str:
+    try:
+        text = CHILD_STATE["log"].read_text(encoding="utf-8", errors="replace").strip().splitlines()
+    except (OSError, AttributeError):
+        return ""
+    return " | ".join(text[-lines:])
+
+
+def state() -> str:
+    """``"idle"``, ``"compiling"``, ``"ready"`` or ``"failed"`` (polls the child)."""
+    proc = CHILD_STATE["proc"]
+    if CHILD_STATE["state"] == "compiling" and proc is not None and proc.poll() is not None:
+        CHILD_STATE["ended"] = time.monotonic()
+        if proc.returncode == 0:
+            last = _log_tail()
+            try:
+                seconds = json.loads(last)["seconds"]
+            except (ValueError, KeyError, TypeError):
+                seconds = None
+            _write_stamp(CHILD_STATE["fingerprint"], seconds)
+            CHILD_STATE.update(state="ready", error="")
+        else:
+            CHILD_STATE.update(state="failed", error=_log_tail() or f"exit code {proc.returncode}")
+            print(f"handhull: the background kernel compile failed: {CHILD_STATE['error']}", file=sys.stderr)
+    return CHILD_STATE["state"]
+
+
+def elapsed_s() -> float:
+    """Seconds the child has run (until it ended), 0 if none ran."""
+    if CHILD_STATE["started"] is None:
+        return 0.0
+    return (CHILD_STATE["ended"] or time.monotonic()) - CHILD_STATE["started"]
+
+
+def wait(timeout_s: float) -> str:
+    """Wait up to ``timeout_s`` for a compiling child; returns :func:`state`."""
+    proc = CHILD_STATE["proc"]
+    if state() == "compiling" and proc is not None:
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            pass
+    return state()
+
+
+def status_text() -> str:
+    """The panel's line: what the kernels are doing."""
+    now = state()
+    if now == "compiling":
+        return f"Kernels: compiling (first run only), {elapsed_s():.0f} s"
+    if now == "ready":
+        return "Kernels: ready"
+    if now == "failed":
+        return "Kernels: background compile failed; the first estimate compiles them"
+    return "Kernels: compiled on first use"
+
+
+def stop() -> None:
+    """Stop a running child (disable); its finished cache entries stay."""
+    proc = CHILD_STATE["proc"]
+    if proc is not None and proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    CHILD_STATE["proc"] = None
+    if CHILD_STATE["state"] == "compiling":
+        CHILD_STATE.update(state="idle", started=None, ended=None)

@@ -1,0 +1,112 @@
+"""The background compile after enable (``addon/core/kernels.py``): enabling starts it, the panel
+says compiling then ready, an estimate started meanwhile waits in short steps and then gives the
+very pose it gives without waiting, the stamp skips the next start, a failed compile leaves the
+estimate to compile in-process, and disabling stops the child.
+
+The child compiles into a fresh cache folder (``NUMBA_CACHE_DIR`` in its environment), so it
+really compiles; this process keeps its own numba cache (numba reads the variable once, at import).
+"""
+
+from types import SimpleNamespace
+
+import bpy
+import numba  # noqa: F401 (loaded first: the child's cache folder is never this process's)
+import numpy as np
+import pytest
+
+import addon
+from addon.convert.inputs import camera_objects, masks_folder
+from addon.convert.posing import read_pose
+from addon.core import kernels
+from addon.jobs.base import run_job
+from addon.jobs.estimate import EstimateRangeJob
+from addon.jobs.modal import JobRunner
+from addon.ui import panels
+from tests.helpers.addon_scene import make_scene, perturbed
+from tests.helpers.recorder import Recorder
+
+pytestmark = pytest.mark.blender
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    """An empty cache folder for the child; the add-on unregistered and the child stopped after."""
+    folder = tmp_path / "cache"
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(folder))
+    kernels.stop()
+    kernels.CHILD_STATE.update(state="idle")
+    yield folder
+    addon.unregister()
+    kernels.stop()
+    kernels.CHILD_STATE.update(state="idle")
+
+
+def _main_panel_labels():
+    log = []
+    panels.HANDHULL_PT_main.draw(SimpleNamespace(layout=Recorder(log)), bpy.context)
+    return [x[1] for x in log if x[0] == "label"]
+
+
+def _job(rig, start):
+    ctx = bpy.context
+    arm = bpy.data.objects[rig]
+    return EstimateRangeJob(
+        ctx, arm, camera_objects(ctx), masks_folder(ctx), [1], level=6, max_iter=60, init=start
+    )
+
+
+def test_enable_compiles_in_the_background_and_an_estimate_waits(tmp_path, cache):
+    addon.register()
+    assert kernels.state() == "compiling" and kernels.CHILD_STATE["proc"] is not None
+    assert bpy.app.timers.is_registered(panels.watch_kernels)
+    assert any(t.startswith("Kernels: compiling (first run only)") for t in _main_panel_labels())
+    arm, rig, q = make_scene(tmp_path, count=4)
+    start = perturbed(rig, q)
+    job = _job(arm.name, start)
+    steps = []
+    real_step = job.tracker.step
+    job.tracker.step = lambda: steps.append(1) or real_step()
+    runner = JobRunner(job)
+    runner.start()
+    ticks_waiting = 0
+    while kernels.state() == "compiling" and ticks_waiting < 5:
+        assert runner.tick()  # still running, no frame started
+        ticks_waiting += 1
+        assert steps == [] and job.done_frames == [] and job.progress == 0.0
+        assert job.waiting_for_kernels and job.status().startswith("waiting for the kernels to compile")
+    assert ticks_waiting >= 1  # an empty cache takes far longer to compile than five short ticks
+    assert kernels.wait(1200) == "ready", kernels.CHILD_STATE["error"]
+    assert (cache / kernels.STAMP).is_file() and any(p.suffix == ".nbi" for p in cache.rglob("*"))
+    assert "Kernels: ready" in _main_panel_labels()
+    assert panels.watch_kernels() is None  # the redraw timer ends with the compile
+    while runner.tick():
+        pass
+    assert job.error is None and job.done_frames == [1] and steps and job.waited_s > 0
+    reference = _job(arm.name, start)  # the same estimate, nothing to wait for
+    run_job(reference)
+    assert reference.waited_s == 0 and np.array_equal(job.result()[1].pose, reference.result()[1].pose)
+    kernels.CHILD_STATE.update(state="idle")
+    assert kernels.start() == "ready" and kernels.CHILD_STATE["proc"] is None  # the stamp: no child
+
+
+def test_a_failed_compile_leaves_the_estimate_to_compile_itself(tmp_path, cache, monkeypatch, capfd):
+    monkeypatch.setattr(kernels, "CHILD", "import sys; print('no numba here'); sys.exit(3)")
+    addon.register()
+    assert kernels.wait(60) == "failed"
+    assert kernels.CHILD_STATE["error"] == "no numba here" and not (cache / kernels.STAMP).exists()
+    assert "the background kernel compile failed: no numba here" in capfd.readouterr().err
+    assert any("background compile failed" in t for t in _main_panel_labels())
+    arm, rig, q = make_scene(tmp_path, count=4)
+    job = _job(arm.name, perturbed(rig, q))
+    run_job(job)
+    assert job.error is None and job.done_frames == [1] and job.waited_s == 0
+    assert np.abs(read_pose(arm, rig) - job.result()[1].pose).max() < 1e-3  # keyed and shown
+
+
+def test_disable_stops_the_compile(cache):
+    addon.register()
+    proc = kernels.CHILD_STATE["proc"]
+    assert kernels.state() == "compiling" and proc.poll() is None
+    addon.unregister()
+    assert proc.poll() is not None and kernels.state() == "idle"
+    assert not bpy.app.timers.is_registered(panels.watch_kernels)
