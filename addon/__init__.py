@@ -6,7 +6,8 @@ through :func:`addon.core.runtime.engine_module`. Order: the settings and prefer
 operators and panels read them), the operators of each step, then the panels (the Animation
 panel, in ``ops/animation.py``, is a child of the main panel). Registering also starts the
 background compile of the engine's kernels (``core/kernels.py``: a child process, so that the
-first *Estimate* does not freeze the UI) and a timer that redraws the panel when it ends;
+first *Estimate* does not freeze the UI) and a timer that loads them into Blender in a
+background thread once they are compiled and redraws the panel;
 unregistering stops both.
 """
 
@@ -46,7 +47,7 @@ def register():
         bpy.utils.register_class(cls)
         _registered.append(cls)
     register_properties()
-    if kernels.start() == "compiling" and not bpy.app.timers.is_registered(watch_kernels):
+    if kernels.start() in (*kernels.BUSY, "cached") and not bpy.app.timers.is_registered(watch_kernels):
         bpy.app.timers.register(watch_kernels, first_interval=1.0)
 
 

@@ -10,11 +10,16 @@ compiler lock for it. It is skipped when a stamp (``handhull_kernels.json`` in t
 says the cache was filled for these engine files, this numba and this Python; the stamp is
 written when a child succeeds.
 
-:func:`state` -> ``"compiling"``, ``"ready"``, ``"failed"`` or ``"idle"`` (never started: the
-first estimate compiles in-process, as before); :func:`status_text` is the panel's line;
-:func:`wait` lets a job wait a little (a modal tick stays short). A failed child is not fatal:
-the estimate then compiles the kernels itself. Disabling the add-on stops a running child
-(numba writes each cache file whole, so a stopped child leaves no broken entry).
+When the child is done (or, the stamp matching, at :func:`preload`: the panel's timer or the
+first estimate), a daemon thread of this process loads the kernels from the cache (``warm_all``
+again: about 1 s of loading that would otherwise fall on the first estimate's steps, on the main
+thread). A failed child is not fatal: the thread then compiles them here (slower; the UI stays
+responsive). :func:`state` -> ``"compiling"``, ``"loading"``, ``"cached"`` (the stamp matched;
+nothing loaded yet), ``"ready"``, ``"failed"`` (the thread failed too: the first estimate
+compiles in its own steps, as before) or ``"idle"`` (never started); :func:`status_text` is the
+panel's line; :func:`wait` lets a job wait a little (a modal tick stays short). Disabling the
+add-on stops a running child (numba writes each cache file whole, so a stopped child leaves no
+broken entry).
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -54,7 +60,17 @@ print(json.dumps({"seconds": warm.warm_all()}), flush=True)
 """
 
 #: Process state (never saved): the child, when it started and ended, its log file, the verdict.
-CHILD_STATE: dict = {"proc": None, "started": None, "ended": None, "log": None, "state": "idle", "error": ""}
+CHILD_STATE: dict = {
+    "proc": None,
+    "thread": None,
+    "started": None,
+    "ended": None,
+    "log": None,
+    "state": "idle",
+    "error": "",
+}
+#: The states in which a job waits (the child compiles, or this process loads in a thread).
+BUSY = ("compiling", "loading")
 
 
 def cache_folder() -> Path:
@@ -104,13 +120,13 @@ def start(force: bool = False) -> str:
     :func:`state`. ``force`` ignores the stamp (the tests' way to see a real compile)."""
     from .runtime import configure_runtime
 
-    if CHILD_STATE["state"] == "compiling":
+    if CHILD_STATE["state"] in BUSY or (CHILD_STATE["state"] in ("cached", "ready") and not force):
         return state()
     configure_runtime()
     fp = fingerprint()
     if not force and _stamp_matches(fp):
-        CHILD_STATE.update(state="ready", error="", proc=None)
-        return "ready"
+        CHILD_STATE.update(proc=None, state="cached", error="")
+        return "cached"
     log = Path(tempfile.mkstemp(prefix="handhull_kernels_", suffix=".log")[1])
     cfg = json.dumps({"root": ROOT, "folder": str(FOLDER), "path": list(sys.path)})
     with open(log, "wb") as out:
@@ -131,11 +147,39 @@ def _log_tail(lines: int = 1) -> str:
     return " | ".join(text[-lines:])
 
 
+def preload() -> str:
+    """Start loading the cached kernels into this process in the background (state ``"cached"``
+    -> ``"loading"``); returns :func:`state`. Not done at enable: registering imports no engine."""
+    if state() == "cached":
+        CHILD_STATE.update(started=time.monotonic(), ended=None)
+        _load_in_thread()
+    return state()
+
+
+def _load_in_thread() -> None:
+    """Load the kernels into this process in a daemon thread (``warm_all``: from the cache the
+    child filled, or compiled here if the child failed), so no estimate step has to."""
+    from .runtime import engine_module
+
+    def run():
+        try:
+            engine_module("warmup").warm_all()
+        except Exception as e:  # reported on the panel; the estimate then compiles in-process
+            CHILD_STATE.update(state="failed", error=f"{type(e).__name__}: {e}", ended=time.monotonic())
+            print(f"handhull: loading the kernels failed: {CHILD_STATE['error']}", file=sys.stderr)
+            return
+        CHILD_STATE.update(state="ready", ended=time.monotonic())
+
+    CHILD_STATE["state"] = "loading"
+    CHILD_STATE["thread"] = thread = threading.Thread(target=run, name="handhull-kernels", daemon=True)
+    thread.start()
+
+
 def state() -> str:
-    """``"idle"``, ``"compiling"``, ``"ready"`` or ``"failed"`` (polls the child)."""
+    """``"idle"``, ``"compiling"`` (the child runs), ``"cached"``, ``"loading"`` (this process
+    loads them in a thread), ``"ready"`` or ``"failed"``; polls the child."""
     proc = CHILD_STATE["proc"]
     if CHILD_STATE["state"] == "compiling" and proc is not None and proc.poll() is not None:
-        CHILD_STATE["ended"] = time.monotonic()
         if proc.returncode == 0:
             last = _log_tail()
             try:
@@ -143,10 +187,11 @@ def state() -> str:
             except (ValueError, KeyError, TypeError):
                 seconds = None
             _write_stamp(CHILD_STATE["fingerprint"], seconds)
-            CHILD_STATE.update(state="ready", error="")
-        else:
-            CHILD_STATE.update(state="failed", error=_log_tail() or f"exit code {proc.returncode}")
+            CHILD_STATE["error"] = ""
+        else:  # not fatal: the thread compiles them in this process instead
+            CHILD_STATE["error"] = _log_tail() or f"exit code {proc.returncode}"
             print(f"handhull: the background kernel compile failed: {CHILD_STATE['error']}", file=sys.stderr)
+        _load_in_thread()
     return CHILD_STATE["state"]
 
 
@@ -158,13 +203,17 @@ def elapsed_s() -> float:
 
 
 def wait(timeout_s: float) -> str:
-    """Wait up to ``timeout_s`` for a compiling child; returns :func:`state`."""
-    proc = CHILD_STATE["proc"]
-    if state() == "compiling" and proc is not None:
-        try:
-            proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            pass
+    """Wait up to ``timeout_s`` for the child and the loading thread; returns :func:`state`."""
+    end = time.monotonic() + timeout_s
+    while state() in BUSY and time.monotonic() < end:
+        left = max(0.0, end - time.monotonic())
+        if CHILD_STATE["state"] == "compiling":
+            try:
+                CHILD_STATE["proc"].wait(timeout=left)
+            except subprocess.TimeoutExpired:
+                pass
+        else:
+            CHILD_STATE["thread"].join(timeout=left)
     return state()
 
 
@@ -173,15 +222,20 @@ def status_text() -> str:
     now = state()
     if now == "compiling":
         return f"Kernels: compiling (first run only), {elapsed_s():.0f} s"
-    if now == "ready":
+    if now == "loading":
+        if CHILD_STATE["error"]:
+            return f"Kernels: compiling in Blender (the background process failed), {elapsed_s():.0f} s"
+        return "Kernels: loading"
+    if now in ("ready", "cached"):
         return "Kernels: ready"
     if now == "failed":
-        return "Kernels: background compile failed; the first estimate compiles them"
+        return "Kernels: could not be prepared; the first estimate compiles them"
     return "Kernels: compiled on first use"
 
 
 def stop() -> None:
-    """Stop a running child (disable); its finished cache entries stay."""
+    """Stop a running child (disable); its finished cache entries stay. A loading thread is left
+    to finish (it cannot be stopped; it only loads)."""
     proc = CHILD_STATE["proc"]
     if proc is not None and proc.poll() is None:
         proc.terminate()

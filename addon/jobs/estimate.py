@@ -151,7 +151,7 @@ class EstimateRangeJob(Job):
         )
 
     def _step(self):
-        if kernels.state() == "compiling":  # the background compile runs: wait, a tick stays short
+        if kernels.preload() in kernels.BUSY:  # the kernels are being prepared: wait, a tick stays short
             if self._wait_from is None:
                 self._wait_from = time.monotonic()
             kernels.wait(WAIT_TICK_S)
@@ -186,7 +186,7 @@ class EstimateRangeJob(Job):
     @property
     def waiting_for_kernels(self) -> bool:
         """True while the job waits for the background compile (no frame started yet)."""
-        return not self.finished and not self._threads_set and kernels.state() == "compiling"
+        return not self.finished and not self._threads_set and kernels.state() in kernels.BUSY
 
     def status(self) -> str:
         s = super().status()

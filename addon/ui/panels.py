@@ -39,7 +39,8 @@ class HANDHULL_PT_main(_Panel, bpy.types.Panel):
             col.label(text=s.status)
         now = kernels.state()
         col.label(
-            text=kernels.status_text(), icon={"compiling": "TIME", "failed": "ERROR"}.get(now, "CHECKMARK")
+            text=kernels.status_text(),
+            icon={"compiling": "TIME", "loading": "TIME", "failed": "ERROR"}.get(now, "CHECKMARK"),
         )
 
 
@@ -52,9 +53,10 @@ def _redraw_views():
 
 
 def watch_kernels():
-    """``bpy.app.timers`` callback: redraw the panel each second while the kernels compile, and
-    once when they are done; then stop (returns None)."""
-    running = kernels.state() == "compiling"
+    """``bpy.app.timers`` callback: load cached kernels in the background (1 s after enable), redraw
+    the panel each second while the kernels compile or load, and once when they are done; then
+    stop (returns None)."""
+    running = kernels.preload() in kernels.BUSY  # also starts loading cached kernels
     _redraw_views()
     return 1.0 if running else None
 

@@ -1,7 +1,8 @@
 """The background compile after enable (``addon/core/kernels.py``): enabling starts it, the panel
 says compiling then ready, an estimate started meanwhile waits in short steps and then gives the
-very pose it gives without waiting, the stamp skips the next start, a failed compile leaves the
-estimate to compile in-process, and disabling stops the child.
+very pose it gives without waiting, the stamp skips the next child (the panel's timer then loads
+the cached kernels in a thread), a failed child leaves the compile to that thread, a failed
+thread leaves it to the estimate, and disabling stops the child.
 
 The child compiles into a fresh cache folder (``NUMBA_CACHE_DIR`` in its environment), so it
 really compiles; this process keeps its own numba cache (numba reads the variable once, at import).
@@ -86,16 +87,36 @@ def test_enable_compiles_in_the_background_and_an_estimate_waits(tmp_path, cache
     run_job(reference)
     assert reference.waited_s == 0 and np.array_equal(job.result()[1].pose, reference.result()[1].pose)
     kernels.CHILD_STATE.update(state="idle")
-    assert kernels.start() == "ready" and kernels.CHILD_STATE["proc"] is None  # the stamp: no child
+    assert kernels.start() == "cached" and kernels.CHILD_STATE["proc"] is None  # the stamp: no child
+    assert kernels.status_text() == "Kernels: ready"
+    assert panels.watch_kernels() == 1.0 and kernels.state() in ("loading", "ready")  # loads them
+    assert kernels.wait(600) == "ready"
 
 
-def test_a_failed_compile_leaves_the_estimate_to_compile_itself(tmp_path, cache, monkeypatch, capfd):
+def test_a_failed_child_leaves_the_compile_to_a_thread(tmp_path, cache, monkeypatch, capfd):
     monkeypatch.setattr(kernels, "CHILD", "import sys; print('no numba here'); sys.exit(3)")
     addon.register()
-    assert kernels.wait(60) == "failed"
+    assert kernels.wait(600) == "ready"  # the thread loaded (or compiled) them in this process
     assert kernels.CHILD_STATE["error"] == "no numba here" and not (cache / kernels.STAMP).exists()
     assert "the background kernel compile failed: no numba here" in capfd.readouterr().err
-    assert any("background compile failed" in t for t in _main_panel_labels())
+    arm, rig, q = make_scene(tmp_path, count=4)
+    job = _job(arm.name, perturbed(rig, q))
+    run_job(job)
+    assert job.error is None and job.done_frames == [1] and job.waited_s == 0
+
+
+def test_when_nothing_prepares_them_the_estimate_compiles_them(tmp_path, cache, monkeypatch, capfd):
+    import engine.warmup
+
+    def broken():
+        raise RuntimeError("no compiler")
+
+    monkeypatch.setattr(kernels, "CHILD", "import sys; sys.exit(4)")
+    monkeypatch.setattr(engine.warmup, "warm_all", broken)
+    addon.register()
+    assert kernels.wait(60) == "failed" and kernels.CHILD_STATE["error"] == "RuntimeError: no compiler"
+    assert "loading the kernels failed: RuntimeError: no compiler" in capfd.readouterr().err
+    assert any("could not be prepared" in t for t in _main_panel_labels())
     arm, rig, q = make_scene(tmp_path, count=4)
     job = _job(arm.name, perturbed(rig, q))
     run_job(job)
