@@ -1,7 +1,9 @@
 """HandHull engine: multi-view silhouettes -> octree voxel hull -> 31-DOF hand pose.
 
 Pure numpy + numba, never imports Blender. Public functions are imported lazily, so
-``import engine`` is cheap and does not load numba until a kernel is needed.
+``import engine`` is cheap and does not load numba until a kernel is needed. Importing it sets
+the environment defaults of :mod:`engine.runtime` (OpenMP waits passively), before numba starts
+its threads.
 """
 
 from importlib import import_module
@@ -10,6 +12,7 @@ from importlib import import_module
 #: (``[tool.setuptools.dynamic]``) and a test checks that ``blender_manifest.toml`` says the same.
 __version__ = "0.1.0"
 
+from . import runtime as _runtime
 from .errors import (
     CameraError,
     FilterError,
@@ -20,6 +23,8 @@ from .errors import (
     PoseError,
     RigError,
 )
+
+_runtime.configure()
 
 _LAZY = {
     "load_rig": ".model.rig",

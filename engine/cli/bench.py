@@ -12,7 +12,7 @@ from ..errors import HandHullError
 from ..synth.poses import ALL_CLASSES
 
 #: The benchmarks, in the order of ``--help``.
-BENCHMARKS = ("simulate", "carve", "policy", "track", "accuracy", "peer")
+BENCHMARKS = ("simulate", "carve", "policy", "track", "load", "accuracy", "peer")
 
 
 def add_command(sub) -> None:
@@ -22,7 +22,7 @@ def add_command(sub) -> None:
         "--repeats",
         type=int,
         default=None,
-        help="simulate, carve: timed repeats per row (default 30 and 9)",
+        help="simulate, carve, load: timed repeats per row (default 30, 9 and 7 rounds)",
     )
     add_accuracy_args(s)
     s.add_argument(
@@ -224,6 +224,10 @@ def run(args) -> None:
         from ..bench.track import print_table, run_bench_track
 
         print_table(run_bench_track())
+    elif args.what == "load":
+        from ..bench.load import print_bench_load
+
+        print_bench_load(**({} if args.repeats is None else {"rounds": args.repeats}))
     elif args.what == "accuracy":
         run_accuracy(args)
     elif args.what == "peer":

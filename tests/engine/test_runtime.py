@@ -1,0 +1,37 @@
+"""engine.runtime: importing the engine makes OpenMP wait passively unless the user chose a
+policy, before numba starts its threads; the policy changes no result (the thread-count tests
+run under it: tests/engine/tracking/test_track_threads.py)."""
+
+import os
+import subprocess
+import sys
+
+from tests.helpers import ROOT
+
+CODE = "import os, engine; print(os.environ.get('OMP_WAIT_POLICY'))"
+
+
+def _policy(env):
+    env = {**{k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}, **env}
+    out = subprocess.run([sys.executable, "-c", CODE], cwd=ROOT, env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip()
+
+
+def test_importing_the_engine_sets_a_passive_wait_policy():
+    assert _policy({}) == "PASSIVE"
+    assert _policy({"OMP_WAIT_POLICY": "ACTIVE"}) == "ACTIVE"  # the user's choice wins
+
+
+def test_the_policy_is_in_effect_before_numba_launches_threads():
+    code = (
+        "import engine, numba, numpy as np\n"
+        "from engine.voxels.sat import summed_area_tables\n"
+        "summed_area_tables([np.ones((8, 8), np.uint8)])\n"  # a parallel kernel: the layer starts
+        "import os; print(numba.threading_layer(), os.environ['OMP_WAIT_POLICY'])"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    layer, policy = out.stdout.split()
+    assert layer in ("omp", "tbb", "workqueue") and policy == "PASSIVE"
