@@ -1,8 +1,11 @@
 """How the engine's parallel kernels share the cores: numba's threading layer and its wait policy.
 
-Chosen once per process, before numba starts its threads; :func:`configure` runs when the
-engine package is imported (``engine/__init__.py``: no numba import, only environment defaults
-that a value already set overrides).
+:func:`configure` runs when the engine package is imported (``engine/__init__.py``: no numba
+import, only environment defaults that a value already set overrides, in effect because numba
+starts its threads later, at the first parallel kernel). :func:`configure_numba` sets the chunk
+size, which numba keeps per launching thread: the command line, the tracker
+(:class:`~engine.tracking.sequence.SequenceJob`) and the add-on's jobs call it; a host that runs
+kernels from threads of its own (a threaded Dask worker) calls it in each.
 
 - **Wait policy: passive.** numba's OpenMP layer (the one it picks outside Blender: TBB is not in
   the pinned numba 0.68.1 wheel's environment, ``python -m numba -s`` says omp and workqueue
@@ -15,8 +18,12 @@ that a value already set overrides).
   bundled library; TBB workers sleep when idle). workqueue also waits passively but is not
   thread-safe (two threads launching kernels abort the process), which a threaded host (the
   add-on's loading thread, a threaded Dask worker) cannot rule out, so it is never forced.
-- **Chunk size: numba's static split** (``numba.set_parallel_chunksize(0)``). Chunks of 16
-  iterations handed out dynamically showed no consistent gain in the same benchmark.
+- **Chunk size: 16 iterations** (``numba.set_parallel_chunksize``; 0 would be numba's static
+  split, one block per thread). A thread that loses its core then holds up the others by at most
+  one small chunk. In the two runs that interleaved both sizes in one process, 16 beat 0 on every
+  kernel under load: loaded 2-thread time over loaded 1-thread time, carve 0.69-0.73 against
+  1.01-1.02, fit 0.78-0.89 against 0.79-1.05, raster 0.56-0.62 against 0.71-0.76. The results do
+  not change (each iteration writes its own output; the thread-count tests run under it).
 - **Threads: all cores** (numba's default; ``NUMBA_NUM_THREADS`` or the add-on's preference
   lower it). Results do not depend on the count (tests/engine/tracking/test_track_threads.py).
 """
@@ -27,6 +34,8 @@ import os
 
 #: OpenMP's wait policy (read by GNU and LLVM OpenMP when numba loads its OpenMP layer).
 WAIT_POLICY = "PASSIVE"
+#: Iterations per chunk of a parallel loop (``numba.set_parallel_chunksize``).
+CHUNKSIZE = 16
 
 
 def configure() -> dict:
@@ -37,3 +46,12 @@ def configure() -> dict:
     """
     os.environ.setdefault("OMP_WAIT_POLICY", WAIT_POLICY)
     return {"OMP_WAIT_POLICY": os.environ["OMP_WAIT_POLICY"]}
+
+
+def configure_numba(chunksize: int = CHUNKSIZE) -> int:
+    """Set numba's parallel chunk size for kernels launched from the calling thread (imports
+    numba); returns the size in effect."""
+    import numba
+
+    numba.set_parallel_chunksize(int(chunksize))
+    return numba.get_parallel_chunksize()

@@ -55,10 +55,12 @@ def configure_runtime() -> str | None:
 
 
 def apply_threads() -> int:
-    """Apply the thread-count preference (0 = all cores) to numba; returns the count in use."""
+    """Apply the thread-count preference (0 = all cores) and the engine's parallel chunk size
+    (``engine.runtime``) to numba; returns the count in use."""
     configure_runtime()
     import numba
 
+    engine_module("runtime").configure_numba()
     wanted = int(get_prefs().threads)
     n = numba.config.NUMBA_NUM_THREADS if wanted <= 0 else min(wanted, numba.config.NUMBA_NUM_THREADS)
     numba.set_num_threads(n)

@@ -9,8 +9,8 @@ numba threads:
   tracking frame), 20 iterations;
 - ``raster``: the simulator's rasteriser, the same 8 masks.
 
-Every threading set-up (:data:`SETUPS`: the layer and its wait policy; the engine's own is
-:mod:`engine.runtime`'s) runs in its own process (numba picks its layer once, OpenMP reads its
+Every threading set-up (:data:`SETUPS`: the layer and its wait policy; the engine's own,
+:mod:`engine.runtime`'s, is the passive OpenMP row at chunk size 16) runs in its own process (numba picks its layer once, OpenMP reads its
 wait policy once), which starts and stops the busy processes itself. Within it, rounds interleave
 quiet and loaded, 1 and 2 threads and the parallel chunk sizes (0: numba's static split, and
 :data:`CHUNK`), so that whatever else loads the machine falls on every cell alike. Times are

@@ -75,8 +75,10 @@ def main(argv=None, prog: str = PROG) -> int:
 
     def run():
         args = parser.parse_args(argv)
+        from ..runtime import configure_numba
         from ..warmup import announce_compiles
 
+        configure_numba()
         listener = announce_compiles()
         try:
             args.func(args)

@@ -162,8 +162,10 @@ class SequenceJob:
         forearm=None,
     ):
         from ..model.surface import build_surface, hand_only
+        from ..runtime import configure_numba
         from .filters import make_filter
 
+        configure_numba()  # the chunk size of the kernels this thread launches (engine.runtime)
         self.cameras = list(cameras)
         if not self.cameras:
             raise HandHullError("no cameras given: pass the list from engine.load_cameras(path)")

@@ -184,6 +184,10 @@ def test_installed_zip_estimates_a_frame(built, tmp_path):
     assert res["numba_file"].startswith(str(home)) and res["cv2_file"].startswith(str(home))
     assert res["numba_cache"] == res["user_dir"] and res["numba_cache"].startswith(str(home))
     assert res["cache_files"] > 0
+    # enabling compiled the kernels in a background process of the installed extension, which
+    # the estimate waited for, and left its stamp in the user folder
+    assert res["kernels_at_enable"] == "compiling" and res["kernels_after"] == "ready"
+    assert res["kernels_error"] == "" and res["stamp"]
     print(f"\ninstalled zip {zip_path.name} ({zip_path.stat().st_size / 2**20:.1f} MiB), ", end="")
     print(f"{100 * res['outside']:.2f} % outside", end="")
     check_estimate(res["est"], np.array(res["truth"]), np.array(res["init"]), what="installed zip")

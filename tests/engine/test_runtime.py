@@ -35,3 +35,30 @@ def test_the_policy_is_in_effect_before_numba_launches_threads():
     assert out.returncode == 0, out.stderr
     layer, policy = out.stdout.split()
     assert layer in ("omp", "tbb", "workqueue") and policy == "PASSIVE"
+
+
+def test_the_chunk_size_changes_no_result():
+    import numba
+    import numpy as np
+
+    from engine.bench.carve import hand_scene
+    from engine.model.rig import load_rig
+    from engine.runtime import CHUNKSIZE, configure_numba
+    from engine.solvers import fit
+    from engine.voxels.carve import carve
+
+    rig = load_rig()
+    cams, masks, _ = hand_scene(4, (160, 120))
+    out = {}
+    before = numba.get_parallel_chunksize()
+    try:
+        for chunk in (0, 1, CHUNKSIZE):
+            assert configure_numba(chunk) == chunk
+            hull = carve(masks, cams, level=7)
+            res = fit(hull, rig, masks=masks, cameras=cams, max_iter=15)
+            out[chunk] = (hull.ijk, hull.node_state, res.pose)
+    finally:
+        numba.set_parallel_chunksize(before)
+    for chunk in (1, CHUNKSIZE):
+        for a, b in zip(out[0], out[chunk]):
+            assert np.array_equal(a, b)

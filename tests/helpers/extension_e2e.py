@@ -30,6 +30,8 @@ out["engine_at_register"] = sorted(
     m for m in sys.modules if m.startswith(MOD + ".engine") or m in ("numba", "cv2")
 )
 out["prefs"] = bpy.context.preferences.addons[MOD].preferences is not None
+kernels = importlib.import_module(MOD + ".addon.core.kernels")
+out["kernels_at_enable"] = kernels.state()  # the background compile (a fresh user folder: compiling)
 
 for o in list(bpy.data.objects):  # the factory scene's cube, camera and light
     bpy.data.objects.remove(o)
@@ -74,4 +76,6 @@ out["cv2_file"] = getattr(cv2, "__file__", None)
 out["numba_cache"] = os.environ.get("NUMBA_CACHE_DIR")
 out["user_dir"] = bpy.utils.extension_path_user(MOD, path="numba_cache")
 out["cache_files"] = sum(len(f) for _, _, f in os.walk(out["numba_cache"] or "/nonexistent"))
+out["kernels_after"], out["kernels_error"] = kernels.state(), kernels.CHILD_STATE["error"]
+out["stamp"] = (kernels.cache_folder() / kernels.STAMP).is_file()
 print("RESULT " + json.dumps(out))
