@@ -2,8 +2,8 @@
 
 Pure numpy + numba, never imports Blender. Public functions are imported lazily, so
 ``import engine`` is cheap and does not load numba until a kernel is needed. Importing it sets
-the environment defaults of :mod:`engine.runtime` (OpenMP waits passively), before numba starts
-its threads.
+the environment defaults of :mod:`engine.runtime` (OpenMP waits passively, OpenBLAS runs one
+thread), before numba starts its threads.
 """
 
 from importlib import import_module
@@ -12,7 +12,7 @@ from importlib import import_module
 #: (``[tool.setuptools.dynamic]``) and a test checks that ``blender_manifest.toml`` says the same.
 __version__ = "0.1.0"
 
-from . import runtime as _runtime
+from . import runtime  # noqa: F401 (first: its environment defaults precede numpy and numba)
 from .errors import (
     CameraError,
     FilterError,
@@ -23,8 +23,6 @@ from .errors import (
     PoseError,
     RigError,
 )
-
-_runtime.configure()
 
 _LAZY = {
     "load_rig": ".model.rig",

@@ -1,8 +1,9 @@
 """How the engine's parallel kernels share the cores: numba's threading layer and its wait policy.
 
-:func:`configure` runs when the engine package is imported (``engine/__init__.py``: no numba
-import, only environment defaults that a value already set overrides, in effect because numba
-starts its threads later, at the first parallel kernel). :func:`configure_numba` sets the chunk
+:func:`configure` runs when this module is imported, which ``engine/__init__.py`` does first:
+no numba or numpy import, only environment defaults that a value already set overrides, in
+effect because numba starts its threads later, at the first parallel kernel (and, for OpenBLAS,
+when numpy is first imported after the engine, as on the command line). :func:`configure_numba` sets the chunk
 size, which numba keeps per launching thread: the command line, the tracker
 (:class:`~engine.tracking.sequence.SequenceJob`) and the add-on's jobs call it; a host that runs
 kernels from threads of its own (a threaded Dask worker) calls it in each.
@@ -24,6 +25,11 @@ kernels from threads of its own (a threaded Dask worker) calls it in each.
   kernel under load: loaded 2-thread time over loaded 1-thread time, carve 0.69-0.73 against
   1.01-1.02, fit 0.78-0.89 against 0.79-1.05, raster 0.56-0.62 against 0.71-0.76. The results do
   not change (each iteration writes its own output; the thread-count tests run under it).
+- **OpenBLAS: one thread** (``OPENBLAS_NUM_THREADS=1``). numpy's linear algebra here is small
+  (4x4 inverses, 31x31 solves, 3x3 eigenvectors); OpenBLAS's own pool of spinning threads only
+  competes with numba's. Measured at load average 18: a 31x31 ``np.linalg.solve`` took 11.9 ms
+  with OpenBLAS's 2 threads and 27 us with one; a 4x4 inverse 22 us and 9 us. (Inside Blender
+  numpy is loaded before the add-on, so this default does not reach it.)
 - **Threads: all cores** (numba's default; ``NUMBA_NUM_THREADS`` or the add-on's preference
   lower it). Results do not depend on the count (tests/engine/tracking/test_track_threads.py).
 """
@@ -34,6 +40,8 @@ import os
 
 #: OpenMP's wait policy (read by GNU and LLVM OpenMP when numba loads its OpenMP layer).
 WAIT_POLICY = "PASSIVE"
+#: OpenBLAS's thread count (numpy's BLAS in the pinned wheel).
+BLAS_THREADS = "1"
 #: Iterations per chunk of a parallel loop (``numba.set_parallel_chunksize``).
 CHUNKSIZE = 16
 
@@ -45,7 +53,11 @@ def configure() -> dict:
     calls it on import, so only code that ran a kernel before importing the engine escapes it.
     """
     os.environ.setdefault("OMP_WAIT_POLICY", WAIT_POLICY)
-    return {"OMP_WAIT_POLICY": os.environ["OMP_WAIT_POLICY"]}
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", BLAS_THREADS)
+    return {k: os.environ[k] for k in ("OMP_WAIT_POLICY", "OPENBLAS_NUM_THREADS")}
+
+
+configure()
 
 
 def configure_numba(chunksize: int = CHUNKSIZE) -> int:

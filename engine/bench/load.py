@@ -10,13 +10,13 @@ numba threads:
 - ``raster``: the simulator's rasteriser, the same 8 masks.
 
 Every threading set-up (:data:`SETUPS`: the layer and its wait policy; the engine's own,
-:mod:`engine.runtime`'s, is the passive OpenMP row at chunk size 16) runs in its own process (numba picks its layer once, OpenMP reads its
-wait policy once), which starts and stops the busy processes itself. Within it, rounds interleave
-quiet and loaded, 1 and 2 threads and the parallel chunk sizes (0: numba's static split, and
-:data:`CHUNK`), so that whatever else loads the machine falls on every cell alike. Times are
-medians over the rounds in ms; ``ratio`` is the loaded time over the same set-up's quiet
-single-thread time (the issue's target: 1.3 or less), ``vs 1t`` the loaded time over the loaded
-single-thread time.
+:mod:`engine.runtime`'s, is the passive OpenMP row at chunk size 16) runs in its own process
+(numba picks its layer once, OpenMP reads its wait policy once), which starts and stops the busy
+processes itself. Within it, rounds interleave quiet and loaded, 1 and 2 threads and the parallel
+chunk sizes (0: numba's static split, and :data:`CHUNK`), so that whatever else loads the machine
+falls on every cell alike. Times are medians over the rounds in ms; ``ratio`` is the loaded
+time over the same set-up's quiet single-thread time (the issue's target: 1.3 or less),
+``vs 1t`` the loaded time over the loaded single-thread time.
 """
 
 from __future__ import annotations

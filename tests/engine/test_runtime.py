@@ -8,19 +8,48 @@ import sys
 
 from tests.helpers import ROOT
 
-CODE = "import os, engine; print(os.environ.get('OMP_WAIT_POLICY'))"
+CODE = "import os, engine; print(os.environ.get('OMP_WAIT_POLICY'), os.environ.get('OPENBLAS_NUM_THREADS'))"
+DEFAULTS = ("OMP_WAIT_POLICY", "OPENBLAS_NUM_THREADS")
 
 
 def _policy(env):
-    env = {**{k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}, **env}
+    env = {**{k: v for k, v in os.environ.items() if k not in DEFAULTS}, **env}
     out = subprocess.run([sys.executable, "-c", CODE], cwd=ROOT, env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     return out.stdout.strip()
 
 
-def test_importing_the_engine_sets_a_passive_wait_policy():
-    assert _policy({}) == "PASSIVE"
-    assert _policy({"OMP_WAIT_POLICY": "ACTIVE"}) == "ACTIVE"  # the user's choice wins
+def test_importing_the_engine_sets_a_passive_wait_policy_and_one_blas_thread():
+    assert _policy({}) == "PASSIVE 1"
+    assert (
+        _policy({"OMP_WAIT_POLICY": "ACTIVE", "OPENBLAS_NUM_THREADS": "2"}) == "ACTIVE 2"
+    )  # the user's wins
+
+
+BLAS_THREADS = """
+import ctypes, glob, os
+{first}
+import numpy
+libs = glob.glob(os.path.join(os.path.dirname(numpy.__file__), "..", "numpy.libs", "*openblas*"))
+blas = ctypes.CDLL(libs[0])
+for name in ("openblas_get_num_threads64_", "openblas_get_num_threads"):
+    if hasattr(blas, name):
+        print(getattr(blas, name)())
+        break
+"""
+
+
+def _blas_threads(first):
+    env = {k: v for k, v in os.environ.items() if k not in DEFAULTS}
+    code = BLAS_THREADS.format(first=first)
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    return int(out.stdout)
+
+
+def test_numpy_loaded_after_the_engine_runs_one_blas_thread():
+    assert _blas_threads("import engine") == 1
+    assert _blas_threads("") == min(2, os.cpu_count())  # numpy alone: OpenBLAS's own pool
 
 
 def test_the_policy_is_in_effect_before_numba_launches_threads():
