@@ -47,7 +47,9 @@ def register():
         bpy.utils.register_class(cls)
         _registered.append(cls)
     register_properties()
-    if kernels.start() in (*kernels.BUSY, "cached") and not bpy.app.timers.is_registered(watch_kernels):
+    if kernels.start() in (*kernels.BUSY, "cached", "pending") and not bpy.app.timers.is_registered(
+        watch_kernels
+    ):
         bpy.app.timers.register(watch_kernels, first_interval=1.0)
 
 

@@ -14,8 +14,10 @@ When the child is done (or, the stamp matching, at :func:`preload`: the panel's 
 first estimate), a daemon thread of this process loads the kernels from the cache (``warm_all``
 again: about 1 s of loading that would otherwise fall on the first estimate's steps, on the main
 thread). A failed child is not fatal: the thread then compiles them here (slower; the UI stays
-responsive). :func:`state` -> ``"compiling"``, ``"loading"``, ``"cached"`` (the stamp matched;
-nothing loaded yet), ``"ready"``, ``"failed"`` (the thread failed too: the first estimate
+responsive), as it does when the child cannot start (``"pending"``).
+
+:func:`state` -> ``"compiling"``, ``"loading"``, ``"cached"`` (the stamp matched; nothing loaded
+yet), ``"pending"``, ``"ready"``, ``"failed"`` (the thread failed too: the first estimate
 compiles in its own steps, as before) or ``"idle"`` (never started); :func:`status_text` is the
 panel's line; :func:`wait` lets a job wait a little (a modal tick stays short). Disabling the
 add-on stops a running child (numba writes each cache file whole, so a stopped child leaves no
@@ -120,7 +122,7 @@ def start(force: bool = False) -> str:
     :func:`state`. ``force`` ignores the stamp (the tests' way to see a real compile)."""
     from .runtime import configure_runtime
 
-    if CHILD_STATE["state"] in BUSY or (CHILD_STATE["state"] in ("cached", "ready") and not force):
+    if CHILD_STATE["state"] in BUSY or (CHILD_STATE["state"] in ("cached", "pending", "ready") and not force):
         return state()
     configure_runtime()
     fp = fingerprint()
@@ -129,10 +131,22 @@ def start(force: bool = False) -> str:
         return "cached"
     log = Path(tempfile.mkstemp(prefix="handhull_kernels_", suffix=".log")[1])
     cfg = json.dumps({"root": ROOT, "folder": str(FOLDER), "path": list(sys.path)})
-    with open(log, "wb") as out:
-        proc = subprocess.Popen(
-            [sys.executable, "-c", CHILD, cfg], stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
+    flags = getattr(subprocess, "CREATE_NO_WINDOW", 0)  # Windows: no console window pops up
+    try:
+        with open(log, "wb") as out:
+            proc = subprocess.Popen(
+                [sys.executable, "-c", CHILD, cfg],
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                creationflags=flags,
+            )
+    except OSError as e:  # no usable Python binary: the thread compiles them here, at preload()
+        CHILD_STATE.update(proc=None, state="pending", error=f"cannot start {sys.executable}: {e}")
+        print(
+            f"handhull: the background kernel compile did not start: {CHILD_STATE['error']}", file=sys.stderr
         )
+        return "pending"
     CHILD_STATE.update(
         proc=proc, started=time.monotonic(), ended=None, log=log, state="compiling", error="", fingerprint=fp
     )
@@ -148,9 +162,10 @@ def _log_tail(lines: int = 1) -> str:
 
 
 def preload() -> str:
-    """Start loading the cached kernels into this process in the background (state ``"cached"``
-    -> ``"loading"``); returns :func:`state`. Not done at enable: registering imports no engine."""
-    if state() == "cached":
+    """Start loading the cached kernels into this process in the background (state ``"cached"``,
+    or ``"pending"`` when the child could not start, -> ``"loading"``); returns :func:`state`.
+    Not done at enable: registering imports no engine."""
+    if state() in ("cached", "pending"):
         CHILD_STATE.update(started=time.monotonic(), ended=None)
         _load_in_thread()
     return state()
@@ -165,8 +180,9 @@ def _load_in_thread() -> None:
         try:
             engine_module("warmup").warm_all()
         except Exception as e:  # reported on the panel; the estimate then compiles in-process
-            CHILD_STATE.update(state="failed", error=f"{type(e).__name__}: {e}", ended=time.monotonic())
-            print(f"handhull: loading the kernels failed: {CHILD_STATE['error']}", file=sys.stderr)
+            error = f"{type(e).__name__}: {e}"
+            print(f"handhull: loading the kernels failed: {error}", file=sys.stderr, flush=True)
+            CHILD_STATE.update(state="failed", error=error, ended=time.monotonic())  # after the message
             return
         CHILD_STATE.update(state="ready", ended=time.monotonic())
 
@@ -228,6 +244,8 @@ def status_text() -> str:
         return "Kernels: loading"
     if now in ("ready", "cached"):
         return "Kernels: ready"
+    if now == "pending":
+        return "Kernels: compiled in Blender on first use (the background process did not start)"
     if now == "failed":
         return "Kernels: could not be prepared; the first estimate compiles them"
     return "Kernels: compiled on first use"

@@ -131,3 +131,13 @@ def test_disable_stops_the_compile(cache):
     addon.unregister()
     assert proc.poll() is not None and kernels.state() == "idle"
     assert not bpy.app.timers.is_registered(panels.watch_kernels)
+
+
+def test_a_child_that_cannot_start_leaves_the_compile_to_the_thread(tmp_path, cache, monkeypatch, capfd):
+    monkeypatch.setattr(kernels.sys, "executable", str(tmp_path / "no-python-here"))
+    addon.register()  # registering still succeeds, and imports no engine module yet
+    assert kernels.state() == "pending" and "cannot start" in kernels.CHILD_STATE["error"]
+    assert "did not start" in capfd.readouterr().err
+    assert "background process did not start" in kernels.status_text()
+    assert panels.watch_kernels() == 1.0  # the timer starts the thread
+    assert kernels.wait(600) == "ready"
