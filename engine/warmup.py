@@ -12,7 +12,8 @@ the cache for every later process. Add-ons run it in a subprocess after enable
 
 :func:`announce_compiles` installs a numba event listener that prints ``compiling kernels (first
 run only)`` on stderr once, when the first real compilation starts (a kernel loaded from the
-cache raises no event, so a warm run prints nothing). :func:`engine_dispatchers` lists the jitted
+cache raises no event, so a warm run prints nothing); the command line installs it when stderr
+is a terminal. :func:`engine_dispatchers` lists the jitted
 functions of the engine's modules (the tests snapshot their compiled signatures).
 """
 

@@ -9,13 +9,15 @@ on stderr and exit with code 2, never a traceback. ``--version`` prints the vers
 (``engine.__version__``). The console script ``handhull`` (``pyproject.toml``) is the same command.
 
 A command that makes numba compile (the first run after an install, or after a kernel changed)
-prints ``compiling kernels (first run only)`` on stderr once, as the compile starts
-(:func:`engine.warmup.announce_compiles`); kernels loaded from the cache print nothing.
+prints ``compiling kernels (first run only)`` on stderr once, as the compile starts, when stderr
+is a terminal, like ``track``'s progress bar (:func:`engine.warmup.announce_compiles`); kernels
+loaded from the cache print nothing, and logs and pipes get no extra line.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 from .. import __version__
 from .common import Parser, guarded
@@ -79,11 +81,12 @@ def main(argv=None, prog: str = PROG) -> int:
         from ..warmup import announce_compiles
 
         configure_numba()
-        listener = announce_compiles()
+        listener = announce_compiles() if sys.stderr.isatty() else None  # as track's progress bar
         try:
             args.func(args)
         finally:
-            listener.close()
+            if listener is not None:
+                listener.close()
 
     return guarded(run)
 

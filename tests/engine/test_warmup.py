@@ -66,32 +66,45 @@ def test_warm_all_leaves_nothing_to_compile(tmp_path):
     assert res["compiled"] >= 25 and res["kernels"] >= len(KERNEL_MODULES)
 
 
+def _on_a_terminal(args, env):
+    """Run ``python args`` with stderr on a pseudo-terminal; (exit code, what it printed there)."""
+    import pty
+
+    master, slave = pty.openpty()
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, *args], cwd=ROOT, env={**os.environ, **env}, stdout=subprocess.PIPE, stderr=slave
+        )
+        os.close(slave)
+        chunks = []
+        while True:
+            try:
+                data = os.read(master, 4096)
+            except OSError:  # the child closed the terminal
+                break
+            if not data:
+                break
+            chunks.append(data)
+        proc.wait(timeout=600)
+    finally:
+        os.close(master)
+    return proc.returncode, b"".join(chunks).decode(errors="replace").replace("\r\n", "\n")
+
+
 def test_the_cli_says_compiling_only_when_it_compiles(tmp_path):
     env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache")}  # an empty cache: a first run
-    assert (
-        _run(
-            ["-m", "engine", "cameras", "--count", "2", "--size", "80x60", "--out", str(tmp_path / "c.json")]
-        ).returncode
-        == 0
-    )
-    runs = []
-    for k in range(2):
-        argv = [
-            "-m",
-            "engine",
-            "simulate",
-            "--pose",
-            "rigs/poses/demo.json",
-            "--cameras",
-            str(tmp_path / "c.json"),
-        ]
-        runs.append(_run([*argv, "--out", str(tmp_path / f"m{k}")], env))
-        assert runs[-1].returncode == 0, runs[-1].stderr[-2000:]
-    first, second = (r.stderr.splitlines() for r in runs)
-    assert first.count(COMPILING) == 1  # once, however many kernels compile
-    assert COMPILING not in second  # loaded from the cache: silent
+    cams = str(tmp_path / "c.json")
+    assert _run(["-m", "engine", "cameras", "--count", "2", "--size", "80x60", "--out", cams]).returncode == 0
+    argv = ["-m", "engine", "simulate", "--pose", "rigs/poses/demo.json", "--cameras", cams]
+    code, first = _on_a_terminal([*argv, "--out", str(tmp_path / "m0")], env)
+    assert code == 0 and first.splitlines().count(COMPILING) == 1  # once, however many kernels compile
     assert any(p.suffix == ".nbi" for p in (tmp_path / "cache").rglob("*"))
-    for name in ("cam01.png", "cam02.png"):  # the same masks either way
-        assert (tmp_path / "m0" / name).read_bytes() == (tmp_path / "m1" / name).read_bytes()
-    version = _run(["-m", "engine", "--version"], env)
-    assert version.returncode == 0 and COMPILING not in version.stderr
+    code, second = _on_a_terminal([*argv, "--out", str(tmp_path / "m1")], env)
+    assert code == 0 and COMPILING not in second  # loaded from the cache: silent
+    piped = _run([*argv, "--out", str(tmp_path / "m2")], {"NUMBA_CACHE_DIR": str(tmp_path / "cold")})
+    assert piped.returncode == 0 and COMPILING not in piped.stderr  # compiling, but not on a terminal
+    for name in ("cam01.png", "cam02.png"):  # the same masks every way
+        for k in (1, 2):
+            assert (tmp_path / "m0" / name).read_bytes() == (tmp_path / f"m{k}" / name).read_bytes()
+    code, version = _on_a_terminal(["-m", "engine", "--version"], env)
+    assert code == 0 and COMPILING not in version

@@ -133,6 +133,7 @@ TOP = (
     "fit",
     "table1",
     "bench",
+    "warmup",
 )
 
 
@@ -207,7 +208,7 @@ def test_the_help_lists_every_command_in_order(capsys):
         "silhouettes",
         "fit",
     )
-    commands += ("table1", "bench")
+    commands += ("table1", "bench", "warmup")
     listed = [m.group(1) for m in re.finditer(r"^    (\S+)", out, re.M)]
     assert listed == list(commands)
 
