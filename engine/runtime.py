@@ -3,28 +3,30 @@
 :func:`configure` runs when this module is imported, which ``engine/__init__.py`` does first:
 no numba or numpy import, only environment defaults that a value already set overrides, in
 effect because numba starts its threads later, at the first parallel kernel (and, for OpenBLAS,
-when numpy is first imported after the engine, as on the command line). :func:`configure_numba` sets the chunk
-size, which numba keeps per launching thread: the command line, the tracker
-(:class:`~engine.tracking.sequence.SequenceJob`) and the add-on's jobs call it; a host that runs
-kernels from threads of its own (a threaded Dask worker) calls it in each.
+when numpy is first imported after the engine, as on the command line).
+:func:`configure_numba` sets the chunk size, which numba keeps per launching thread: the command
+line, the tracker (:class:`~engine.tracking.sequence.SequenceJob`) and the add-on's jobs call it;
+a host that runs kernels from threads of its own (a threaded Dask worker) calls it in each.
 
 - **Wait policy: passive.** numba's OpenMP layer (the one it picks outside Blender: TBB is not in
   the pinned numba 0.68.1 wheel's environment, ``python -m numba -s`` says omp and workqueue
   are available) lets GNU OpenMP spin-wait at every barrier by default. Beside busy processes a
-  spinning thread burns the time slice its partner needs: in four runs of ``python -m engine
-  bench load`` (a shared machine, load average 12-19) the loaded 2-thread carve took 2.8-5.2x
-  its loaded single-thread time (fit 1.3-1.8x) with the default policy, 0.3-1.4x (fit
-  0.85-1.05x) with ``OMP_WAIT_POLICY=PASSIVE``. Quiet, passive cost nothing measurable.
+  spinning thread burns the time slice its partner needs: in the three runs of ``python -m
+  engine bench load`` that interleave their rounds (a shared machine, load average 13-26) the
+  loaded 2-thread carve took 2.7-3.4x its loaded single-thread time with the default policy and
+  0.7-1.0x with ``OMP_WAIT_POLICY=PASSIVE`` (fit 1.2-1.4x against 0.8-1.05x). "Quiet" (on
+  this shared machine) the passive 2-thread kernels were faster too.
 - **Layer: numba's default order** (tbb, omp, workqueue). Inside Blender it is TBB (Blender's
   bundled library; TBB workers sleep when idle). workqueue also waits passively but is not
   thread-safe (two threads launching kernels abort the process), which a threaded host (the
   add-on's loading thread, a threaded Dask worker) cannot rule out, so it is never forced.
 - **Chunk size: 16 iterations** (``numba.set_parallel_chunksize``; 0 would be numba's static
   split, one block per thread). A thread that loses its core then holds up the others by at most
-  one small chunk. In the two runs that interleaved both sizes in one process, 16 beat 0 on every
-  kernel under load: loaded 2-thread time over loaded 1-thread time, carve 0.69-0.73 against
-  1.01-1.02, fit 0.78-0.89 against 0.79-1.05, raster 0.56-0.62 against 0.71-0.76. The results do
-  not change (each iteration writes its own output; the thread-count tests run under it).
+  one small chunk. In each of those three runs, 16 beat 0 on every kernel under load: loaded
+  2-thread time over loaded 1-thread time, carve 0.69-0.81 against 1.01-1.03, fit 0.78-0.89
+  against 0.79-1.05, raster 0.56-0.75 against 0.71-0.79. The results do not change (each
+  iteration writes its own output; tests/engine/test_runtime.py, and the thread-count tests run
+  under it).
 - **OpenBLAS: one thread** (``OPENBLAS_NUM_THREADS=1``). numpy's linear algebra here is small
   (4x4 inverses, 31x31 solves, 3x3 eigenvectors); OpenBLAS's own pool of spinning threads only
   competes with numba's. Measured at load average 18: a 31x31 ``np.linalg.solve`` took 11.9 ms
