@@ -26,7 +26,9 @@ from importlib import import_module
 #: The message of :func:`announce_compiles` (the command line prints it once, on stderr).
 COMPILING = "compiling kernels (first run only)"
 
-#: The engine modules that hold numba kernels (the ones :func:`warm_all` must reach).
+#: The engine modules that hold the product's numba kernels (the ones :func:`warm_all` must
+#: reach; ``synth.shade`` and ``synth.subjects`` only make benchmark scenes; ``solvers.torque``
+#: re-exports ``torque_kernels``' under its own names).
 KERNEL_MODULES = (
     "cameras.projection",
     "model.kinematics",

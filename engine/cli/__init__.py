@@ -40,6 +40,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         simulate,
         surface,
         table1,
+        takes,
         track,
         warmup,
     )
@@ -56,6 +57,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         surface,
         carve,
         track,
+        takes,
         shape,
         calib,
         silhouettes,

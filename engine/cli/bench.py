@@ -12,7 +12,7 @@ from ..errors import HandHullError
 from ..synth.poses import ALL_CLASSES
 
 #: The benchmarks, in the order of ``--help``.
-BENCHMARKS = ("simulate", "carve", "policy", "track", "load", "accuracy", "peer")
+BENCHMARKS = ("simulate", "carve", "policy", "track", "load", "takes", "accuracy", "peer")
 
 
 def add_command(sub) -> None:
@@ -228,6 +228,10 @@ def run(args) -> None:
         from ..bench.load import print_bench_load
 
         print_bench_load(**({} if args.repeats is None else {"rounds": args.repeats}))
+    elif args.what == "takes":
+        from ..bench.takes import print_table, run_bench_takes
+
+        print_table(run_bench_takes())
     elif args.what == "accuracy":
         run_accuracy(args)
     elif args.what == "peer":
