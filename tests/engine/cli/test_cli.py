@@ -135,6 +135,7 @@ TOP = (
     "export",
     "table1",
     "bench",
+    "warmup",
 )
 
 
@@ -218,7 +219,7 @@ def test_the_help_lists_every_command_in_order(capsys):
         "silhouettes",
         "fit",
     )
-    commands += ("export", "table1", "bench")
+    commands += ("export", "table1", "bench", "warmup")
     listed = [m.group(1) for m in re.finditer(r"^    (\S+)", out, re.M)]
     assert listed == list(commands)
 
