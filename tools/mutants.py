@@ -166,7 +166,7 @@ MUTANTS = (
         (
             Edit(
                 "engine/tracking/sequence.py",
-                "        masks = self._masks(frame)\n",
+                "        masks = self._first.pop(frame) if frame in self._first else self._masks(frame)\n",
                 "        masks = self._masks(self.frames[0])"
                 "  # MUTANT tracker-ignores-masks (tools/mutants.py)\n",
             ),
