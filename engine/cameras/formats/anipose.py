@@ -6,9 +6,12 @@ One table per camera (``[cam_0]``, ``[cam_1]``, ...; aniposelib writes ``cam_<in
 and ``translation`` (world -> camera, in the unit of the board's square length: mm by default,
 as anipose's and FreeMoCap's boards are given in mm). A ``[metadata]`` table is ignored. Tables
 are read in file order (aniposelib sorts the table names, which is the same for up to ten
-cameras); the engine's cameras come out under their ``name``. An OpenCV fisheye camera
-(``fisheye = true``) is refused. Reading uses the standard library's ``tomllib``; the writer is
-our own (a TOML subset aniposelib's ``toml.load`` reads).
+cameras); the engine's cameras come out under their ``name``. A camera with ``fisheye = true``
+(aniposelib's ``FisheyeCamera``, projected by ``cv2.fisheye``) is a fisheye lens: its
+``distortions`` are then OpenCV's fisheye k1, k2, k3, k4 (exactly four); it is written so too
+(``fisheye`` after ``translation``, where aniposelib's ``get_dict`` puts it). Reading uses the
+standard library's ``tomllib``; the writer is our own (a TOML subset aniposelib's ``toml.load``
+reads).
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from .common import (
     UNITS_MM,
     build,
     check_unique,
+    fisheye_dist,
     image_size,
     num,
     numbers,
@@ -48,10 +52,9 @@ def read(path, units: str, size=None) -> list:
         where = f"{path} [{key}]"
         if not isinstance(table, dict):
             raise CameraFormatError(f"{where}: expected a camera table ([{key}] with {', '.join(FIELDS)})")
-        if table.get("fisheye", False):
-            raise CameraFormatError(
-                f"{where}: an OpenCV fisheye camera (fisheye = true); the engine reads pinhole cameras only"
-            )
+        fisheye = table.get("fisheye", False)
+        if not isinstance(fisheye, bool):
+            raise CameraFormatError(f"{where}: fisheye must be true or false, got {fisheye!r}")
         missing = [f for f in FIELDS if f not in table]
         if missing:
             raise CameraFormatError(
@@ -65,10 +68,13 @@ def read(path, units: str, size=None) -> list:
             raise CameraFormatError(f"{where}: size must be [width, height] in px, got {sz!r}")
         w, h = image_size(sz[0], sz[1], where)
         K = numbers(table["matrix"], (3, 3), where, "matrix")
-        dist = opencv_dist(table["distortions"], where, "distortions")
+        if fisheye:
+            dist, kb = None, fisheye_dist(table["distortions"], where, "distortions (fisheye k1..k4)")
+        else:
+            dist, kb = opencv_dist(table["distortions"], where, "distortions"), None
         R = rotation_from_vector(numbers(table["rotation"], (3,), where, "rotation (a Rodrigues vector)"))
         t = numbers(table["translation"], (3,), where, "translation") * scale
-        cams.append(build(str(name), w, h, K, R, t, dist, where))
+        cams.append(build(str(name), w, h, K, R, t, dist, where, kb))
     return check_unique(cams, str(path))
 
 
@@ -89,10 +95,12 @@ def dumps(cameras, units: str) -> str:
             f"name = {json.dumps(c.name)}",
             f"size = [{c.width}, {c.height}]",
             "matrix = [" + ", ".join(_array(row) for row in c.K) + "]",
-            f"distortions = {_array(c.dist)}",
+            f"distortions = {_array(c.fisheye_dist if c.is_fisheye else c.dist)}",
             f"rotation = {_array(vector_from_rotation(c.R))}",
             f"translation = {_array(c.t / scale)}",
         ]
+        if c.is_fisheye:
+            lines.append("fisheye = true")
     return "\n".join(lines) + "\n"
 
 

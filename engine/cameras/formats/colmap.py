@@ -9,10 +9,17 @@ whole NAME with ``/`` as ``_``), in the file's order.
 
 COLMAP puts the image origin at the corner of the top-left pixel (its centre is (0.5, 0.5));
 the engine at its centre: cx, cy here = COLMAP's - 0.5. COLMAP's models read: SIMPLE_PINHOLE,
-PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, and FULL_OPENCV with k4 = k5 = k6 = 0 (the others,
-fisheye and beyond, are refused). Written: OPENCV (FULL_OPENCV when k3 is not 0), one camera per
-image, and an empty ``points3D.txt`` so that COLMAP can import the folder. A reconstruction's
-scale is arbitrary; its unit is taken to be mm unless told.
+PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, and FULL_OPENCV with k4 = k5 = k6 = 0 (pinhole lenses);
+OPENCV_FISHEYE (fx, fy, cx, cy, k1, k2, k3, k4) and its shorter forms SIMPLE_RADIAL_FISHEYE
+(f, cx, cy, k), RADIAL_FISHEYE (f, cx, cy, k1, k2) and newer COLMAP's SIMPLE_FISHEYE
+(f, cx, cy) and FISHEYE (fx, fy, cx, cy) without distortion terms, fisheye lenses: COLMAP's
+``OpenCVFisheyeCameraModel`` maps the normalised point at ``r`` to ``theta_d / r`` times it with
+``theta = atan r`` and ``theta_d = theta (1 + k1 theta^2 + ... + k4 theta^8)``, the equidistant
+model of ``cv2.fisheye`` and :mod:`engine.cameras.fisheye_lens`. The others (FOV,
+THIN_PRISM_FISHEYE and beyond) are refused. Written: OPENCV (FULL_OPENCV when k3 is not 0) or,
+for a fisheye, OPENCV_FISHEYE, one camera per image, and an empty ``points3D.txt`` so that COLMAP
+can import the folder. A reconstruction's scale is arbitrary; its unit is taken to be mm unless
+told.
 """
 
 from __future__ import annotations
@@ -42,7 +49,14 @@ MODELS = {
     "RADIAL": ("f", "cx", "cy", "k1", "k2"),
     "OPENCV": ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2"),
     "FULL_OPENCV": ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"),
+    "OPENCV_FISHEYE": ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"),
+    "SIMPLE_RADIAL_FISHEYE": ("f", "cx", "cy", "k1"),
+    "RADIAL_FISHEYE": ("f", "cx", "cy", "k1", "k2"),
+    "SIMPLE_FISHEYE": ("f", "cx", "cy"),
+    "FISHEYE": ("fx", "fy", "cx", "cy"),
 }
+#: The models of a fisheye lens (OpenCV's fisheye model; the missing of k1..k4 are zero).
+FISHEYE_MODELS = ("OPENCV_FISHEYE", "SIMPLE_RADIAL_FISHEYE", "RADIAL_FISHEYE", "SIMPLE_FISHEYE", "FISHEYE")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".exr", ".webp")
 
 
@@ -68,7 +82,8 @@ def _camera(tokens, where):
     if model not in MODELS:
         raise CameraFormatError(
             f"{where}: camera model {model} is not supported; the engine reads {', '.join(MODELS)} "
-            "(FULL_OPENCV with k4 = k5 = k6 = 0): undistort the images or calibrate with OPENCV"
+            "(FULL_OPENCV with k4 = k5 = k6 = 0): undistort the images or calibrate with OPENCV "
+            "(OPENCV_FISHEYE for a fisheye lens)"
         )
     try:
         wh = float(tokens[2]), float(tokens[3])
@@ -85,14 +100,15 @@ def _camera(tokens, where):
     except ValueError:
         raise CameraFormatError(f"{where}: the parameters must be numbers") from None
     p = dict(zip(names, numbers(values, (len(names),), where, "PARAMS")))
+    fx, fy = p.get("fx", p.get("f")), p.get("fy", p.get("f"))
+    K = [[fx, 0.0, p["cx"] - 0.5], [0.0, fy, p["cy"] - 0.5], [0.0, 0.0, 1.0]]
+    if model in FISHEYE_MODELS:
+        return w, h, K, None, [p.get(k, 0.0) for k in ("k1", "k2", "k3", "k4")]
     if any(p.get(k, 0.0) != 0.0 for k in ("k4", "k5", "k6")):
         raise CameraFormatError(
             f"{where}: FULL_OPENCV with k4, k5, k6 not 0 (the rational model) is not supported"
         )
-    fx, fy = p.get("fx", p.get("f")), p.get("fy", p.get("f"))
-    K = [[fx, 0.0, p["cx"] - 0.5], [0.0, fy, p["cy"] - 0.5], [0.0, 0.0, 1.0]]
-    dist = [p.get(k, 0.0) for k in ("k1", "k2", "p1", "p2", "k3")]
-    return w, h, K, dist
+    return w, h, K, [p.get(k, 0.0) for k in ("k1", "k2", "p1", "p2", "k3")], None
 
 
 def _camera_names(image_names):
@@ -157,7 +173,8 @@ def read(folder, units: str, size=None) -> list:
         raise CameraFormatError(f"{images_path}: no images in it")
     names = _camera_names([im[0] for im in images])
     cams = [
-        build(n, w, h, K, R, t, dist, where) for n, (_, R, t, (w, h, K, dist), where) in zip(names, images)
+        build(n, w, h, K, R, t, dist, where, kb)
+        for n, (_, R, t, (w, h, K, dist, kb), where) in zip(names, images)
     ]
     return check_unique(cams, str(folder))
 
@@ -177,11 +194,13 @@ def texts(cameras, units: str):
         f"# Number of images: {len(cameras)}, mean observations per image: 0",
     ]
     for k, c in enumerate(cameras, 1):
-        k1, k2, p1, p2, k3 = c.dist
-        params = [c.K[0, 0], c.K[1, 1], c.K[0, 2] + 0.5, c.K[1, 2] + 0.5, k1, k2, p1, p2]
-        model = "OPENCV"
-        if k3 != 0.0:
-            model, params = "FULL_OPENCV", [*params, k3, 0.0, 0.0, 0.0]
+        params = [c.K[0, 0], c.K[1, 1], c.K[0, 2] + 0.5, c.K[1, 2] + 0.5]
+        if c.is_fisheye:
+            model, params = "OPENCV_FISHEYE", [*params, *c.fisheye_dist]
+        elif c.dist[4] == 0.0:
+            model, params = "OPENCV", [*params, *c.dist[:4]]
+        else:
+            model, params = "FULL_OPENCV", [*params, *c.dist, 0.0, 0.0, 0.0]
         cams.append(f"{k} {model} {c.width} {c.height} " + " ".join(num(v) for v in params))
         pose = [*quaternion_from_rotation(c.R), *(c.t / scale)]
         images += [f"{k} " + " ".join(num(v) for v in pose) + f" {k} {c.name}.png", ""]

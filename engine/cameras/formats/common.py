@@ -1,5 +1,6 @@
-"""What the camera-file formats share: units, rotation conversions, checked numbers and lens terms,
-building a validated :class:`~engine.cameras.camera.Camera` with the file named in every error.
+"""What the camera-file formats share: units, rotation conversions, checked numbers and lens terms
+(OpenCV's pinhole k1, k2, p1, p2, k3 and its fisheye k1..k4), building a validated
+:class:`~engine.cameras.camera.Camera` with the file named in every error.
 
 Rotations are (3, 3) float64 world -> camera matrices; a rotation vector (Rodrigues, as
 ``cv2.Rodrigues``) is (3,) rad, its length the angle in [0, pi]; a quaternion is (4,) in Hamilton
@@ -100,6 +101,22 @@ def opencv_dist(value, where: str, field: str) -> np.ndarray:
     return np.concatenate([d[:5], np.zeros(5 - min(d.size, 5))])
 
 
+def fisheye_dist(value, where: str, field: str) -> np.ndarray:
+    """OpenCV fisheye coefficients (``cv2.fisheye``: exactly k1, k2, k3, k4) -> (4,)."""
+    try:
+        d = np.array(value, dtype=np.float64).ravel()
+    except (TypeError, ValueError):
+        raise CameraFormatError(f"{where}: {field} must be a list of numbers") from None
+    if d.size != 4:
+        raise CameraFormatError(
+            f"{where}: {field} has {d.size} terms; a fisheye camera (OpenCV's fisheye model) has 4: "
+            "k1, k2, k3, k4"
+        )
+    if not np.isfinite(d).all():
+        raise CameraFormatError(f"{where}: {field} contains NaN or infinity; recalibrate or fix the file")
+    return d
+
+
 # -- rotations ---------------------------------------------------------------------------------
 
 
@@ -182,10 +199,12 @@ def quaternion(value, where: str, field: str) -> np.ndarray:
 # -- cameras -----------------------------------------------------------------------------------
 
 
-def build(name, width, height, K, R, t, dist, where: str) -> Camera:
-    """:func:`~engine.cameras.camera.make_camera` with ``where`` (the file) put before its message."""
+def build(name, width, height, K, R, t, dist, where: str, fisheye=None) -> Camera:
+    """:func:`~engine.cameras.camera.make_camera` with ``where`` (the file) put before its message;
+    ``fisheye`` (k1..k4, :func:`fisheye_dist`) makes a fisheye camera (``dist`` then None)."""
+    lens = "pinhole" if fisheye is None else "fisheye"
     try:
-        return make_camera(name, width, height, K, R, t, dist)
+        return make_camera(name, width, height, K, R, t, dist, lens=lens, fisheye_dist=fisheye)
     except CameraError as e:
         raise CameraFormatError(f"{where}: {e}") from None
 

@@ -8,7 +8,10 @@ may be given for cameras without one). ``extri.yml``: ``names`` and per camera `
 (Rodrigues vector, world -> camera; EasyMocap reads this one), ``Rot_<name>`` (the same as a
 3x3 matrix; used when ``R_`` is absent, checked against it when both are there) and
 ``T_<name>`` (3x1 world -> camera translation, metres by default: EasyMocap's chessboard grid is
-in metres). Both files must list the same cameras.
+in metres). Both files must list the same cameras. EasyMocap has no fisheye flag in these files
+(its ``dist_`` is always ``cv2.projectPoints``'s pinhole k1, k2, p1, p2, k3; ``UndistortFisheye``
+in ``camera_utils.py`` is a helper a script must call itself), so a fisheye camera is not
+written here: the refusal names the formats that can hold it.
 """
 
 from __future__ import annotations
@@ -113,6 +116,13 @@ def read(folder, units: str, size=None) -> list:
 
 def texts(cameras, units: str):
     """(intri.yml, extri.yml) texts."""
+    fisheye = [c.name for c in cameras if c.is_fisheye]
+    if fisheye:
+        raise CameraFormatError(
+            f"EasyMocap: camera {fisheye[0]!r} has a fisheye lens, which EasyMocap's intri.yml cannot "
+            "hold (it has no fisheye flag; its dist_ is read as a pinhole's k1, k2, p1, p2, k3); write "
+            "the rig as anipose, opencv, colmap or handhull instead"
+        )
     bad = [c.name for c in cameras if "." in c.name]
     if bad:
         raise CameraFormatError(

@@ -6,10 +6,12 @@ centres as here), ``distortion_coefficients`` (k1, k2, p1, p2[, k3]); the pose a
 ``cv::stereoCalibrate`` names it: ``R`` (3x3, or a 3-vector read as Rodrigues) and ``T``
 (3-vector), world -> camera, mm by default. Read also: ``image_size`` = [width, height],
 ``cameraMatrix``/``K``, ``dist_coeffs``/``distCoeffs``/``D``, ``rvec``, ``tvec``/``t``. A file
-saying ``fisheye_model: 1`` is refused. The camera's name is the file's name without its suffix;
-a folder's files (``.yml``, ``.yaml``, ``.xml``) are read in natural order of their names
-(``cam2`` before ``cam10``). Written: ``<name>.yml`` per camera in a folder, or one camera in a
-file named ``.yml``/``.yaml``/``.xml``.
+saying ``fisheye_model: 1`` (the sample's flag, 0 for a pinhole) is a fisheye camera: its
+distortion coefficients are then ``cv2.fisheye``'s k1, k2, k3, k4 (4x1, as the sample writes
+them); a fisheye camera is written so, a pinhole without the flag. The camera's name is the
+file's name without its suffix; a folder's files (``.yml``, ``.yaml``, ``.xml``) are read in
+natural order of their names (``cam2`` before ``cam10``). Written: ``<name>.yml`` per camera in
+a folder, or one camera in a file named ``.yml``/``.yaml``/``.xml``.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from .common import (
     UNITS_MM,
     build,
     check_unique,
+    fisheye_dist,
     image_size,
     numbers,
     opencv_dist,
@@ -50,9 +53,10 @@ def camera_files(folder) -> list:
 def read_one(path, units: str, size=None):
     store = Storage(path)
     where = store.where
-    if store.has("fisheye_model") and store.number("fisheye_model") != 0:
+    fisheye = store.number("fisheye_model") if store.has("fisheye_model") else 0.0
+    if fisheye not in (0.0, 1.0):
         raise CameraFormatError(
-            f"{where}: an OpenCV fisheye camera (fisheye_model: 1); the engine reads pinhole cameras only"
+            f"{where}: fisheye_model must be 0 (pinhole) or 1 (OpenCV's fisheye model), got {fisheye:g}"
         )
     kkey, dkey = store.first(K_KEYS), store.first(DIST_KEYS)
     rkey, tkey = store.first(R_KEYS), store.first(T_KEYS)
@@ -77,14 +81,17 @@ def read_one(path, units: str, size=None):
             "give the image size (size=(W, H); --image-size WxH)"
         )
     K = numbers(store.array(kkey), (3, 3), where, kkey)
-    dist = opencv_dist(store.array(dkey), where, dkey)
+    if fisheye:
+        dist, kb = None, fisheye_dist(store.array(dkey), where, f"{dkey} (fisheye_model: 1)")
+    else:
+        dist, kb = opencv_dist(store.array(dkey), where, dkey), None
     r = store.array(rkey)
     if r.size == 3:
         R = rotation_from_vector(numbers(r, (3,), where, rkey))
     else:
         R = rotation_matrix(r, where, rkey)
     t = numbers(store.array(tkey), (3,), where, tkey) * UNITS_MM[units]
-    return build(Path(path).stem, w, h, K, R, t, dist, where)
+    return build(Path(path).stem, w, h, K, R, t, dist, where, kb)
 
 
 def read(path, units: str, size=None) -> list:
@@ -98,17 +105,14 @@ def read(path, units: str, size=None) -> list:
 
 
 def text(camera, units: str, suffix: str) -> str:
-    return dumps(
-        [
-            ("image_width", int(camera.width)),
-            ("image_height", int(camera.height)),
-            ("camera_matrix", camera.K),
-            ("distortion_coefficients", camera.dist.reshape(5, 1)),
-            ("R", camera.R),
-            ("T", (camera.t / UNITS_MM[units]).reshape(3, 1)),
-        ],
-        suffix,
-    )
+    size = [("image_width", int(camera.width)), ("image_height", int(camera.height))]
+    if camera.is_fisheye:
+        lens = [("fisheye_model", 1), ("camera_matrix", camera.K)]
+        lens.append(("distortion_coefficients", camera.fisheye_dist.reshape(4, 1)))
+    else:
+        lens = [("camera_matrix", camera.K), ("distortion_coefficients", camera.dist.reshape(5, 1))]
+    pose = [("R", camera.R), ("T", (camera.t / UNITS_MM[units]).reshape(3, 1))]
+    return dumps(size + lens + pose, suffix)
 
 
 def write(path, cameras, units: str) -> None:

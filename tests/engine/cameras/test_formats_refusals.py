@@ -30,9 +30,14 @@ ANIPOSE_CASES = {
         ANIPOSE.replace("translation = [ 10.0, 20.0, 30.0,]\n", ""),
         r"\[cam_1\]: camera lacks translation",
     ),
-    "fisheye": (
+    # a fisheye camera's distortions are cv2.fisheye's four k1..k4: B's five pinhole terms are not
+    "fisheye_five_terms": (
         ANIPOSE.replace('name = "B"', 'name = "B"\nfisheye = true'),
-        r"\[cam_1\]: an OpenCV fisheye camera",
+        r"\[cam_1\]: distortions \(fisheye k1..k4\) has 5 terms; a fisheye camera .* has 4: k1, k2, k3, k4",
+    ),
+    "fisheye_not_bool": (
+        ANIPOSE.replace('name = "B"', 'name = "B"\nfisheye = "yes"'),
+        r"\[cam_1\]: fisheye must be true or false, got 'yes'",
     ),
     "nan": (ANIPOSE.replace("1000.0, 359.5", "nan, 359.5"), r"\[cam_0\]: matrix contains NaN or infinity"),
     "rational": (
@@ -134,7 +139,15 @@ def test_easymocap_needs_both_files_and_a_size(tmp_path):
 
 OPENCV_CASES = {
     "no_pose": (OPENCV_YML.split("R: !!")[0], r"no camera pose \(R or rvec and T or tvec.*add R"),
-    "fisheye": (OPENCV_YML.replace("fisheye_model: 0", "fisheye_model: 1"), r"an OpenCV fisheye camera"),
+    # fisheye_model: 1 with the file's five pinhole terms: cv2.fisheye's model has four
+    "fisheye_five_terms": (
+        OPENCV_YML.replace("fisheye_model: 0", "fisheye_model: 1"),
+        r"distortion_coefficients \(fisheye_model: 1\) has 5 terms; a fisheye camera",
+    ),
+    "fisheye_model_2": (
+        OPENCV_YML.replace("fisheye_model: 0", "fisheye_model: 2"),
+        r"fisheye_model must be 0 \(pinhole\) or 1 \(OpenCV's fisheye model\), got 2",
+    ),
     "no_K": (
         OPENCV_YML.replace("camera_matrix:", "matrix:"),
         r"no intrinsics \(camera_matrix or cameraMatrix or K\)",
@@ -181,11 +194,28 @@ def test_opencv_xml_refusal_and_empty_folder(tmp_path):
 
 
 COLMAP_CASES = {
-    "fisheye": (
-        COLMAP_CAMERAS.replace("4 OPENCV 641 481 500 501", "4 OPENCV_FISHEYE 641 481 500 501"),
+    # fisheye models other than OpenCV's (and its shorter forms) are not the engine's lens
+    "thin_prism_fisheye": (
+        COLMAP_CAMERAS.replace("4 OPENCV 641 481 500 501", "4 THIN_PRISM_FISHEYE 641 481 500 501"),
         COLMAP_IMAGES,
-        r"cameras.txt:7: camera model OPENCV_FISHEYE is not supported; the engine reads SIMPLE_PINHOLE, "
-        r"PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV",
+        r"cameras.txt:7: camera model THIN_PRISM_FISHEYE is not supported; the engine reads SIMPLE_PINHOLE, "
+        r"PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV, OPENCV_FISHEYE, .*\(OPENCV_FISHEYE for a",
+    ),
+    "fov": (
+        COLMAP_CAMERAS.replace(
+            "4 OPENCV 641 481 500 501 320.5 240.5 -0.1 0.01 0.001 0.002",
+            "4 FOV 641 481 500 501 320.5 240.5 0.9",
+        ),
+        COLMAP_IMAGES,
+        r"cameras.txt:7: camera model FOV is not supported",
+    ),
+    "fisheye_params": (
+        COLMAP_CAMERAS.replace(
+            "4 OPENCV 641 481 500 501 320.5 240.5 -0.1 0.01 0.001 0.002",
+            "4 OPENCV_FISHEYE 641 481 500 501 320.5 240.5 -0.1 0.01 0.001",
+        ),
+        COLMAP_IMAGES,
+        r"OPENCV_FISHEYE has 8 parameters \(fx, fy, cx, cy, k1, k2, k3, k4\), got 7",
     ),
     "params": (
         COLMAP_CAMERAS.replace(" -0.0218531", ""),
