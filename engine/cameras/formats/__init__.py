@@ -13,9 +13,11 @@ name           files                                           rotation         
 =============  ==============================================  ================  ===========
 
 ``units`` ("mm", "cm" or "m") overrides the translation unit of the table. COLMAP's principal
-point is ours + 0.5 px (its origin is the corner of the top-left pixel). Every failure is a
-:class:`~engine.errors.CameraFormatError` (or, for cameras.json, a CameraError) naming the file
-and the fix; every write is atomic, a folder format's files all or none (:mod:`engine.io.atomic`).
+point is ours + 0.5 px (its origin is the corner of the top-left pixel). Fisheye cameras (OpenCV's
+fisheye model) are read and written by every format but EasyMocap, which has no flag for one.
+Every failure is a :class:`~engine.errors.CameraFormatError` (or, for cameras.json, a
+CameraError) naming the file and the fix; every write is atomic, a folder format's files all or
+none (:mod:`engine.io.atomic`).
 """
 
 from __future__ import annotations
