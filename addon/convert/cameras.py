@@ -179,8 +179,9 @@ def blender_settings(cam, allow_distortion: bool = False) -> dict:
         _fail(f"expected an engine Camera, got {type(cam).__name__}")
     if getattr(cam, "lens", "pinhole") != "pinhole":
         _fail(
-            f"camera {cam.name!r} has a {cam.lens} lens, which a Blender camera here cannot model; "
-            "import the engine's virtual pinhole of it (engine.cameras.fisheye.virtual_pinhole) instead"
+            f"camera {cam.name!r} has a {cam.lens} lens, which HandHull cannot put in Blender yet; "
+            "use the camera file with the command line (python -m engine carve/fit/track), which "
+            "handles fisheye lenses, or import a pinhole calibration of the same rig"
         )
     cam = cams.make_camera(cam.name, cam.width, cam.height, cam.K, cam.R, cam.t, cam.dist)  # re-validate
     where = f"camera {cam.name!r}"

@@ -69,7 +69,7 @@ class HANDHULL_OT_import_camera_file(_Reporting, bpy.types.Operator, ImportHelpe
 
     def execute(self, context):
         def run():
-            from ...convert.cameras import cameras_to_blender
+            from ...convert.cameras import cameras_to_blender, check_importable
             from .cameras import _camera_collection
 
             opts = _options(self)
@@ -78,6 +78,7 @@ class HANDHULL_OT_import_camera_file(_Reporting, bpy.types.Operator, ImportHelpe
             cams = engine_module("cameras.formats").read_cameras(
                 path, opts["fmt"], units=opts["units"], size=size
             )
+            check_importable(cams, allow_distortion=True)  # refused before the collection is made
             coll = _camera_collection(context)
             objs = cameras_to_blender(cams, context.scene, collection=coll, allow_distortion=True)
             inputs.settings(context).camera_collection = coll

@@ -78,3 +78,17 @@ def test_bad_camera_files_change_nothing(scene, tmp_path):
         bpy.ops.handhull.export_camera_file(filepath=str(tmp_path / "x.bin"))
     assert sorted(o.name for o in bpy.context.scene.objects) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["calibration.toml", "cams.bin"]
+
+
+def test_a_fisheye_camera_file_is_refused_with_nothing_added(scene, tmp_path):
+    from engine.cameras.formats import write_cameras
+
+    c = make_layout("sphere", 2, 500.0, *SIZE)
+    fish = make_camera(c[1].name, *SIZE, c[1].K, c[1].R, c[1].t, lens="fisheye", fisheye_dist=[0.1, 0, 0, 0])
+    write_cameras(tmp_path / "calibration.toml", [c[0], fish])
+    bpy.data.collections.remove(bpy.data.collections["HandHull cameras"])
+    before = sorted(o.name for o in bpy.context.scene.objects)
+    with pytest.raises(RuntimeError, match="fisheye lens.*command line"):
+        bpy.ops.handhull.import_camera_file(filepath=str(tmp_path / "calibration.toml"))
+    assert sorted(o.name for o in bpy.context.scene.objects) == before
+    assert "HandHull cameras" not in bpy.data.collections
