@@ -13,6 +13,8 @@ Methods (:class:`SilhouetteParams`):
   both others by ``key_threshold`` (8-bit units); then clean-up.
 - ``"learn"`` (video): an OpenCV background subtractor (MOG2 or KNN) learns the background from
   the frames themselves, then labels each frame (shadows count as background); then clean-up.
+  It streams (:class:`LearnedBackground`): the frames are read again for every pass and for the
+  labelling, so its memory is the model's, whatever the number of frames.
 
 Clean-up: morphological opening (removes specks) and closing (bridges cracks), the largest
 ``components`` connected components above ``min_area`` of the image, hole filling.
@@ -36,7 +38,15 @@ and videos), :mod:`.cut` (images to masks, one image or a folder). The names bel
 package's public interface.
 """
 
-from .background import BACKGROUND_RATIO, chroma_background, learn_masks, plate_difference, refine_edges
+from .background import (
+    BACKGROUND_RATIO,
+    LearnedBackground,
+    chroma_background,
+    learn_background,
+    learn_masks,
+    plate_difference,
+    refine_edges,
+)
 from .cleanup import clean_mask, fill_holes
 from .cut import contact_sheet, cut, cut_folder, iou, overlay
 from .media import IMAGE_SUFFIXES, VIDEO_SUFFIXES, FrameSource, find_sources, load_plates
@@ -50,6 +60,7 @@ __all__ = [
     "METHODS",
     "VIDEO_SUFFIXES",
     "FrameSource",
+    "LearnedBackground",
     "SilhouetteParams",
     "chroma_background",
     "clean_mask",
@@ -59,6 +70,7 @@ __all__ = [
     "fill_holes",
     "find_sources",
     "iou",
+    "learn_background",
     "learn_masks",
     "load_plates",
     "overlay",

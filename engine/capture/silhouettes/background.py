@@ -55,8 +55,67 @@ def chroma_background(image, key: str = "green", key_threshold: float = 30.0) ->
     return (b - np.maximum(r, g)) > key_threshold
 
 
+class LearnedBackground:
+    """One camera's background learned from its own frames, streamed: the memory is the
+    subtractor's model (a few Gaussians per pixel), never the frames.
+
+    Feed every frame (in time order) to :meth:`learn`, ``params.learn_passes`` times over, then
+    label each with :meth:`mask` (the model is frozen there: ``learningRate=0``), in any order.
+    :func:`learn_background` does the passes from a frame reader.
+
+    Parameters
+    ----------
+    params : SilhouetteParams (``learner``, ``learn_passes``, ``var_threshold``, clean-up)
+    n_frames : int
+        Frames in one pass: the subtractor's history is ``n_frames * learn_passes``.
+    """
+
+    def __init__(self, params: SilhouetteParams = LEARN_DEFAULTS, n_frames: int = 1):
+        self.params = params.checked()
+        if int(n_frames) < 1:
+            raise MaskError("no frames to learn the background from")
+        history = int(n_frames) * max(1, self.params.learn_passes)
+        if self.params.learner == "mog2":
+            sub = cv2.createBackgroundSubtractorMOG2(
+                history=history, varThreshold=self.params.var_threshold, detectShadows=True
+            )
+            sub.setBackgroundRatio(BACKGROUND_RATIO)
+        else:
+            sub = cv2.createBackgroundSubtractorKNN(
+                history=history, dist2Threshold=25 * self.params.var_threshold, detectShadows=True
+            )
+        self._sub = sub
+        self.learned = 0  # frames fed to learn()
+
+    def learn(self, frame) -> None:
+        """Update the model with one (h, w, 3) uint8 BGR frame."""
+        self._sub.apply(_check_image(frame, f"frame {self.learned}"))
+        self.learned += 1
+
+    def mask(self, frame) -> np.ndarray:
+        """(h, w) uint8 0/255: the hand in one frame against the learned model (left unchanged)."""
+        if not self.learned:
+            raise MaskError("the background has learned no frame yet: call learn() first")
+        fg = self._sub.apply(_check_image(frame, "frame"), learningRate=0) == 255  # shadows: 127
+        return clean_mask(fg, self.params)
+
+
+def learn_background(read, frames, params: SilhouetteParams = LEARN_DEFAULTS, on_frame=None):
+    """A :class:`LearnedBackground` fed ``params.learn_passes`` passes of ``read(f)`` for ``f`` in
+    ``frames`` (one frame in memory at a time); ``on_frame()`` is called after each frame read."""
+    frames = list(frames)
+    bg = LearnedBackground(params, len(frames))
+    for _ in range(max(1, bg.params.learn_passes)):
+        for f in frames:
+            bg.learn(read(f))
+            if on_frame is not None:
+                on_frame()
+    return bg
+
+
 def learn_masks(frames, params: SilhouetteParams = LEARN_DEFAULTS) -> list:
-    """Masks of a video's frames with a background learned from the frames themselves.
+    """Masks of a video's frames held in a list, with a background learned from them
+    (:class:`LearnedBackground`; for a video on disk use :func:`learn_background`, which streams).
 
     Parameters
     ----------
@@ -67,27 +126,11 @@ def learn_masks(frames, params: SilhouetteParams = LEARN_DEFAULTS) -> list:
     -------
     list of (h, w) uint8 0/255
     """
-    params = params.checked()
-    frames = [_check_image(f, f"frame {k}") for k, f in enumerate(frames)]
+    frames = list(frames)
     if not frames:
         raise MaskError("no frames to learn the background from")
-    if params.learner == "mog2":
-        sub = cv2.createBackgroundSubtractorMOG2(
-            history=len(frames) * max(1, params.learn_passes),
-            varThreshold=params.var_threshold,
-            detectShadows=True,
-        )
-        sub.setBackgroundRatio(BACKGROUND_RATIO)
-    else:
-        sub = cv2.createBackgroundSubtractorKNN(
-            history=len(frames) * max(1, params.learn_passes),
-            dist2Threshold=25 * params.var_threshold,
-            detectShadows=True,
-        )
-    for _ in range(max(1, params.learn_passes)):
-        for f in frames:
-            sub.apply(f)
-    return [clean_mask(sub.apply(f, learningRate=0) == 255, params) for f in frames]
+    bg = learn_background(frames.__getitem__, range(len(frames)), params)
+    return [bg.mask(f) for f in frames]
 
 
 def _linear(img):

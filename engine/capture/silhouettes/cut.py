@@ -13,7 +13,7 @@ import numpy as np
 from ...errors import MaskError, OutputError
 from ...io.atomic import atomic_dir, atomic_file
 from ..masks import save_masks
-from .background import _check_image, chroma_background, learn_masks, plate_difference, refine_edges
+from .background import _check_image, chroma_background, learn_background, plate_difference, refine_edges
 from .cleanup import clean_mask
 from .media import find_sources, load_plates
 from .params import DEFAULTS, SilhouetteParams
@@ -125,8 +125,8 @@ def cut_folder(
     fraction = {n: [] for n in names}
     learned = {}
     if params.method == "learn":
-        for n in names:
-            learned[n] = learn_masks([sources[n].read(f) for f in frames], params)
+        for n in names:  # streamed: one frame in memory at a time, whatever the video's length
+            learned[n] = learn_background(sources[n].read, frames, params)
     first_overlays = []
     try:
         with atomic_dir(out) as tmp_out:
@@ -205,7 +205,7 @@ def _cut_frames(out, names, sources, frames, sizes, params, plates, learned, fra
                     f"camera {n!r}: images are {img.shape[1]}x{img.shape[0]} but the camera "
                     f"is {sizes[n][1]}x{sizes[n][0]}"
                 )
-            m = learned[n][fi] if params.method == "learn" else cut(img, plates.get(n), params)
+            m = learned[n].mask(img) if params.method == "learn" else cut(img, plates.get(n), params)
             masks.append(m)
             fraction[n].append(float((m > 0).mean()))
             if fi == 0 and overlays is not None:
