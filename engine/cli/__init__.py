@@ -22,7 +22,21 @@ PROG, SCRIPT = "python -m engine", "handhull"
 
 def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     """The ``python -m engine`` parser with every subcommand (imports each command's module)."""
-    from . import bench, calib, cameras, carve, fit, rig, shape, silhouettes, simulate, surface, table1, track
+    from . import (
+        bench,
+        calib,
+        cameras,
+        carve,
+        fit,
+        rig,
+        run,
+        shape,
+        silhouettes,
+        simulate,
+        surface,
+        table1,
+        track,
+    )
 
     p = Parser(prog=prog, description="HandHull engine: multi-view silhouettes to hand pose.")
     p.add_argument("--version", action="version", version=f"HandHull {__version__}")
@@ -39,6 +53,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         shape,
         calib,
         silhouettes,
+        run,
         fit,
         table1,
         bench,
@@ -55,7 +70,10 @@ def main(argv=None, prog: str = PROG) -> int:
     parser = build_parser(prog)
 
     def run():
+        import sys
+
         args = parser.parse_args(argv)
+        args.argv = list(sys.argv[1:] if argv is None else argv)  # (the run record's command)
         args.func(args)
 
     return guarded(run)
