@@ -12,7 +12,7 @@ from ..errors import HandHullError
 from ..synth.poses import ALL_CLASSES
 
 #: The benchmarks, in the order of ``--help``.
-BENCHMARKS = ("simulate", "carve", "policy", "track", "accuracy", "peer")
+BENCHMARKS = ("simulate", "carve", "policy", "track", "accuracy", "peer", "pipeline")
 
 
 def add_command(sub) -> None:
@@ -33,6 +33,9 @@ def add_command(sub) -> None:
     )
     s.add_argument(
         "--detections", default=None, help="peer --score: the peer's JSON (default DIR/detections.json)"
+    )
+    s.add_argument(
+        "--lengths", type=int, nargs="+", default=None, help="pipeline: frame counts (default 60 240)"
     )
     s.add_argument("--kind", default="organic", choices=SUBJECT_KINDS, help="peer --render: subject kind")
     s.set_defaults(func=run)
@@ -228,3 +231,14 @@ def run(args) -> None:
         run_accuracy(args)
     elif args.what == "peer":
         run_peer(args)
+    elif args.what == "pipeline":
+        from ..bench.pipeline import CAMERAS, LENGTHS, LEVEL, print_table, run_bench_pipeline
+
+        lengths = tuple(args.lengths or LENGTHS)
+        if min(lengths) < 2:
+            raise HandHullError("--lengths: give frame counts of at least 2, e.g. --lengths 60 240")
+        print_table(
+            run_bench_pipeline(
+                lengths, _one(args.cameras, CAMERAS, "camera"), _one(args.levels, LEVEL, "level"), args.out
+            )
+        )
