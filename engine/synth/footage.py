@@ -173,10 +173,13 @@ def write_footage(out, rig, poses, cameras, *, board=None, target=None, seed=0, 
     surface = build_surface(rig)
     writers = [_writer(out / "videos" / f"{c.name}{SUFFIX}", c, fps) for c in cameras]
     try:
+        previous = images = None
         for q in poses:
-            rig.check_limits(q)
-            verts = posed_vertices(surface, forward_nb(rig, q, None))
-            images, _ = render_shaded(verts, surface.faces, cameras, seed=seed, noise=0.0)
+            if previous is None or not np.array_equal(q, previous):  # a held pose is rendered once
+                rig.check_limits(q)
+                verts = posed_vertices(surface, forward_nb(rig, q, None))
+                images, _ = render_shaded(verts, surface.faces, cameras, seed=seed, noise=0.0)
+                previous = q
             for vw, img in zip(writers, images):
                 vw.write(_noisy(img, rng, noise))
     finally:

@@ -130,6 +130,7 @@ TOP = (
     "shape",
     "calib",
     "silhouettes",
+    "run",
     "fit",
     "table1",
     "bench",
@@ -205,6 +206,7 @@ def test_the_help_lists_every_command_in_order(capsys):
         "shape",
         "calib",
         "silhouettes",
+        "run",
         "fit",
     )
     commands += ("table1", "bench")
