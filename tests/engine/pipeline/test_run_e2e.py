@@ -103,7 +103,9 @@ def test_calibration_from_the_board_videos(footage, done):
     for c, e in zip(true, est):
         assert c.name == e.name
         ang = np.degrees(np.arccos(np.clip((np.trace(c.R @ e.R.T) - 1) / 2, -1, 1)))
-        assert np.linalg.norm(c.center - (e.center + target)) < 1.5 and ang < 0.6, (c.name, ang)
+        d = np.linalg.norm(c.center - (e.center + target))
+        print(f"{c.name}: centre {d:.2f} mm, rotation {ang:.3f} deg")
+        assert d < 1.5 and ang < 0.6, (c.name, d, ang)
 
 
 def test_the_animation_matches_the_truth(footage, done):
