@@ -74,6 +74,23 @@ def test_a_camera_count_that_does_not_match_the_videos(capture, capsys):
     assert not (root / "out").exists()
 
 
+def test_board_videos_that_do_not_match_the_videos(capture, capsys):
+    root, cams, cfg = capture
+    (root / "board" / cams[0].name).mkdir(parents=True)
+    argv = [
+        "run",
+        "--videos",
+        str(root / "videos"),
+        "--plates",
+        str(root / "plates"),
+        "--out",
+        str(root / "o"),
+    ]
+    argv += ["--board-videos", str(root / "board"), "--board", str(root / "board.json")]
+    _refused(capsys, argv, "board videos folder", "has 1 cameras", f"{cams[1].name!r} has no camera")
+    assert not (root / "o").exists()
+
+
 @pytest.mark.parametrize(
     "text,parts",
     [
