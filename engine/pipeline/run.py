@@ -41,7 +41,13 @@ def _bar(enabled, total, desc, position=0):
     from tqdm import tqdm
 
     return tqdm(
-        total=total, desc=desc, unit="frame", file=sys.stderr, position=position, disable=None, leave=True
+        total=total,
+        desc=desc,
+        unit="view" if desc == "detect" else "frame",
+        file=sys.stderr,
+        position=position,
+        disable=None,
+        leave=True,
     )
 
 
@@ -195,7 +201,18 @@ def _calibrate(v, run, record, out):
         record.stage("calibration", "given", cameras=len(cams))
         return cams
     record.stage("calibration", "running")
-    dets, sizes = detect_folder(v["board_videos"], run["board"], every=v["every"], offsets=v["board_offsets"])
+    bar = _bar(v["progress"], None, "detect")
+    try:
+        dets, sizes = detect_folder(
+            v["board_videos"],
+            run["board"],
+            every=v["every"],
+            offsets=v["board_offsets"],
+            on_view=None if bar is None else lambda cam, view: bar.update(1),
+        )
+    finally:
+        if bar is not None:
+            bar.close()
     res = calibrate(
         dets,
         sizes,
@@ -272,10 +289,9 @@ def run_pipeline(values: dict, command=(), config=None, log=print) -> dict:
             writer.write(rec)
             rec.fit = None  # the solver's whole result: not kept, so memory stays flat in frames
             if track_bar is not None:
+                lost = int(sum(r.lost for r in job.records))
+                track_bar.set_postfix(frame=rec.frame, lost=lost, refresh=False)
                 track_bar.update(1)
-                track_bar.set_postfix(
-                    frame=rec.frame, lost=int(sum(r.lost for r in job.records)), refresh=False
-                )
             if rec.lost:
                 (track_bar.write if track_bar is not None else log)(rec.warning())
 

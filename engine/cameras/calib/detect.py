@@ -119,8 +119,9 @@ def camera_views(folder, every: int = 1, offset: int = 0):
         cap.release()
 
 
-def detect_folder(folder, board: Board, every: int = 1, offsets=None) -> tuple:
-    """Detect the board in every camera's views under ``folder`` (``folder/<camera>/...``).
+def detect_folder(folder, board: Board, every: int = 1, offsets=None, on_view=None) -> tuple:
+    """Detect the board in every camera's views under ``folder`` (``folder/<camera>/...``);
+    ``on_view(camera, view_id)`` is called after each view (a progress bar).
 
     Returns
     -------
@@ -153,6 +154,8 @@ def detect_folder(folder, board: Board, every: int = 1, offsets=None) -> tuple:
                     f"views are {sizes[cam.name][0]}x{sizes[cam.name][1]}"
                 )
             dets[view] = detect(img, board)
+            if on_view is not None:
+                on_view(cam.name, view)
         if not dets:
             raise CalibrationError(f"camera {cam.name!r}: no images or video in {cam}")
         detections[cam.name] = dets
