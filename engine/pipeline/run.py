@@ -23,6 +23,7 @@ calibrated), ``masks/`` (``write_masks``), ``poses.jsonl``, ``quality.png``, ``q
 from __future__ import annotations
 
 import json
+import sys
 import time
 
 import numpy as np
@@ -33,11 +34,13 @@ from .record import RunRecord, file_entry
 RECORD = "run.json"
 
 
+def _stderr(msg) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
 def _bar(enabled, total, desc, position=0):
     if not enabled:
         return None
-    import sys
-
     from tqdm import tqdm
 
     return tqdm(
@@ -238,9 +241,10 @@ def _calibrate(v, run, record, out):
     return cams
 
 
-def run_pipeline(values: dict, command=(), config=None, log=print) -> dict:
+def run_pipeline(values: dict, command=(), config=None, log=_stderr) -> dict:
     """Run every stage (module doc) with the resolved options ``values``
-    (:func:`engine.pipeline.options.resolve`) -> the run record's data."""
+    (:func:`engine.pipeline.options.resolve`) -> the run record's data. ``log`` gets the
+    warning line of every lost frame (default: stderr)."""
     from ..tracking.records import PosesWriter
     from ..tracking.sequence import SequenceJob
     from .options import jsonable
@@ -293,7 +297,10 @@ def run_pipeline(values: dict, command=(), config=None, log=print) -> dict:
                 track_bar.set_postfix(frame=rec.frame, lost=lost, refresh=False)
                 track_bar.update(1)
             if rec.lost:
-                (track_bar.write if track_bar is not None else log)(rec.warning())
+                if track_bar is not None:
+                    track_bar.write(rec.warning(), file=sys.stderr)
+                else:
+                    log(rec.warning())
 
         job = SequenceJob(
             rig,
