@@ -3,7 +3,7 @@ of frames (the issue's 60 against 240), on filmed footage (:mod:`engine.synth.fo
 
 One footage of the longest length is filmed (the test motion, ``n_cameras`` cameras around the
 hand, its board video and plates); each length then runs in a fresh Python process, so that its
-peak resident memory (``ru_maxrss``) is its own: the whole run (calibration from the board video,
+peak resident memory (``VmHWM``) is its own: the whole run (calibration from the board video,
 plate cut, tracking, report) of the first N frames, and the learned-background cut of the same
 N frames alone (``silhouettes --method learn``: the cutter that used to hold every frame). Both
 report the wall time and the peak of Python-visible allocations (``tracemalloc``, on for the
@@ -69,8 +69,20 @@ def child(kind, cfg, out, frames, level) -> dict:
         )
     row["seconds"] = time.perf_counter() - t0
     row["traced_peak_mb"] = tracemalloc.get_traced_memory()[1] / 1e6
-    row["max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    row["max_rss_mb"] = _peak_rss_mb(resource)
     return row
+
+
+def _peak_rss_mb(resource) -> float:
+    """This process's peak resident memory, MB: Linux's VmHWM (``ru_maxrss`` survives fork and
+    exec, so a child would report its parent's peak), else ``ru_maxrss``."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def _spawn(kind, cfg, out, frames, level) -> dict:

@@ -138,6 +138,32 @@ def _params(v):
     return replace(p, **kw).checked()
 
 
+def _check_sizes(v, sources, first, cams, plates) -> None:
+    """Refuse, up front, videos whose image size is not their camera's, their plate's or their
+    board video's (read from the first frame of each)."""
+    sizes = {n: s.read(first).shape[1::-1] for n, s in sources.items()}
+    if v["board_videos"] is not None:
+        from ..cameras.calib import camera_views
+
+        for n in sources:
+            view = next(camera_views(v["board_videos"] / n, 1, v["board_offsets"].get(n, 0)), None)
+            if view is not None and view[1].shape[1::-1] != sizes[n]:
+                w, h = view[1].shape[1::-1]
+                raise CameraError(
+                    f"camera {n!r}: its board video is {w}x{h} but its video {sizes[n][0]}x{sizes[n][1]}"
+                )
+    for c in cams or ():
+        if sizes[c.name] != (c.width, c.height):
+            w, h = sizes[c.name]
+            raise CameraError(f"camera {c.name!r} is {c.width}x{c.height} but its video is {w}x{h}")
+    for n, plate in plates.items():
+        if plate.shape[1::-1] != sizes[n]:
+            raise MaskError(
+                f"camera {n!r}: its clean plate is {plate.shape[1]}x{plate.shape[0]} but its video is "
+                f"{sizes[n][0]}x{sizes[n][1]}: shoot the plate with the same camera and size"
+            )
+
+
 def check_run(v: dict, config=None) -> dict:
     """Every input and the output folder checked (module doc) -> the pieces the run needs."""
     from ..capture.silhouettes import load_plates
@@ -167,6 +193,7 @@ def check_run(v: dict, config=None) -> dict:
     params = _params(v)
     plates = load_plates(v["plates"], names) if params.method == "plate" else {}
     frames = _frames(v, sources)
+    _check_sizes(v, sources, frames[0], cams, plates)
     rig = load_rig(v["rig"], side=v["side"], hand_length_mm=v["hand_length"])
     init = None
     if v["init"] is not None:

@@ -80,6 +80,23 @@ COMMANDS = {
         ("silhouettes", "--images", "{b}/images", "--plates", "{b}/plates", "--out", "OUT"),
         "dir",
     ),
+    "run": (
+        (
+            "run",
+            "--videos",
+            "{b}/imgseq",
+            "--plates",
+            "{b}/plates",
+            "--cameras",
+            "{b}/cameras.json",
+            "--level",
+            "5",
+            "--no-progress",
+            "--out",
+            "OUT",
+        ),
+        "dir",
+    ),
     "table1": (("table1", "--out", "OUT"), "dir"),
     "bench": (("bench", "simulate", "--repeats", "1"), None),
 }
@@ -155,6 +172,17 @@ OPTIONS = [
     ("silhouettes", "--images", ("{d}/missing", "{b}/afile")),
     ("silhouettes", "--plates", ("{d}/missing", "{b}/seq")),
     ("silhouettes", "--method", ("magic",)),
+    ("run", "--frames", ("3-1", "1:2", "0-5", "abc", "")),
+    ("run", "--level", ("0", "11", "abc")),
+    ("run", "--method", ("magic",)),
+    ("run", "--threshold", ("nan", "-1")),
+    ("run", "--offsets", ("cam01=abc", "nosuch=3")),
+    ("run", "--sheet-frames", ("-1",)),
+    ("run", "--videos", ("{d}/missing", "{b}/afile", "{b}/images")),
+    ("run", "--plates", ("{d}/missing", "{b}/seq")),
+    ("run", "--rig", ("no_such_rig", "{b}/rig.toml")),
+    ("run", "--hand-length", ("0", "nan")),
+    ("run", "--board-videos", ("{b}/calib",)),
     ("table1", "--cameras", ("5",)),
     ("bench", "--repeats", ("0", "-1")),
 ]
@@ -229,6 +257,7 @@ CAMERA_COMMANDS = {
     "fit": ("name_dotdot", "fx_huge", "t_huge", "k1_huge", "deep", "fx_huge_int", "size_huge", "not_json"),
     "track": ("name_dotdot", "fx_huge", "k1_huge", "deep", "fx_huge_int", "size_huge", "directory"),
     "silhouettes": ("name_dotdot", "name_slash", "fx_huge", "deep", "fx_huge_int", "mask_size_mismatch"),
+    "run": ("name_dotdot", "fx_huge", "deep", "not_json", "directory", "mask_size_mismatch"),
 }
 
 # -- broken pose files ---------------------------------------------------------------------------
@@ -253,6 +282,7 @@ POSE_COMMANDS = {
     "simulate": ("--pose", POSE_FILES),
     "fit": ("--init", ("unknown_dof", "huge_int", "deep", "nan_value", "missing")),
     "track": ("--init", ("unknown_dof", "huge_int", "deep", "out_of_range", "missing")),
+    "run": ("--init", ("unknown_dof", "huge_int", "deep", "missing")),
 }
 
 
@@ -294,10 +324,21 @@ def _garbage_video(where):
     return setup
 
 
+def _garbage_video_beside_sequences(d, b):
+    """cam01 a video that is no video, the other cameras the valid image sequences."""
+    _garbage_video("vid/cam01.mp4")(d, b)
+    for cam in ("cam02", "cam03"):
+        shutil.copytree(b / "imgseq" / cam, d / "vid" / cam)
+
+
 MEDIA = {
     "silhouettes:media:garbage_video": (
         ("silhouettes", "--images", "{d}/vid", "--method", "learn", "--out", A),
         _garbage_video("vid/cam01.mp4"),
+    ),
+    "run:media:garbage_video": (
+        ("run", "--videos", "{d}/vid", "--method", "learn", "--cameras", "{b}/cameras.json", "--out", A),
+        _garbage_video_beside_sequences,
     ),
     "calib run:media:garbage_video": (
         ("calib", "run", "--images", "{d}/calib", "--board", "{b}/board.json", "--out", A),
@@ -323,6 +364,7 @@ OUTPUT_COMMANDS = (
     "track",
     "calib board",
     "silhouettes",
+    "run",
     "table1",
 )
 # (table1's figures come after a minute of fitting: only the paths it can check up front)
