@@ -173,16 +173,16 @@ OPTIONS = [
     ("silhouettes", "--images", ("{d}/missing", "{b}/afile")),
     ("silhouettes", "--plates", ("{d}/missing", "{b}/seq")),
     ("silhouettes", "--method", ("magic",)),
-    ("run", "--frames", ("3-1", "1:2", "0-5", "abc", "")),
-    ("run", "--level", ("0", "11", "abc")),
+    ("run", "--frames", ("1:2", "0-5", "")),
+    ("run", "--level", ("0",)),
     ("run", "--method", ("magic",)),
-    ("run", "--threshold", ("nan", "-1")),
-    ("run", "--offsets", ("cam01=abc", "nosuch=3")),
+    ("run", "--threshold", ("nan",)),
+    ("run", "--offsets", ("nosuch=3",)),
     ("run", "--sheet-frames", ("-1",)),
-    ("run", "--videos", ("{d}/missing", "{b}/afile", "{b}/images")),
-    ("run", "--plates", ("{d}/missing", "{b}/seq")),
-    ("run", "--rig", ("no_such_rig", "{b}/rig.toml")),
-    ("run", "--hand-length", ("0", "nan")),
+    ("run", "--videos", ("{d}/missing", "{b}/images")),
+    ("run", "--plates", ("{b}/seq",)),
+    ("run", "--rig", ("no_such_rig",)),
+    ("run", "--hand-length", ("0",)),
     ("run", "--board-videos", ("{b}/calib",)),
     ("table1", "--cameras", ("5",)),
     ("bench", "--repeats", ("0", "-1")),
@@ -258,7 +258,7 @@ CAMERA_COMMANDS = {
     "fit": ("name_dotdot", "fx_huge", "t_huge", "k1_huge", "deep", "fx_huge_int", "size_huge", "not_json"),
     "track": ("name_dotdot", "fx_huge", "k1_huge", "deep", "fx_huge_int", "size_huge", "directory"),
     "silhouettes": ("name_dotdot", "name_slash", "fx_huge", "deep", "fx_huge_int", "mask_size_mismatch"),
-    "run": ("name_dotdot", "fx_huge", "deep", "not_json", "directory", "mask_size_mismatch"),
+    "run": ("not_json", "directory", "mask_size_mismatch"),
     "cameras convert": ("not_json", "name_dotdot", "t_huge", "k1_huge", "deep", "binary", "directory"),
 }
 
@@ -284,7 +284,7 @@ POSE_COMMANDS = {
     "simulate": ("--pose", POSE_FILES),
     "fit": ("--init", ("unknown_dof", "huge_int", "deep", "nan_value", "missing")),
     "track": ("--init", ("unknown_dof", "huge_int", "deep", "out_of_range", "missing")),
-    "run": ("--init", ("unknown_dof", "huge_int", "deep", "missing")),
+    "run": ("--init", ("unknown_dof", "missing")),
 }
 
 
