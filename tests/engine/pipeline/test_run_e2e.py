@@ -4,7 +4,7 @@ plates; the run calibrates, cuts, tracks and reports, and is compared with the g
 
 The footage is the engine's shaded renderer, not Cycles: the Cycles photoreal scene
 (tests/addon/test_photoreal.py) takes about 7 minutes for one frame of 5 cameras with its board
-views; these 12 frames of 4 cameras and the 27 board frames take about 5 s.
+views; these 12 frames of 4 cameras and the ~30 board frames take about 5 s.
 """
 
 import hashlib
