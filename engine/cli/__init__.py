@@ -35,6 +35,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         simulate,
         surface,
         table1,
+        takes,
         track,
     )
 
@@ -50,6 +51,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         surface,
         carve,
         track,
+        takes,
         shape,
         calib,
         silhouettes,
