@@ -7,11 +7,17 @@ parser, the handler is ``args.func``); :mod:`.common` holds what they share. Not
 Errors in the input (HandHullError and its kinds, missing files, bad arguments) print one line
 on stderr and exit with code 2, never a traceback. ``--version`` prints the version
 (``engine.__version__``). The console script ``handhull`` (``pyproject.toml``) is the same command.
+
+A command that makes numba compile (the first run after an install, or after a kernel changed)
+prints ``compiling kernels (first run only)`` on stderr once, as the compile starts, when stderr
+is a terminal, like ``track``'s progress bar (:func:`engine.warmup.announce_compiles`); kernels
+loaded from the cache print nothing, and logs and pipes get no extra line.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 from .. import __version__
 from .common import Parser, guarded
@@ -27,6 +33,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         calib,
         cameras,
         carve,
+        export,
         fit,
         rig,
         run,
@@ -37,6 +44,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         table1,
         takes,
         track,
+        warmup,
     )
 
     p = Parser(prog=prog, description="HandHull engine: multi-view silhouettes to hand pose.")
@@ -57,8 +65,10 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         silhouettes,
         run,
         fit,
+        export,
         table1,
         bench,
+        warmup,
     ):
         command.add_command(sub)
     return p
@@ -72,11 +82,18 @@ def main(argv=None, prog: str = PROG) -> int:
     parser = build_parser(prog)
 
     def run():
-        import sys
-
         args = parser.parse_args(argv)
         args.argv = list(sys.argv[1:] if argv is None else argv)  # (the run record's command)
-        args.func(args)
+        from ..runtime import configure_numba
+        from ..warmup import announce_compiles
+
+        configure_numba()
+        listener = announce_compiles() if sys.stderr.isatty() else None  # as track's progress bar
+        try:
+            args.func(args)
+        finally:
+            if listener is not None:
+                listener.close()
 
     return guarded(run)
 

@@ -133,8 +133,10 @@ TOP = (
     "silhouettes",
     "run",
     "fit",
+    "export",
     "table1",
     "bench",
+    "warmup",
 )
 
 
@@ -142,12 +144,15 @@ def test_the_command_tree_is_complete():
     """The help tests below walk the parser: it must hold every command and every step."""
     paths = [p for p, _ in COMMANDS]
     assert [p[0] for p in paths if len(p) == 1] == list(TOP)
-    assert [p for p in paths if len(p) > 1] == [
+    steps = [
         ("cameras", "convert"),
         ("calib", "board"),
         ("calib", "run"),
         ("calib", "offsets"),
+        ("export", "keypoints"),
+        ("export", "bvh"),
     ]
+    assert [p for p in paths if len(p) > 1] == steps
 
 
 @pytest.mark.parametrize("path", [p for p, _ in COMMANDS], ids=" ".join)
@@ -216,7 +221,7 @@ def test_the_help_lists_every_command_in_order(capsys):
         "run",
         "fit",
     )
-    commands += ("table1", "bench")
+    commands += ("export", "table1", "bench", "warmup")
     listed = [m.group(1) for m in re.finditer(r"^    (\S+)", out, re.M)]
     assert listed == list(commands)
 

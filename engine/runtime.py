@@ -1,0 +1,71 @@
+"""How the engine's parallel kernels share the cores: numba's threading layer and its wait policy.
+
+:func:`configure` runs when this module is imported, which ``engine/__init__.py`` does first:
+no numba or numpy import, only environment defaults that a value already set overrides, in
+effect because numba starts its threads later, at the first parallel kernel (and, for OpenBLAS,
+when numpy is first imported after the engine, as on the command line).
+:func:`configure_numba` sets the chunk size, which numba keeps per launching thread: the command
+line, the tracker (:class:`~engine.tracking.sequence.SequenceJob`) and the add-on's jobs call it;
+a host that runs kernels from threads of its own (a threaded Dask worker) calls it in each.
+
+- **Wait policy: passive.** numba's OpenMP layer (the one it picks outside Blender: TBB is not in
+  the pinned numba 0.68.1 wheel's environment, ``python -m numba -s`` says omp and workqueue
+  are available) lets GNU OpenMP spin-wait at every barrier by default. Beside busy processes a
+  spinning thread burns the time slice its partner needs: in the three runs of ``python -m
+  engine bench load`` that interleave their rounds (a shared machine, load average 13-26) the
+  loaded 2-thread carve took 2.7-3.4x its loaded single-thread time with the default policy and
+  0.7-1.0x with ``OMP_WAIT_POLICY=PASSIVE`` (fit 1.2-1.4x against 0.8-1.05x). "Quiet" (on
+  this shared machine) the passive 2-thread kernels were faster too.
+- **Layer: numba's default order** (tbb, omp, workqueue). Inside Blender it is TBB (Blender's
+  bundled library; TBB workers sleep when idle). workqueue also waits passively but is not
+  thread-safe (two threads launching kernels abort the process), which a threaded host (the
+  add-on's loading thread, a threaded Dask worker) cannot rule out, so it is never forced.
+- **Chunk size: 16 iterations** (``numba.set_parallel_chunksize``; 0 would be numba's static
+  split, one block per thread). A thread that loses its core then holds up the others by at most
+  one small chunk. In each of those three runs, 16 beat 0 on every kernel under load: loaded
+  2-thread time over loaded 1-thread time, carve 0.69-0.81 against 1.01-1.03, fit 0.78-0.89
+  against 0.79-1.05, raster 0.56-0.75 against 0.71-0.79. The results do not change (each
+  iteration writes its own output; tests/engine/test_runtime.py, and the thread-count tests run
+  under it).
+- **OpenBLAS: one thread** (``OPENBLAS_NUM_THREADS=1``). numpy's linear algebra here is small
+  (4x4 inverses, 31x31 solves, 3x3 eigenvectors); OpenBLAS's own pool of spinning threads only
+  competes with numba's. Measured at load average 18: a 31x31 ``np.linalg.solve`` took 11.9 ms
+  with OpenBLAS's 2 threads and 27 us with one; a 4x4 inverse 22 us and 9 us. (Inside Blender
+  numpy is loaded before the add-on, so this default does not reach it.)
+- **Threads: all cores** (numba's default; ``NUMBA_NUM_THREADS`` or the add-on's preference
+  lower it). Results do not depend on the count (tests/engine/tracking/test_track_threads.py).
+"""
+
+from __future__ import annotations
+
+import os
+
+#: OpenMP's wait policy (read by GNU and LLVM OpenMP when numba loads its OpenMP layer).
+WAIT_POLICY = "PASSIVE"
+#: OpenBLAS's thread count (numpy's BLAS in the pinned wheel).
+BLAS_THREADS = "1"
+#: Iterations per chunk of a parallel loop (``numba.set_parallel_chunksize``).
+CHUNKSIZE = 16
+
+
+def configure() -> dict:
+    """Set the environment defaults above (a value already set wins); returns what is in effect.
+
+    Effective only before numba launches its threads (its first parallel kernel): the engine
+    calls it on import, so only code that ran a kernel before importing the engine escapes it.
+    """
+    os.environ.setdefault("OMP_WAIT_POLICY", WAIT_POLICY)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", BLAS_THREADS)
+    return {k: os.environ[k] for k in ("OMP_WAIT_POLICY", "OPENBLAS_NUM_THREADS")}
+
+
+configure()
+
+
+def configure_numba(chunksize: int = CHUNKSIZE) -> int:
+    """Set numba's parallel chunk size for kernels launched from the calling thread (imports
+    numba); returns the size in effect."""
+    import numba
+
+    numba.set_parallel_chunksize(int(chunksize))
+    return numba.get_parallel_chunksize()

@@ -1,0 +1,93 @@
+"""engine.runtime: importing the engine makes OpenMP wait passively unless the user chose a
+policy, before numba starts its threads; the policy changes no result (the thread-count tests
+run under it: tests/engine/tracking/test_track_threads.py)."""
+
+import os
+import subprocess
+import sys
+
+from tests.helpers import ROOT
+
+CODE = "import os, engine; print(os.environ.get('OMP_WAIT_POLICY'), os.environ.get('OPENBLAS_NUM_THREADS'))"
+DEFAULTS = ("OMP_WAIT_POLICY", "OPENBLAS_NUM_THREADS")
+
+
+def _policy(env):
+    env = {**{k: v for k, v in os.environ.items() if k not in DEFAULTS}, **env}
+    out = subprocess.run([sys.executable, "-c", CODE], cwd=ROOT, env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip()
+
+
+def test_importing_the_engine_sets_a_passive_wait_policy_and_one_blas_thread():
+    assert _policy({}) == "PASSIVE 1"
+    assert (
+        _policy({"OMP_WAIT_POLICY": "ACTIVE", "OPENBLAS_NUM_THREADS": "2"}) == "ACTIVE 2"
+    )  # the user's wins
+
+
+BLAS_THREADS = """
+import ctypes, glob, os
+{first}
+import numpy
+libs = glob.glob(os.path.join(os.path.dirname(numpy.__file__), "..", "numpy.libs", "*openblas*"))
+blas = ctypes.CDLL(libs[0])
+for name in ("openblas_get_num_threads64_", "openblas_get_num_threads"):
+    if hasattr(blas, name):
+        print(getattr(blas, name)())
+        break
+"""
+
+
+def _blas_threads(first):
+    env = {k: v for k, v in os.environ.items() if k not in DEFAULTS}
+    code = BLAS_THREADS.format(first=first)
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    return int(out.stdout)
+
+
+def test_numpy_loaded_after_the_engine_runs_one_blas_thread():
+    assert _blas_threads("import engine") == 1
+    assert _blas_threads("") == min(2, os.cpu_count())  # numpy alone: OpenBLAS's own pool
+
+
+def test_the_policy_is_in_effect_before_numba_launches_threads():
+    code = (
+        "import engine, numba, numpy as np\n"
+        "from engine.voxels.sat import summed_area_tables\n"
+        "summed_area_tables([np.ones((8, 8), np.uint8)])\n"  # a parallel kernel: the layer starts
+        "import os; print(numba.threading_layer(), os.environ['OMP_WAIT_POLICY'])"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    layer, policy = out.stdout.split()
+    assert layer in ("omp", "tbb", "workqueue") and policy == "PASSIVE"
+
+
+def test_the_chunk_size_changes_no_result():
+    import numba
+    import numpy as np
+
+    from engine.bench.carve import hand_scene
+    from engine.model.rig import load_rig
+    from engine.runtime import CHUNKSIZE, configure_numba
+    from engine.solvers import fit
+    from engine.voxels.carve import carve
+
+    rig = load_rig()
+    cams, masks, _ = hand_scene(4, (160, 120))
+    out = {}
+    before = numba.get_parallel_chunksize()
+    try:
+        for chunk in (0, 1, CHUNKSIZE):
+            assert configure_numba(chunk) == chunk
+            hull = carve(masks, cams, level=7)
+            res = fit(hull, rig, masks=masks, cameras=cams, max_iter=15)
+            out[chunk] = (hull.ijk, hull.node_state, res.pose)
+    finally:
+        numba.set_parallel_chunksize(before)
+    for chunk in (1, CHUNKSIZE):
+        for a, b in zip(out[0], out[chunk]):
+            assert np.array_equal(a, b)
