@@ -1,12 +1,13 @@
 """From videos to animation in one call: :func:`run_pipeline` (behind ``python -m engine run``).
 
 The stages, each the engine's own function: calibration from the board videos
-(:func:`engine.cameras.calib.detect_folder` and :func:`~engine.cameras.calib.calibrate`, or the
-cameras given), the background of the learn method (:meth:`.stream.StreamingCutter.learn`), then
-cutting and tracking together, frame by frame (:class:`.stream.StreamingCutter` feeding
-:class:`engine.tracking.sequence.SequenceJob`; ``poses.jsonl`` by
-:class:`engine.tracking.records.PosesWriter`), then the fit-quality plot and the contact sheet
-(:mod:`.report`). The run record (:mod:`.record`) is rewritten after every stage.
+(:class:`engine.cameras.calib.detect.FolderDetection`, the steps behind ``detect_folder``, and
+:func:`~engine.cameras.calib.calibrate`, or the cameras given), the background of the learn
+method (:meth:`.stream.StreamingCutter.learn`), then cutting and tracking together, frame by
+frame (:class:`.stream.StreamingCutter` feeding :class:`engine.tracking.sequence.SequenceJob`;
+``poses.jsonl`` by :class:`engine.tracking.records.PosesWriter`), then the fit-quality plot and
+the contact sheet (:mod:`.report`). The run record (:mod:`.record`) is rewritten after every
+stage.
 
 Every input is checked before anything is written: the videos folder and its videos, the cameras
 (given or the board videos), which must name the same cameras as the videos, the plates, the
@@ -221,7 +222,8 @@ def check_run(v: dict, config=None) -> dict:
 
 
 def _calibrate(v, run, record, out):
-    from ..cameras.calib import DEFAULT_MIN_CORNERS, DEFAULT_MIN_VIEWS, calibrate, detect_folder
+    from ..cameras.calib import DEFAULT_MIN_CORNERS, DEFAULT_MIN_VIEWS, calibrate
+    from ..cameras.calib.detect import FolderDetection
     from ..cameras.camera import save_cameras
 
     t0 = time.perf_counter()
@@ -231,18 +233,16 @@ def _calibrate(v, run, record, out):
         record.stage("calibration", "given", cameras=len(cams))
         return cams
     record.stage("calibration", "running")
-    bar = _bar(v["progress"], None, "detect")
+    job = FolderDetection(v["board_videos"], run["board"], v["every"], v["board_offsets"])
+    bar = _bar(v["progress"], job.total or None, "detect")
     try:
-        dets, sizes = detect_folder(
-            v["board_videos"],
-            run["board"],
-            every=v["every"],
-            offsets=v["board_offsets"],
-            on_view=None if bar is None else lambda cam, view: bar.update(1),
-        )
+        while job.step():
+            if bar is not None:
+                bar.update(job.done - bar.n)
     finally:
         if bar is not None:
             bar.close()
+    dets, sizes = job.result()
     res = calibrate(
         dets,
         sizes,
