@@ -53,6 +53,10 @@ OPTIONS = (
     _o("output", "write_masks", "bool", False, "also write the masks, out/masks/<camera>/<frame>.png"),
     _o("output", "force", "bool", False, "write into an output folder that holds a run already"),
     _o("output", "sheet_frames", "int", 4, "frames in the contact sheet (spread over the run)"),
+    _o("output", "bvh", "bool", True, "write poses.bvh (engine.export.bvh, no Blender needed)"),
+    _o("output", "bvh_unit", "str", "mm", "BVH length unit", ("mm", "cm", "m", "in")),
+    _o("output", "fps", "float", 30.0, "frame rate of the BVH's frame time"),
+    _o("output", "keypoints", "str", "csv", "the 21 keypoints per frame as", ("csv", "npy", "npz", "none")),
     _o("calibration", "world", "str", "board", "'board' or 'camera:NAME' (calib run --world)"),
     _o("calibration", "world_view", "str", None, "view id of the world board (default: calib run's)"),
     _o("calibration", "every", "int", 1, "use every Nth board video frame"),
@@ -193,6 +197,8 @@ def resolve(config: dict, flags: dict) -> dict:
         raise HandHullError("the plate method needs plates (a folder of <camera>.png of the empty scene)")
     if values["sheet_frames"] < 0 or values["every"] < 1:
         raise HandHullError("sheet_frames must be >= 0 and every >= 1")
+    if not (0 < values["fps"] <= 1000):  # (NaN fails too)
+        raise HandHullError(f"fps must be a frame rate in 0..1000, got {values['fps']!r}")
     return values
 
 

@@ -17,7 +17,8 @@ record), their quality plot, and a run record whose ``stopped`` says where; the
 :class:`KeyboardInterrupt` is raised again with a one-line message.
 
 Outputs in ``out``: ``cameras.json`` (+ ``calibration.json``, the calibration report, when
-calibrated), ``masks/`` (``write_masks``), ``poses.jsonl``, ``quality.png``, ``quality.csv``,
+calibrated), ``masks/`` (``write_masks``), ``poses.jsonl``, ``poses.bvh`` (``bvh``),
+``keypoints.csv`` (or ``.npy``, ``.npz``: ``keypoints``), ``quality.png``, ``quality.csv``,
 ``sheet.png``, ``run.json``.
 """
 
@@ -361,6 +362,7 @@ def run_pipeline(values: dict, command=(), config=None, log=_stderr) -> dict:
         )
         _close(bars)
         stage = "report"
+        _exports(out, job.rig, res.records, v, record)
         _quality(out, res.records, record, write_quality_csv, quality_plot, write_image)
         sheet = contact_sheet_of(job.rig, cams, res.records, cutter.kept, job.surface)
         if sheet is not None:
@@ -375,7 +377,9 @@ def run_pipeline(values: dict, command=(), config=None, log=_stderr) -> dict:
         _close(bars)
         stopped = _stop(stage, job, writer, frames, "Ctrl-C", "interrupted")
         if job is not None and job.records:
-            _quality(out, job.result().records, record, write_quality_csv, quality_plot, write_image)
+            done = job.result().records
+            _exports(out, job.rig, done, v, record)
+            _quality(out, done, record, write_quality_csv, quality_plot, write_image)
         record.stage(stage, "interrupted", **{k: x for k, x in stopped.items() if k != "stage"})
         record.finish("interrupted", stopped)
         done = stopped.get("frames_done", 0)
@@ -416,6 +420,25 @@ def _stop(stage, job, writer, frames, reason, kind) -> dict:
     if writer is not None:
         writer.close(kind, reason)
     return stopped
+
+
+def _exports(out, rig, records, v, record) -> None:
+    """``poses.bvh`` and ``keypoints.<format>`` of the frames tracked (:mod:`engine.export`)."""
+    if not records:
+        return
+    frames = np.array([r.frame for r in records], np.int64)
+    poses = np.array([r.pose for r in records])
+    if v["bvh"]:
+        from ..export.bvh import write_bvh
+
+        write_bvh(out / "poses.bvh", rig, frames, poses, unit=v["bvh_unit"], fps=v["fps"])
+        record.output("bvh", out / "poses.bvh")
+    if v["keypoints"] != "none":
+        from ..export.keypoints import motion_keypoints, write_keypoints
+
+        path = out / f"keypoints.{v['keypoints']}"
+        write_keypoints(path, frames, motion_keypoints(rig, poses))
+        record.output("keypoints", path)
 
 
 def _quality(out, records, record, write_quality_csv, plot, write_image):

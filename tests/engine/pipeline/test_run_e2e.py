@@ -17,10 +17,13 @@ import pytest
 from engine.cameras.camera import DEFAULT_TARGET_MM, load_cameras, make_layout
 from engine.capture.silhouettes import media
 from engine.cli import main
+from engine.export.keypoints import motion_keypoints, read_keypoints_csv
+from engine.model.kinematics import forward
 from engine.model.rig import load_rig
 from engine.synth.footage import SUFFIX, write_footage
 from engine.synth.motion import motion
 from engine.tracking.records import load_poses
+from tests.helpers.bvh_reader import joint_positions, read_bvh
 
 #: 12 frames of the 120-frame test motion, where the hand starts to close (up to 4 deg a frame).
 FRAMES = slice(14, 26)
@@ -28,6 +31,7 @@ SIZE, COUNT, LEVEL = (320, 240), 4, 7
 #: Bounds against the truth, in the cameras' world (the calibration's world is the board at view
 #: 0, which lies at the target: a translation of DEFAULT_TARGET_MM away). Measured: see the test.
 FINGER_MEAN_DEG, FINGER_P90_DEG, GLOBAL_ROT_DEG, TRANSLATION_MM = 3.0, 8.0, 3.0, 3.0
+KEYPOINT_MEAN_MM = 3.0
 
 
 CONFIG = """\
@@ -71,7 +75,8 @@ def test_the_run_writes_every_output_and_its_record(footage, done):
     root = footage[0]
     names = sorted(p.stem for p in (root / "videos").glob(f"*{SUFFIX}"))
     assert len(names) == COUNT
-    for f in ("cameras.json", "calibration.json", "poses.jsonl", "quality.png", "quality.csv", "sheet.png"):
+    outputs = ("cameras.json", "calibration.json", "poses.jsonl", "poses.bvh", "keypoints.csv", "quality.png")
+    for f in outputs + ("quality.csv", "sheet.png"):
         assert (done / f).is_file(), f
     assert not (done / "masks").exists()  # masks flow to the tracker, written only when asked
     rec = json.loads((done / "run.json").read_text())
@@ -126,6 +131,26 @@ def test_the_animation_matches_the_truth(footage, done):
     assert finger.mean() < 0.5 * start.mean()
 
 
+def test_the_bvh_and_the_keypoints_are_the_poses(footage, done):
+    _, rig, _, truth = footage
+    frames, est, _ = load_poses(done / "poses.jsonl", rig)
+    bvh = read_bvh((done / "poses.bvh").read_text())  # an independent reader (tests/helpers)
+    assert bvh["names"] == list(rig.bone_names) and len(bvh["motion"]) == len(est)
+    worst = 0.0
+    for f, q in enumerate(est):
+        heads, _ = joint_positions(bvh, f)
+        worst = max(worst, float(np.abs(heads - forward(rig, q)[:, :3, 3]).max()))
+    assert worst < 1e-3, worst  # mm; poses.jsonl rounds the angles, the BVH does not
+    kframes, kp = read_keypoints_csv(done / "keypoints.csv")
+    assert list(kframes) == frames.tolist() and kp.shape == (len(est), 21, 3)
+    assert np.abs(kp - motion_keypoints(rig, est)).max() < 1e-3
+    moved = truth.copy()
+    moved[:, :3] -= np.asarray(DEFAULT_TARGET_MM)
+    mpjpe = np.linalg.norm(kp - motion_keypoints(rig, moved), axis=2)
+    print(f"keypoints against the truth: mean {mpjpe.mean():.2f} mm, max {mpjpe.max():.2f} mm")
+    assert mpjpe.mean() < KEYPOINT_MEAN_MM
+
+
 def test_ctrl_c_keeps_the_frames_done_and_says_where_it_stopped(footage, done, tmp_path, monkeypatch, capsys):
     root = footage[0]
     read = media.FrameSource.read
@@ -158,3 +183,4 @@ def test_ctrl_c_keeps_the_frames_done_and_says_where_it_stopped(footage, done, t
     masks = sorted(p.name for p in (out / "masks" / "cam01").iterdir())
     assert masks == [f"{f:06d}.png" for f in range(5)]  # the frames cut, no half-written one
     assert len((out / "quality.csv").read_text().splitlines()) == 6
+    assert len(read_bvh((out / "poses.bvh").read_text())["motion"]) == 5  # the frames done, exported
