@@ -186,6 +186,8 @@ OPTIONS = [
     ("run", "--rig", ("no_such_rig",)),
     ("run", "--hand-length", ("0",)),
     ("run", "--board-videos", ("{b}/calib",)),
+    ("run", "--fps", ("0", "nan")),
+    ("run", "--keypoints", ("xml",)),
     ("table1", "--cameras", ("5",)),
     ("bench", "--repeats", ("0", "-1")),
 ]
