@@ -173,3 +173,14 @@ def test_one_frame_range_syntax_on_every_command(capture, capsys):
     for name, argv in commands.items():
         line = _refused(capsys, argv + ["--frames", "1:3"], "A:B is not accepted, use 1-240")
         assert "1:3" in line, name
+
+
+def test_the_readme_example_config_reads(tmp_path):
+    from tests.helpers import ROOT
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = text.split("## From videos to animation in one command")[1].split("```toml\n")[1].split("```")[0]
+    (tmp_path / "config.toml").write_text(block, encoding="utf-8")
+    values = opt.read_config(tmp_path / "config.toml")
+    assert values["frames"] == tuple(range(240)) and values["offsets"] == {"cam02": 12}
+    assert values["videos"] == tmp_path.resolve() / "capture" and values["keypoints"] == "csv"
