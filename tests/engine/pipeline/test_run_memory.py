@@ -54,7 +54,7 @@ def _peak(root, n, out):
 
 def test_peak_memory_is_flat_in_the_number_of_frames(held, tmp_path):
     # 30 more frames of 3 cameras hold 30 x 3 x 57.6 kB = 5.2 MB of images and as much again of
-    # masks; a run that kept them would grow by that. Measured: see the README's table.
+    # masks; a run that kept them would grow by that. Measured: 5.47 MB (10 frames), 5.62 MB (40).
     _peak(held, 2, tmp_path / "warm")  # first-time set-up (caches, compiled kernels) out of the way
     small = _peak(held, 10, tmp_path / "a")
     large = _peak(held, 40, tmp_path / "b")
