@@ -36,6 +36,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         export,
         fit,
         rig,
+        run,
         shape,
         silhouettes,
         simulate,
@@ -62,6 +63,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         shape,
         calib,
         silhouettes,
+        run,
         fit,
         export,
         table1,
@@ -81,6 +83,7 @@ def main(argv=None, prog: str = PROG) -> int:
 
     def run():
         args = parser.parse_args(argv)
+        args.argv = list(sys.argv[1:] if argv is None else argv)  # (the run record's command)
         from ..runtime import configure_numba
         from ..warmup import announce_compiles
 

@@ -14,7 +14,7 @@ import numpy as np
 from ...errors import MaskError, OutputError
 from ...io.atomic import atomic_dir, atomic_file
 from ..masks import save_masks
-from .background import _check_image, chroma_background, learn_masks, plate_difference, refine_edges
+from .background import _check_image, chroma_background, learn_background, plate_difference, refine_edges
 from .cleanup import clean_mask
 from .media import find_sources, load_plates
 from .params import DEFAULTS, SilhouetteParams
@@ -189,7 +189,8 @@ class CutJob:
         try:
             if self.params.method == "learn" and len(self.learned) < len(self.names):
                 n = self.names[len(self.learned)]
-                self.learned[n] = learn_masks([self.sources[n].read(f) for f in self.frames], self.params)
+                # streamed: one frame in memory at a time, whatever the video's length
+                self.learned[n] = learn_background(self.sources[n].read, self.frames, self.params)
                 return True
             if self._ctx is None:
                 self._ctx = atomic_dir(self.out)
@@ -228,7 +229,7 @@ class CutJob:
                     f"is {self.sizes[n][1]}x{self.sizes[n][0]}"
                 )
             if self.params.method == "learn":
-                m = self.learned[n][fi]
+                m = self.learned[n].mask(img)
             else:
                 m = cut(img, self.plates.get(n), self.params)
             masks.append(m)

@@ -131,6 +131,7 @@ TOP = (
     "shape",
     "calib",
     "silhouettes",
+    "run",
     "fit",
     "export",
     "table1",
@@ -217,6 +218,7 @@ def test_the_help_lists_every_command_in_order(capsys):
         "shape",
         "calib",
         "silhouettes",
+        "run",
         "fit",
     )
     commands += ("export", "table1", "bench", "warmup")
