@@ -69,7 +69,14 @@ from ..cameras.camera import Camera
 from ..cameras.projection import NEAR_MM
 from ..capture.masks import check_masks
 from ..errors import CameraError, MaskError
-from .carve_kernels import _children_ijk, _classify_children, _classify_root, _expand, _partial_parents
+from .carve_kernels import (
+    _children_ijk,
+    _classify_children,
+    _classify_children_serial,
+    _classify_root,
+    _expand,
+    _partial_parents,
+)
 from .hull import EMPTY, FULL, PARTIAL, Hull, HullError
 from .sat import summed_area_tables
 
@@ -93,7 +100,10 @@ DEFAULT_PAD_PX = 0.5
 FULL_PAD_PX = 1.0
 #: Parents per parallel work item of a level (scratch is per item, so results do not depend on
 #: the thread count); 32 parents = 256 children keeps a launch worth its cost on small levels.
-CHUNK_PARENTS = 32
+CHUNK_PARENTS = 256
+#: Levels with fewer partial parents than this run on one thread: a parallel launch costs more
+#: than the work (tens of microseconds, far more when the cores are shared).
+PARALLEL_MIN_PARENTS = 1024
 #: Views are tracked as bits of an int64: at most 64 cameras (as make_layout).
 MAX_CAMERAS = 64
 #: Growth of the sampled undistorted image box (relative), covering the border between samples.
@@ -290,10 +300,13 @@ def carve(
     root_edge_mm = float(root_edge_mm)
     if not isinstance(masks, (list, tuple)):
         raise MaskError("masks must be a list of (height, width) arrays, one per camera")
-    masks = check_masks(masks, cameras)
     t_start = time.perf_counter()
+    masks = check_masks(masks, cameras)
+    t_sat = time.perf_counter()
     sats = summed_area_tables(masks)
     cams = _pack_cameras(cameras, origin, float(pad_px))
+    t_levels = time.perf_counter()
+    level_ms = []
     nc = len(cameras)
     pad, pad_full = float(pad_px), max(float(pad_px), FULL_PAD_PX)
     levels_ijk, levels_state, levels_child = [], [], []
@@ -304,6 +317,7 @@ def carve(
     ntests = np.empty(1, np.int32)
     start = 1
     for lev in range(level + 1):
+        t_level = time.perf_counter()
         E = np.ascontiguousarray(cams["R"].transpose(0, 2, 1) * (root_edge_mm / (1 << lev)))
         args = (
             cams["base"],
@@ -327,8 +341,10 @@ def carve(
             state = np.empty(n, np.int8)
             views = np.empty(n, np.int64)
             ntests = np.empty(n, np.int32)
-            if n:
+            if parents.shape[0] >= PARALLEL_MIN_PARENTS:
                 _classify_children(parents, pviews, *args, int(chunk), state, views, ntests)
+            elif n:
+                _classify_children_serial(parents, pviews, *args, state, views, ntests)
         levels_ijk.append(ijk)
         levels_state.append(state)
         levels_child.append(np.empty(ijk.shape[0], np.int32))  # filled by _partial_parents
@@ -338,9 +354,11 @@ def carve(
         n_empty.append(int(counts[EMPTY]))
         n_full.append(int(counts[FULL]))
         n_partial.append(int(counts[PARTIAL]))
+        level_ms.append(1e3 * (time.perf_counter() - t_level))
     levels_child[-1][:] = -1  # the finest level has no children
 
     # occupied voxels: full nodes of every level expanded, plus partial leaves under "keep"
+    t_out = time.perf_counter()
     kept_ijk, kept_shift = [], []
     for lev, (lijk, lstate) in enumerate(zip(levels_ijk, levels_state)):
         sel = lstate == FULL
@@ -355,7 +373,8 @@ def carve(
     voxels = np.empty((int(starts[-1]), 3), np.int32)
     if kept.shape[0]:
         _expand(kept, shift, starts, voxels)
-    seconds = time.perf_counter() - t_start
+    t_end = time.perf_counter()
+    seconds = t_end - t_start
 
     counts = np.array(tests, np.int64)
     level_start = np.zeros(level + 2, np.int64)
@@ -370,6 +389,12 @@ def carve(
         "n_cameras": nc,
         "pad_px": float(pad_px),
         "seconds": seconds,
+        "phase_ms": {
+            "check": 1e3 * (t_sat - t_start),
+            "sat": 1e3 * (t_levels - t_sat),
+            "levels": level_ms,
+            "output": 1e3 * (t_end - t_out),
+        },
     }
     return Hull(
         voxel_size_mm=root_edge_mm / (1 << level),

@@ -27,51 +27,29 @@ EMPTY, FULL, PARTIAL = 0, 1, 2  # as engine.hull (kept literal here: numba globa
 
 
 @njit(cache=True, inline="always")
-def _decide(
-    xmin, xmax, ymin, ymax, r2max, umin, umax, vmin, vmax, c, intr, dist, dinfo, sizes, sats, pad, pad_full
-):
-    """State in view c of a node whose corners (all in front) have the normalised box
-    [xmin, xmax] x [ymin, ymax], largest squared radius r2max and, for a distorted camera, the
-    distorted pixel box [umin, umax] x [vmin, vmax] (ignored without distortion)."""
+def _rect_state(umin, umax, vmin, vmax, padt, c, sizes, sats, pad, pad_full):
+    """State in view c of the pixel box [umin, umax] x [vmin, vmax] padded by ``padt`` (the
+    cell rectangle) and by ``padt + pad_full - pad`` (the lattice rectangle); see engine.carve."""
     h = sizes[c, 0]
     w = sizes[c, 1]
-    fx = intr[c, 0]
-    fy = intr[c, 1]
-    if dinfo[c, 0] != 0.0:
-        if xmax < dinfo[c, 1] or xmin > dinfo[c, 2] or ymax < dinfo[c, 3] or ymin > dinfo[c, 4]:
-            return EMPTY  # misses the undistorted image region
-        if r2max > dinfo[c, 5]:
-            return PARTIAL  # distortion not one-to-one out there: no bound
-        k1 = abs(dist[c, 0])
-        k2 = abs(dist[c, 1])
-        k3 = abs(dist[c, 4])
-        rho = math.sqrt(r2max)
-        g1 = k1 + 2.0 * k2 * r2max + 3.0 * k3 * r2max * r2max
-        g2 = 2.0 * k2 + 6.0 * k3 * r2max
-        second = 6.0 * rho * g1 + 4.0 * rho * r2max * g2 + 6.0 * max(abs(dist[c, 2]), abs(dist[c, 3]))
-        span2 = (xmax - xmin) ** 2 + (ymax - ymin) ** 2
-        padt = pad + max(fx, fy) * 0.3535533905932738 * span2 * second  # sqrt(2) / 4
-    else:
-        umin = fx * xmin + intr[c, 2]
-        umax = fx * xmax + intr[c, 2]
-        vmin = fy * ymin + intr[c, 3]
-        vmax = fy * ymax + intr[c, 3]
-        padt = pad
     # full test: the lattice rectangle (pixel centres enclosing the box), inside the image
-    lo_x = umin - padt - (pad_full - pad)
-    hi_x = umax + padt + (pad_full - pad)
-    lo_y = vmin - padt - (pad_full - pad)
-    hi_y = vmax + padt + (pad_full - pad)
+    grow = pad_full - pad
+    lo_x = umin - padt - grow
+    hi_x = umax + padt + grow
+    lo_y = vmin - padt - grow
+    hi_y = vmax + padt + grow
     if lo_x > -1.0 and lo_y > -1.0 and hi_x < w and hi_y < h:
-        c0 = math.ceil(lo_x)
-        c1 = math.floor(hi_x)
-        r0 = math.ceil(lo_y)
-        r1 = math.floor(hi_y)
-        count = sats[c, r1 + 1, c1 + 1] - sats[c, r0, c1 + 1] - sats[c, r1 + 1, c0] + sats[c, r0, c0]
-        if count == (c1 - c0 + 1) * (r1 - r0 + 1):
+        c0 = int(math.ceil(lo_x))
+        c1 = int(math.floor(hi_x)) + 1
+        r0 = int(math.ceil(lo_y))
+        r1 = int(math.floor(hi_y)) + 1
+        count = sats[c, r1, c1] - sats[c, r0, c1] - sats[c, r1, c0] + sats[c, r0, c0]
+        if count == (c1 - c0) * (r1 - r0):
             return FULL
         if count == 0:
             return EMPTY  # the cell rectangle lies inside the lattice rectangle
+        if grow == 0.0:
+            return PARTIAL  # the cell rectangle is this one (the default pad): no second count
     # empty test: the cell rectangle; pixel centres outside the image are background
     lo_x = umin - padt
     hi_x = umax + padt
@@ -79,16 +57,58 @@ def _decide(
     hi_y = vmax + padt
     if hi_x < 0.0 or lo_x > w - 1.0 or hi_y < 0.0 or lo_y > h - 1.0:
         return EMPTY
-    c0 = max(math.ceil(max(lo_x, -1.0)), 0)
-    c1 = min(math.floor(min(hi_x, float(w))), w - 1)
-    r0 = max(math.ceil(max(lo_y, -1.0)), 0)
-    r1 = min(math.floor(min(hi_y, float(h))), h - 1)
+    c0 = max(int(math.ceil(max(lo_x, -1.0))), 0)
+    c1 = min(int(math.floor(min(hi_x, float(w)))), w - 1)
+    r0 = max(int(math.ceil(max(lo_y, -1.0))), 0)
+    r1 = min(int(math.floor(min(hi_y, float(h)))), h - 1)
     if c1 < c0 or r1 < r0:
         return EMPTY
     count = sats[c, r1 + 1, c1 + 1] - sats[c, r0, c1 + 1] - sats[c, r1 + 1, c0] + sats[c, r0, c0]
     if count == 0:
         return EMPTY
     return PARTIAL
+
+
+@njit(cache=True, inline="always")
+def _distortion_pad(xmin, xmax, ymin, ymax, r2max, c, intr, dist, dinfo, pad):
+    """Padding (px) of a node in distorted view c: ``pad`` plus the bend bound of engine.carve;
+    -1 when the node misses the undistorted image region (empty), -2 when a corner lies beyond
+    r_max (partial: no bound)."""
+    if xmax < dinfo[c, 1] or xmin > dinfo[c, 2] or ymax < dinfo[c, 3] or ymin > dinfo[c, 4]:
+        return -1.0
+    if r2max > dinfo[c, 5]:
+        return -2.0
+    k1 = abs(dist[c, 0])
+    k2 = abs(dist[c, 1])
+    k3 = abs(dist[c, 4])
+    rho = math.sqrt(r2max)
+    g1 = k1 + 2.0 * k2 * r2max + 3.0 * k3 * r2max * r2max
+    g2 = 2.0 * k2 + 6.0 * k3 * r2max
+    second = 6.0 * rho * g1 + 4.0 * rho * r2max * g2 + 6.0 * max(abs(dist[c, 2]), abs(dist[c, 3]))
+    span2 = (xmax - xmin) ** 2 + (ymax - ymin) ** 2
+    return pad + max(intr[c, 0], intr[c, 1]) * 0.3535533905932738 * span2 * second  # sqrt(2) / 4
+
+
+@njit(cache=True, inline="always")
+def _decide(
+    xmin, xmax, ymin, ymax, r2max, umin, umax, vmin, vmax, c, intr, dist, dinfo, sizes, sats, pad, pad_full
+):
+    """State in view c of a node whose corners (all in front) have the normalised box
+    [xmin, xmax] x [ymin, ymax], largest squared radius r2max and, for a distorted camera, the
+    distorted pixel box [umin, umax] x [vmin, vmax] (ignored without distortion)."""
+    if dinfo[c, 0] != 0.0:
+        padt = _distortion_pad(xmin, xmax, ymin, ymax, r2max, c, intr, dist, dinfo, pad)
+        if padt == -1.0:
+            return EMPTY  # misses the undistorted image region
+        if padt == -2.0:
+            return PARTIAL  # distortion not one-to-one out there: no bound
+    else:
+        umin = intr[c, 0] * xmin + intr[c, 2]
+        umax = intr[c, 0] * xmax + intr[c, 2]
+        vmin = intr[c, 1] * ymin + intr[c, 3]
+        vmax = intr[c, 1] * ymax + intr[c, 3]
+        padt = pad
+    return _rect_state(umin, umax, vmin, vmax, padt, c, sizes, sats, pad, pad_full)
 
 
 @njit(cache=True, inline="always")
@@ -184,6 +204,153 @@ def _classify_root(base, E, intr, dist, dinfo, sizes, sats, pad, pad_full, near,
     ntests[0] = t
 
 
+#: Lattice point (of the 27, n = lx + 3 ly + 9 lz) of child k's min corner, and of its corner j
+#: relative to that; bit n of CHILD_POINTS[k] is set for the 8 points of child k.
+CHILD_BASE = np.array([(k & 1) + 3 * ((k >> 1) & 1) + 9 * ((k >> 2) & 1) for k in range(8)], np.int64)
+CORNER_STEP = CHILD_BASE.copy()
+CHILD_POINTS = np.array([sum(1 << int(b + o) for o in CORNER_STEP) for b in CHILD_BASE], np.int64)
+
+
+@njit(cache=True)
+def _classify_block(
+    p_lo,
+    p_hi,
+    pijk,
+    pviews,
+    base,
+    E,
+    intr,
+    dist,
+    dinfo,
+    sizes,
+    sats,
+    pad,
+    pad_full,
+    near,
+    scratch,
+    state,
+    views_out,
+    ntests,
+):
+    """Classify the children of parents p_lo..p_hi - 1 (see :func:`_classify_children`), view by
+    view (one view's table is read at a time); scratch (4, 27) float64 holds the projected
+    lattice (x, y normalised; u, v pixels)."""
+    xs = scratch[0]
+    ys = scratch[1]
+    us = scratch[2]
+    vs = scratch[3]
+    for q in range(8 * p_lo, 8 * p_hi):
+        state[q] = FULL
+        views_out[q] = 0
+        ntests[q] = 0
+    for c in range(base.shape[0]):
+        bit = np.int64(1) << c
+        e00 = E[c, 0, 0]
+        e01 = E[c, 0, 1]
+        e02 = E[c, 0, 2]
+        e10 = E[c, 1, 0]
+        e11 = E[c, 1, 1]
+        e12 = E[c, 1, 2]
+        e20 = E[c, 2, 0]
+        e21 = E[c, 2, 1]
+        e22 = E[c, 2, 2]
+        fx = intr[c, 0]
+        fy = intr[c, 1]
+        cx = intr[c, 2]
+        cy = intr[c, 3]
+        has_dist = dinfo[c, 0] != 0.0
+        for p in range(p_lo, p_hi):
+            if (pviews[p] & bit) == 0:
+                continue
+            q0 = 8 * p
+            need = np.int64(0)  # lattice points of the children still alive
+            for k in range(8):
+                if state[q0 + k] != EMPTY:
+                    need |= CHILD_POINTS[k]
+            if need == 0:
+                continue
+            fi = 2.0 * pijk[p, 0]
+            fj = 2.0 * pijk[p, 1]
+            fk = 2.0 * pijk[p, 2]
+            x0 = base[c, 0] + fi * e00 + fj * e10 + fk * e20
+            y0 = base[c, 1] + fi * e01 + fj * e11 + fk * e21
+            z0 = base[c, 2] + fi * e02 + fj * e12 + fk * e22
+            behind = np.int64(0)
+            for lz in range(3):
+                for ly in range(3):
+                    for lx in range(3):
+                        n = lx + 3 * ly + 9 * lz
+                        if ((need >> n) & 1) == 0:
+                            continue
+                        z = z0 + lx * e02 + ly * e12 + lz * e22
+                        if z > near:
+                            iz = 1.0 / z
+                            xn = (x0 + lx * e00 + ly * e10 + lz * e20) * iz
+                            yn = (y0 + lx * e01 + ly * e11 + lz * e21) * iz
+                            if has_dist:
+                                xs[n] = xn
+                                ys[n] = yn
+                                u, v = _distort_px(xn, yn, c, intr, dist)
+                                us[n] = u
+                                vs[n] = v
+                            else:
+                                us[n] = fx * xn + cx  # monotone in xn: the box of these is
+                                vs[n] = fy * yn + cy  # the pixel image of the normalised box
+                        else:
+                            behind |= np.int64(1) << n
+            for k in range(8):
+                q = q0 + k
+                if state[q] == EMPTY:
+                    continue
+                ntests[q] += 1
+                pts = CHILD_POINTS[k]
+                if (behind & pts) == pts:
+                    r = EMPTY
+                elif (behind & pts) != 0:
+                    r = PARTIAL
+                else:
+                    n0 = CHILD_BASE[k]
+                    umin = np.inf
+                    umax = -np.inf
+                    vmin = np.inf
+                    vmax = -np.inf
+                    for j in range(8):
+                        n = n0 + CORNER_STEP[j]
+                        umin = min(umin, us[n])
+                        umax = max(umax, us[n])
+                        vmin = min(vmin, vs[n])
+                        vmax = max(vmax, vs[n])
+                    padt = pad
+                    if has_dist:
+                        xmin = np.inf
+                        xmax = -np.inf
+                        ymin = np.inf
+                        ymax = -np.inf
+                        r2max = 0.0
+                        for j in range(8):
+                            n = n0 + CORNER_STEP[j]
+                            xn = xs[n]
+                            yn = ys[n]
+                            xmin = min(xmin, xn)
+                            xmax = max(xmax, xn)
+                            ymin = min(ymin, yn)
+                            ymax = max(ymax, yn)
+                            r2max = max(r2max, xn * xn + yn * yn)
+                        padt = _distortion_pad(xmin, xmax, ymin, ymax, r2max, c, intr, dist, dinfo, pad)
+                    if padt == -1.0:
+                        r = EMPTY  # misses the undistorted image region
+                    elif padt == -2.0:
+                        r = PARTIAL  # distortion not one-to-one out there: no bound
+                    else:
+                        r = _rect_state(umin, umax, vmin, vmax, padt, c, sizes, sats, pad, pad_full)
+                if r == EMPTY:
+                    state[q] = EMPTY
+                    views_out[q] = 0
+                elif r == PARTIAL:
+                    state[q] = PARTIAL
+                    views_out[q] |= bit
+
+
 @njit(parallel=True, cache=True)
 def _classify_children(
     pijk,
@@ -210,132 +377,62 @@ def _classify_children(
     parent p are ``8 p + k``, k = a + 2 b + 4 c at ``2 pijk + (a, b, c)``; outputs state (8 p,)
     int8, views_out (8 p,) int64 (views still partial), ntests (8 p,) int32 (views tested).
 
-    Per parent and view, the 27 points of the children's 3 x 3 x 3 corner lattice are projected
-    once. Parents are cut into fixed chunks of ``chunk`` (scratch per chunk), so the result does
-    not depend on the thread count.
+    Per parent and view, the points of the children's 3 x 3 x 3 corner lattice that a child still
+    alive needs are projected once. Parents are cut into fixed chunks of ``chunk`` (scratch per
+    chunk); each parent's result depends on it alone, so not on the thread count.
     """
     npar = pijk.shape[0]
     nchunk = (npar + chunk - 1) // chunk
     for ch in prange(nchunk):
-        xs = np.empty(27)
-        ys = np.empty(27)
-        zs = np.empty(27)
-        us = np.empty(27)
-        vs = np.empty(27)
-        st = np.empty(8, np.int8)
-        left = np.empty(8, np.int64)
-        nt = np.empty(8, np.int32)
-        for p in range(ch * chunk, min(npar, (ch + 1) * chunk)):
-            fi = 2.0 * pijk[p, 0]
-            fj = 2.0 * pijk[p, 1]
-            fk = 2.0 * pijk[p, 2]
-            for k in range(8):
-                st[k] = FULL
-                left[k] = 0
-                nt[k] = 0
-            alive = 8
-            m = pviews[p]
-            for c in range(base.shape[0]):
-                if alive == 0:
-                    break
-                if ((m >> c) & 1) == 0:
-                    continue
-                e00 = E[c, 0, 0]
-                e01 = E[c, 0, 1]
-                e02 = E[c, 0, 2]
-                e10 = E[c, 1, 0]
-                e11 = E[c, 1, 1]
-                e12 = E[c, 1, 2]
-                e20 = E[c, 2, 0]
-                e21 = E[c, 2, 1]
-                e22 = E[c, 2, 2]
-                x0 = base[c, 0] + fi * e00 + fj * e10 + fk * e20
-                y0 = base[c, 1] + fi * e01 + fj * e11 + fk * e21
-                z0 = base[c, 2] + fi * e02 + fj * e12 + fk * e22
-                has_dist = dinfo[c, 0] != 0.0
-                for lz in range(3):
-                    for ly in range(3):
-                        for lx in range(3):
-                            n = lx + 3 * ly + 9 * lz
-                            z = z0 + lx * e02 + ly * e12 + lz * e22
-                            zs[n] = z
-                            if z > near:
-                                iz = 1.0 / z
-                                xn = (x0 + lx * e00 + ly * e10 + lz * e20) * iz
-                                yn = (y0 + lx * e01 + ly * e11 + lz * e21) * iz
-                                xs[n] = xn
-                                ys[n] = yn
-                                if has_dist:
-                                    u, v = _distort_px(xn, yn, c, intr, dist)
-                                    us[n] = u
-                                    vs[n] = v
-                for k in range(8):
-                    if st[k] == EMPTY:
-                        continue
-                    nt[k] += 1
-                    n0 = (k & 1) + 3 * ((k >> 1) & 1) + 9 * ((k >> 2) & 1)
-                    xmin = np.inf
-                    xmax = -np.inf
-                    ymin = np.inf
-                    ymax = -np.inf
-                    umin = np.inf
-                    umax = -np.inf
-                    vmin = np.inf
-                    vmax = -np.inf
-                    r2max = 0.0
-                    behind = 0
-                    for corner in range(8):
-                        n = n0 + (corner & 1) + 3 * ((corner >> 1) & 1) + 9 * ((corner >> 2) & 1)
-                        if zs[n] <= near:
-                            behind += 1
-                            continue
-                        xn = xs[n]
-                        yn = ys[n]
-                        xmin = min(xmin, xn)
-                        xmax = max(xmax, xn)
-                        ymin = min(ymin, yn)
-                        ymax = max(ymax, yn)
-                        if has_dist:
-                            r2max = max(r2max, xn * xn + yn * yn)
-                            umin = min(umin, us[n])
-                            umax = max(umax, us[n])
-                            vmin = min(vmin, vs[n])
-                            vmax = max(vmax, vs[n])
-                    if behind == 8:
-                        r = EMPTY
-                    elif behind > 0:
-                        r = PARTIAL
-                    else:
-                        r = _decide(
-                            xmin,
-                            xmax,
-                            ymin,
-                            ymax,
-                            r2max,
-                            umin,
-                            umax,
-                            vmin,
-                            vmax,
-                            c,
-                            intr,
-                            dist,
-                            dinfo,
-                            sizes,
-                            sats,
-                            pad,
-                            pad_full,
-                        )
-                    if r == EMPTY:
-                        st[k] = EMPTY
-                        left[k] = 0
-                        alive -= 1
-                    elif r == PARTIAL:
-                        st[k] = PARTIAL
-                        left[k] |= np.int64(1) << c
-            for k in range(8):
-                state[8 * p + k] = st[k]
-                views_out[8 * p + k] = left[k]
-                ntests[8 * p + k] = nt[k]
+        scratch = np.empty((4, 27))
+        _classify_block(
+            ch * chunk,
+            min(npar, (ch + 1) * chunk),
+            pijk,
+            pviews,
+            base,
+            E,
+            intr,
+            dist,
+            dinfo,
+            sizes,
+            sats,
+            pad,
+            pad_full,
+            near,
+            scratch,
+            state,
+            views_out,
+            ntests,
+        )
+
+
+@njit(cache=True)
+def _classify_children_serial(
+    pijk, pviews, base, E, intr, dist, dinfo, sizes, sats, pad, pad_full, near, state, views_out, ntests
+):
+    """:func:`_classify_children` on one thread (small levels: no parallel launch)."""
+    scratch = np.empty((4, 27))
+    _classify_block(
+        0,
+        pijk.shape[0],
+        pijk,
+        pviews,
+        base,
+        E,
+        intr,
+        dist,
+        dinfo,
+        sizes,
+        sats,
+        pad,
+        pad_full,
+        near,
+        scratch,
+        state,
+        views_out,
+        ntests,
+    )
 
 
 @njit(cache=True)
