@@ -2,21 +2,32 @@
 
 Owns the benchmark scene: the hand31 rig in a mildly bent pose (every flexion DOF 20 deg except
 the carpometacarpals), seen by ``make_layout("sphere", n, 500 mm, w, h)`` cameras, masks from
-:func:`engine.raster.simulate`. Times are wall-clock medians in ms on this machine, memory is
+:func:`engine.raster.simulate`. Times are wall-clock medians in ms on this machine; memory is
 the peak of the memory allocated during the call (tracemalloc, which sees numpy's and numba's
-allocations; the inputs, masks and cameras, are not counted).
+allocations; the inputs, masks and cameras, are not counted) and, for the finest level, the
+peak resident set of a fresh process that carves it and builds its distance field.
 
-``python -m engine bench carve`` prints :func:`run_bench_carve`, ``... bench policy``
-:func:`run_policy_table`; ``python -m engine.bench.carve`` prints both.
+The floor. ``cv2 ms`` is ``cv2.integral`` over the same masks (uint8, each into its slice of a
+preallocated (c, H + 1, W + 1) int32 array: the fastest way OpenCV sums them, 0.4 ms for 8
+masks at 640 x 480 on a quiet core), timed in the same process, alternating with the carve
+calls so that both see the same load; ``x cv2`` is the ratio of the medians. The machine is
+shared, so only ratios within one run mean anything.
+
+``python -m engine bench carve`` prints :func:`run_bench_carve`, the phase profile
+(:func:`run_profile`) and the peak memory (:func:`peak_rss_mb`); ``... bench policy``
+:func:`run_policy_table`; ``python -m engine.bench.carve`` prints all of them.
 """
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 import time
 
+import numpy as np
+
 from ..voxels.carve import carve, warmup
-from ..voxels.sat import summed_area_tables
-from .common import median_ms
 
 
 def hand_scene(count: int = 8, size=(640, 480)):
@@ -52,29 +63,56 @@ def _peak_mb(fn):
     return out, peak / 2**20
 
 
-def run_bench_carve(levels=(6, 7, 8, 9, 10), counts=(4, 8), size=(640, 480), repeats=9) -> list:
+def cv2_floor(masks):
+    """A function that sums ``masks`` with ``cv2.integral`` (the floor of the module doc)."""
+    import cv2
+
+    u8 = [np.ascontiguousarray(np.where(np.asarray(m) > 0, 1, 0).astype(np.uint8)) for m in masks]
+    out = np.empty((len(u8), u8[0].shape[0] + 1, u8[0].shape[1] + 1), np.int32)
+
+    def run():
+        for k, m in enumerate(u8):
+            cv2.integral(m, out[k], cv2.CV_32S)
+
+    return run
+
+
+def paired_ms(fns, repeats) -> list:
+    """Median wall ms of each of ``fns``, called in turn ``repeats`` times (one warm-up round)."""
+    for fn in fns:
+        fn()
+    ts = [[] for _ in fns]
+    for _ in range(repeats):
+        for k, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            ts[k].append(time.perf_counter() - t0)
+    return [1e3 * float(np.median(t)) for t in ts]
+
+
+def run_bench_carve(levels=(6, 7, 8, 9, 10), counts=(4, 8), size=(640, 480), repeats=15) -> list:
     """Carve the benchmark hand at each level and camera count.
 
     Returns
     -------
     list of dict, one row per (cameras, level): ``cameras, level, voxel_mm, tests`` (nodes tested,
     all levels), ``view_tests`` (node-view tests), ``full, partial`` (nodes, all levels),
-    ``voxels``, ``ms`` (median carve, validation included), ``floor_ms`` (median time to build
-    the summed-area tables of the same masks), ``ratio`` (ms / floor_ms), ``peak_mb`` (carve),
-    ``edt_ms``, ``edt_mb`` (building the distance field on first use).
+    ``voxels``, ``ms`` (median carve, validation included), ``floor_ms`` (median
+    ``cv2.integral`` over the same masks, alternating with the carve calls: the module doc),
+    ``ratio`` (ms / floor_ms), ``peak_mb`` (carve), ``edt_ms``, ``edt_mb`` (building the
+    distance field on first use).
     """
     warmup()
     rows = []
     for count in counts:
         cams, masks, _ = hand_scene(count, size)
-        floor = median_ms(lambda m=masks: summed_area_tables(m), 5 * repeats)
+        floor_fn = cv2_floor(masks)
         for level in levels:
 
             def run(lv=level, m=masks, c=cams):
                 return carve(m, c, level=lv)
 
-            run()
-            ms = median_ms(run, repeats, warmup=False)
+            ms, floor = paired_ms([run, floor_fn], repeats if level < 10 else max(3, repeats // 3))
             hull, peak = _peak_mb(run)
             t = time.perf_counter()
             _, edt_mb = _peak_mb(lambda h=hull: h.distance(h.centers()[:1]))
@@ -105,7 +143,7 @@ def print_table(rows) -> None:
     """Print :func:`run_bench_carve` rows as a fixed-width table."""
     head = (
         f"{'cams':>4} {'lvl':>3} {'vox mm':>6} {'node tests':>10} {'view tests':>10} {'full':>7} "
-        f"{'partial':>7} {'voxels':>9} {'ms':>7} {'floor ms':>8} {'ratio':>5} {'peak MB':>7} "
+        f"{'partial':>7} {'voxels':>9} {'ms':>7} {'cv2 ms':>7} {'x cv2':>6} {'peak MB':>7} "
         f"{'EDT ms':>7} {'EDT MB':>6}"
     )
     print(head)
@@ -113,9 +151,98 @@ def print_table(rows) -> None:
     for r in rows:
         print(
             f"{r['cameras']:>4} {r['level']:>3} {r['voxel_mm']:>6g} {r['tests']:>10} {r['view_tests']:>10} "
-            f"{r['full']:>7} {r['partial']:>7} {r['voxels']:>9} {r['ms']:>7.2f} {r['floor_ms']:>8.2f} "
-            f"{r['ratio']:>5.1f} {r['peak_mb']:>7.1f} {r['edt_ms']:>7.0f} {r['edt_mb']:>6.0f}"
+            f"{r['full']:>7} {r['partial']:>7} {r['voxels']:>9} {r['ms']:>7.2f} {r['floor_ms']:>7.2f} "
+            f"{r['ratio']:>6.1f} {r['peak_mb']:>7.1f} {r['edt_ms']:>7.0f} {r['edt_mb']:>6.0f}"
         )
+
+
+def run_profile(levels=(8, 9), count: int = 8, size=(640, 480), repeats=21) -> list:
+    """Where a carve's time goes, from ``hull.stats["phase_ms"]``: medians per phase.
+
+    Returns
+    -------
+    list of dict: ``level, total`` (ms, the carve), ``check`` (validation), ``sat``
+    (binarise + ``cv2.integral`` + camera packing), ``coarse`` (levels 0 .. L - 2),
+    ``level_L-1``, ``level_L`` (the two finest levels' node tests and bookkeeping),
+    ``output`` (assembling the voxels and node arrays), ``cv2`` (the floor, alternating).
+    """
+    warmup()
+    cams, masks, _ = hand_scene(count, size)
+    floor_fn = cv2_floor(masks)
+    rows = []
+    for level in levels:
+        rec = {k: [] for k in ("total", "check", "sat", "coarse", "fine1", "fine0", "output", "cv2")}
+        carve(masks, cams, level=level)
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            floor_fn()
+            rec["cv2"].append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            hull = carve(masks, cams, level=level)
+            rec["total"].append(time.perf_counter() - t0)
+            ph = hull.stats["phase_ms"]
+            rec["check"].append(ph["check"] / 1e3)
+            rec["sat"].append(ph["sat"] / 1e3)
+            rec["coarse"].append(sum(ph["levels"][:-2]) / 1e3)
+            rec["fine1"].append(ph["levels"][-2] / 1e3)
+            rec["fine0"].append(ph["levels"][-1] / 1e3)
+            rec["output"].append(ph["output"] / 1e3)
+        row = {k: 1e3 * float(np.median(v)) for k, v in rec.items()}
+        row["level"] = level
+        rows.append(row)
+    return rows
+
+
+def print_profile(rows) -> None:
+    """Print :func:`run_profile` rows (ms, and each phase as a multiple of the cv2 floor)."""
+    cols = ("total", "check", "sat", "coarse", "fine1", "fine0", "output")
+    names = ("carve", "check", "SAT", "levels<L-1", "level L-1", "level L", "output")
+    head = f"{'lvl':>3} " + " ".join(f"{n:>10}" for n in names) + f" {'cv2':>6}"
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        print(f"{r['level']:>3} " + " ".join(f"{r[c]:>10.3f}" for c in cols) + f" {r['cv2']:>6.3f}  ms")
+        print(f"{'':>3} " + " ".join(f"{r[c] / r['cv2']:>9.2f}x" for c in cols) + f" {1:>5.2f}x  of cv2")
+
+
+def _rss_child(level: int, count: int) -> None:
+    """In a fresh process: carve the benchmark hand at ``level``, build its distance field and
+    print the peak resident set (MB) before and after as JSON (see :func:`peak_rss_mb`)."""
+    import resource
+
+    cams, masks, verts = hand_scene(count)
+    warmup()
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    hull = carve(masks, cams, level=level)
+    after_carve = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    hull.distance(verts)
+    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(json.dumps({"before": before, "carve": after_carve, "field": after, "voxels": hull.n_voxels}))
+
+
+def peak_rss_mb(level: int = 10, count: int = 8) -> dict:
+    """Peak resident set (MB, ``getrusage``) of a fresh process that carves the benchmark hand at
+    ``level`` and queries its distance field: ``before`` (imports, scene, compiled kernels),
+    ``carve`` (after carving) and ``field`` (after the distance field), plus ``voxels``."""
+    code = f"from engine.bench.carve import _rss_child; _rss_child({int(level)}, {int(count)})"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def print_bench(repeats=15) -> None:
+    """Everything ``python -m engine bench carve`` prints."""
+    print("Octree carving, simulated hand, sphere cameras at 500 mm, 640 x 480")
+    print_table(run_bench_carve(repeats=repeats))
+    print()
+    print("Profile, 8 cameras (medians of the phases in hull.stats['phase_ms'])")
+    print_profile(run_profile())
+    print()
+    m = peak_rss_mb(10, 8)
+    print(
+        f"Peak RSS, level 10, 8 cameras, fresh process: {m['before']:.0f} MB before carving, "
+        f"{m['carve']:.0f} MB after carving ({m['voxels']} voxels), {m['field']:.0f} MB after the "
+        "distance field"
+    )
 
 
 def run_policy_table(levels=(6, 7, 8, 9), count: int = 8, size=(640, 480)) -> list:
@@ -162,8 +289,7 @@ def print_policy_table(rows) -> None:
 
 
 def main() -> None:
-    print("Octree carving, simulated hand, sphere cameras at 500 mm, 640 x 480")
-    print_table(run_bench_carve())
+    print_bench()
     print()
     print("Partial-leaf policy, 8 cameras")
     print_policy_table(run_policy_table())

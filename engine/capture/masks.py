@@ -97,8 +97,9 @@ def check_sequence(folder, cameras, frames) -> None:
         )
 
 
-def check_masks(masks, cameras) -> list:
-    """Validate in-memory masks against the cameras -> list of (h, w) bool arrays."""
+def validate_masks(masks, cameras) -> list:
+    """Validate in-memory masks against the cameras -> the list of (h, w) arrays as given
+    (``np.asarray``, no copy); values > 0 are foreground (see :func:`check_masks`)."""
     if len(masks) != len(cameras):
         raise MaskError(f"{len(masks)} masks for {len(cameras)} cameras: give one mask per camera")
     out = []
@@ -112,8 +113,13 @@ def check_masks(masks, cameras) -> list:
             raise MaskError(f"mask for camera {cam.name!r} has dtype {m.dtype}; use bool or uint8")
         if m.dtype.kind == "f" and not np.isfinite(m).all():
             raise MaskError(f"mask for camera {cam.name!r} contains NaN")
-        out.append(m > 0)
+        out.append(m)
     return out
+
+
+def check_masks(masks, cameras) -> list:
+    """Validate in-memory masks against the cameras -> list of (h, w) bool arrays (``m > 0``)."""
+    return [m > 0 for m in validate_masks(masks, cameras)]
 
 
 def save_masks(folder, cameras, masks, frame: int | None = None) -> list:

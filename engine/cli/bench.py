@@ -22,7 +22,7 @@ def add_command(sub) -> None:
         "--repeats",
         type=int,
         default=None,
-        help="simulate, carve: timed repeats per row (default 30 and 9)",
+        help="simulate, carve: timed repeats per row (default 30 and 15)",
     )
     add_accuracy_args(s)
     s.add_argument(
@@ -213,9 +213,9 @@ def run(args) -> None:
 
         bench_simulate(**repeats)
     elif args.what == "carve":
-        from ..bench.carve import print_table, run_bench_carve
+        from ..bench.carve import print_bench
 
-        print_table(run_bench_carve(**repeats))
+        print_bench(**repeats)
     elif args.what == "policy":
         from ..bench.carve import print_policy_table, run_policy_table
 

@@ -13,20 +13,31 @@ every view: kept, not split) or PARTIAL (split until the finest level, where the
 policy keeps or drops it).
 
 The node test (O(1) per view). Project the 8 corners, take their bounding box and count
-foreground pixel centres with a summed-area table (:mod:`engine.sat`) in two rectangles: the
-*cell rectangle*, the box padded by ``pad_px`` (default 0.5: every pixel whose square cell
-touches the box), and the *lattice rectangle*, padded by ``FULL_PAD_PX`` = 1 (the pixel centres
-enclosing the box). No foreground in the cell rectangle -> empty in that view; a lattice
-rectangle inside the image and all foreground -> inside in that view (the projection lies in the
-lattice polygon of foreground centres: inside the true silhouette when that is convex);
-otherwise partial. Pixel centres outside the image count as background, so a node whose
+foreground pixel centres with a summed-area table (:mod:`engine.voxels.sat`) in the *lattice
+rectangle*, the box padded by ``pad_px`` (default 1 = ``FULL_PAD_PX``: the pixel centres
+enclosing the box). Inside the image and all foreground -> inside in that view (the projection
+lies in the lattice polygon of foreground centres: inside the true silhouette when that is
+convex); no foreground -> empty in that view; otherwise partial. Why 1 px for the empty test
+too: a mask pixel is foreground when its *centre* lies in the silhouette (the simulator's rule,
+a segmenter's at half coverage), so a point on the outline can sit in a pixel whose centre is
+background. With 0.5 px (every pixel whose cell touches the box, the rule before issue 15) such
+a node was emptied: 1 of the 4,820 surface vertices of the demo pose lay 0.04 mm outside the
+level-8 hull, 2 to 8 per pose at level 9. With 1 px the rectangle holds the 4 pixel centres
+around every point of the box, and a half-plane through a point of a unit square holds one of
+its corners, so wherever the outline is straight at the scale of a pixel no node touching the
+silhouette is emptied (on 7 poses, plain and distorted cameras, levels 6-9: every vertex
+inside; the hull grows by 2-6 % in volume). ``pad_px`` from 0.5 to 64 sets the empty test's
+padding (0.5: the old, tighter rectangle, then tested separately from the lattice one);
+the full test always uses ``max(pad_px, 1)``. Pixel centres outside the image count as
+background, so a node whose
 rectangle leaves the image is at most partial and one wholly outside is empty (unseen regions
 do not stay partial). A node inside a view stays inside it for all its descendants (their cubes
 project into the parent's rectangle), so children only re-test the views in which the parent
 was partial; for cameras without distortion this is exactly what re-testing would give, with
 distortion it is the tighter, still correct answer. The 8 children of a partial parent are
-tested together: per view the 27 points of their 3 x 3 x 3 corner lattice are projected once
-(:mod:`engine.carve_kernels`).
+tested together: per view the points of their 3 x 3 x 3 corner lattice that a child still alive
+needs are projected once (:mod:`engine.voxels.carve_kernels`), view by view over blocks of
+parents.
 
 Behind the camera. A corner at camera depth ``z <= NEAR_MM`` (1 mm, the near-plane rule of
 :mod:`engine.cameras.projection`) is not projectable. A node with all 8 corners so is empty for
@@ -67,17 +78,11 @@ import numpy as np
 
 from ..cameras.camera import Camera
 from ..cameras.projection import NEAR_MM
-from ..capture.masks import check_masks
+from ..capture.masks import validate_masks
 from ..errors import CameraError, MaskError
-from .carve_kernels import (
-    _children_ijk,
-    _classify_children,
-    _classify_children_serial,
-    _classify_root,
-    _expand,
-    _partial_parents,
-)
-from .hull import EMPTY, FULL, PARTIAL, Hull, HullError
+from .carve_kernels import _classify_children, _classify_children_serial, _classify_root
+from .hull import Hull, HullError
+from .octree_kernels import assemble_voxels, count_states, next_level
 from .sat import summed_area_tables
 
 #: Finest levels accepted by :func:`carve`: 1 (256 mm) to 10 (0.5 mm for a 512 mm root).
@@ -91,15 +96,16 @@ ROOT_EDGE_RANGE_MM, MAX_ORIGIN_MM = (1.0e-3, 1.0e5), 1.0e6
 DEFAULT_LEVEL = 8
 #: Partial-leaf policies (see the module doc).
 PARTIAL_POLICIES = ("keep", "drop")
-#: Rectangle padding, px: 0.5 counts every pixel whose square cell touches the corner rectangle,
-#: so a sub-pixel node between pixel centres is never emptied by sampling alone.
-DEFAULT_PAD_PX = 0.5
+#: Padding of the empty test, px: 1 keeps every pixel centre within a pixel of the corners' box,
+#: the 4 centres around each of its points, so a node on the silhouette's outline is never
+#: emptied by pixel sampling (0.5, every cell touching the box, lost outline vertices: module doc).
+DEFAULT_PAD_PX = 1.0
 #: Padding of the full test, px: 1 takes the pixel centres enclosing the corners' box, so a full
 #: node projects inside the lattice polygon of foreground centres (inside the true silhouette of
 #: a convex shape), not merely into foreground pixel cells.
 FULL_PAD_PX = 1.0
 #: Parents per parallel work item of a level (scratch is per item, so results do not depend on
-#: the thread count); 32 parents = 256 children keeps a launch worth its cost on small levels.
+#: the thread count); 256 parents = 2048 children, tested view by view.
 CHUNK_PARENTS = 256
 #: Levels with fewer partial parents than this run on one thread: a parallel launch costs more
 #: than the work (tens of microseconds, far more when the cores are shared).
@@ -202,6 +208,62 @@ def default_origin(cameras, root_edge_mm: float = DEFAULT_ROOT_EDGE_MM) -> np.nd
     return np.linalg.solve(A, b) - 0.5 * root_edge_mm
 
 
+def _carve_levels(cams, sats, level, root_edge_mm, pad, chunk):
+    """Classify the octree level by level -> ((node_ijk, node_state, node_child, level_start),
+    stats dict of per-level lists: tests, camera_tests, full, partial, empty, level_ms)."""
+    pad_full = max(pad, FULL_PAD_PX)
+    # edge vectors of every level at once: E[l, c, a] = R_c[:, a] * root_edge / 2^l
+    scale = root_edge_mm / np.left_shift(1, np.arange(level + 1)).astype(np.float64)
+    E_all = np.ascontiguousarray(cams["R"].transpose(0, 2, 1)[None] * scale[:, None, None, None])
+    fixed = (cams["intr"], cams["dist"], cams["dinfo"], cams["sizes"], sats, pad, pad_full, NEAR_MM)
+    levels_ijk, levels_state, levels_child = [], [], []
+    stats = {k: [] for k in ("tests", "camera_tests", "full", "partial", "empty", "level_ms")}
+    ijk = np.zeros((1, 3), np.int32)
+    views = np.empty(1, np.int64)
+    state = np.empty(1, np.int8)
+    ntests = np.empty(1, np.int32)
+    start = 1
+    for lev in range(level + 1):
+        t_level = time.perf_counter()
+        if lev == 0:
+            _classify_root(cams["base"], E_all[0], *fixed, state, views, ntests)
+        else:
+            parents, pviews, ijk = next_level(ijk, state, views, start, levels_child[-1])
+            start += ijk.shape[0]
+            n = ijk.shape[0]
+            state = np.empty(n, np.int8)
+            views = np.empty(n, np.int64)
+            ntests = np.empty(n, np.int32)
+            if parents.shape[0] >= PARALLEL_MIN_PARENTS:
+                _classify_children(
+                    parents, pviews, cams["base"], E_all[lev], *fixed, chunk, state, views, ntests
+                )
+            elif n:
+                _classify_children_serial(
+                    parents, pviews, cams["base"], E_all[lev], *fixed, state, views, ntests
+                )
+        levels_ijk.append(ijk)
+        levels_state.append(state)
+        levels_child.append(np.empty(ijk.shape[0], np.int32))  # filled by next_level
+        n_empty, n_full, n_part, n_view = count_states(state, ntests)
+        stats["tests"].append(int(ijk.shape[0]))
+        stats["camera_tests"].append(int(n_view))
+        stats["empty"].append(int(n_empty))
+        stats["full"].append(int(n_full))
+        stats["partial"].append(int(n_part))
+        stats["level_ms"].append(1e3 * (time.perf_counter() - t_level))
+    levels_child[-1][:] = -1  # the finest level has no children
+    level_start = np.zeros(level + 2, np.int64)
+    np.cumsum(stats["tests"], out=level_start[1:])
+    nodes = (
+        np.concatenate(levels_ijk),
+        np.concatenate(levels_state),
+        np.concatenate(levels_child),
+        level_start,
+    )
+    return nodes, stats
+
+
 # ---------------------------------------------------------------------------------------------
 # public API
 
@@ -301,101 +363,28 @@ def carve(
     if not isinstance(masks, (list, tuple)):
         raise MaskError("masks must be a list of (height, width) arrays, one per camera")
     t_start = time.perf_counter()
-    masks = check_masks(masks, cameras)
+    masks = validate_masks(masks, cameras)
     t_sat = time.perf_counter()
     sats = summed_area_tables(masks)
     cams = _pack_cameras(cameras, origin, float(pad_px))
     t_levels = time.perf_counter()
-    level_ms = []
-    nc = len(cameras)
-    pad, pad_full = float(pad_px), max(float(pad_px), FULL_PAD_PX)
-    levels_ijk, levels_state, levels_child = [], [], []
-    tests, cam_tests, n_full, n_partial, n_empty = [], [], [], [], []
-    ijk = np.zeros((1, 3), np.int32)
-    views = np.empty(1, np.int64)
-    state = np.empty(1, np.int8)
-    ntests = np.empty(1, np.int32)
-    start = 1
-    for lev in range(level + 1):
-        t_level = time.perf_counter()
-        E = np.ascontiguousarray(cams["R"].transpose(0, 2, 1) * (root_edge_mm / (1 << lev)))
-        args = (
-            cams["base"],
-            E,
-            cams["intr"],
-            cams["dist"],
-            cams["dinfo"],
-            cams["sizes"],
-            sats,
-            pad,
-            pad_full,
-            NEAR_MM,
-        )
-        if lev == 0:
-            _classify_root(*args, state, views, ntests)
-        else:
-            parents, pviews = _partial_parents(ijk, state, views, start, levels_child[-1])
-            start += 8 * parents.shape[0]
-            ijk = _children_ijk(parents)
-            n = ijk.shape[0]
-            state = np.empty(n, np.int8)
-            views = np.empty(n, np.int64)
-            ntests = np.empty(n, np.int32)
-            if parents.shape[0] >= PARALLEL_MIN_PARENTS:
-                _classify_children(parents, pviews, *args, int(chunk), state, views, ntests)
-            elif n:
-                _classify_children_serial(parents, pviews, *args, state, views, ntests)
-        levels_ijk.append(ijk)
-        levels_state.append(state)
-        levels_child.append(np.empty(ijk.shape[0], np.int32))  # filled by _partial_parents
-        counts = np.bincount(state, minlength=3)
-        tests.append(int(ijk.shape[0]))
-        cam_tests.append(int(ntests.sum()))
-        n_empty.append(int(counts[EMPTY]))
-        n_full.append(int(counts[FULL]))
-        n_partial.append(int(counts[PARTIAL]))
-        level_ms.append(1e3 * (time.perf_counter() - t_level))
-    levels_child[-1][:] = -1  # the finest level has no children
-
-    # occupied voxels: full nodes of every level expanded, plus partial leaves under "keep"
+    nodes, stats = _carve_levels(cams, sats, level, root_edge_mm, float(pad_px), int(chunk))
     t_out = time.perf_counter()
-    kept_ijk, kept_shift = [], []
-    for lev, (lijk, lstate) in enumerate(zip(levels_ijk, levels_state)):
-        sel = lstate == FULL
-        if lev == level and partial == "keep":
-            sel |= lstate == PARTIAL
-        kept_ijk.append(lijk[sel])
-        kept_shift.append(np.full(int(np.count_nonzero(sel)), level - lev, np.int64))
-    kept = np.ascontiguousarray(np.concatenate(kept_ijk))
-    shift = np.concatenate(kept_shift)
-    starts = np.zeros(kept.shape[0] + 1, np.int64)
-    np.cumsum(np.left_shift(np.int64(1), 3 * shift), out=starts[1:])
-    voxels = np.empty((int(starts[-1]), 3), np.int32)
-    if kept.shape[0]:
-        _expand(kept, shift, starts, voxels)
+    node_ijk, node_state, node_child, level_start = nodes
+    voxels = assemble_voxels(node_ijk, node_state, level_start, partial == "keep")
+    node_level = np.repeat(np.arange(level + 1, dtype=np.int8), np.diff(level_start))
     t_end = time.perf_counter()
-    seconds = t_end - t_start
-
-    counts = np.array(tests, np.int64)
-    level_start = np.zeros(level + 2, np.int64)
-    np.cumsum(counts, out=level_start[1:])
-    node_level = np.repeat(np.arange(level + 1, dtype=np.int8), counts)
-    stats = {
-        "tests": tests,
-        "camera_tests": cam_tests,
-        "full": n_full,
-        "partial": n_partial,
-        "empty": n_empty,
-        "n_cameras": nc,
-        "pad_px": float(pad_px),
-        "seconds": seconds,
-        "phase_ms": {
+    stats.update(
+        n_cameras=len(cameras),
+        pad_px=float(pad_px),
+        seconds=t_end - t_start,
+        phase_ms={
             "check": 1e3 * (t_sat - t_start),
             "sat": 1e3 * (t_levels - t_sat),
-            "levels": level_ms,
+            "levels": stats.pop("level_ms"),
             "output": 1e3 * (t_end - t_out),
         },
-    }
+    )
     return Hull(
         voxel_size_mm=root_edge_mm / (1 << level),
         origin_mm=origin,
@@ -404,9 +393,9 @@ def carve(
         partial=partial,
         ijk=voxels,
         node_level=node_level,
-        node_ijk=np.concatenate(levels_ijk),
-        node_state=np.concatenate(levels_state),
-        node_child=np.concatenate(levels_child),
+        node_ijk=node_ijk,
+        node_state=node_state,
+        node_child=node_child,
         level_start=level_start,
         stats=stats,
     )

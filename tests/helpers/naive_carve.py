@@ -22,6 +22,7 @@ OFFSETS = np.array([[a & 1, (a >> 1) & 1, (a >> 2) & 1] for a in range(8)])
 
 def naive_view_state(cam, corners, mask, dinfo, pad, full_pad=1.0):
     """State of a cube (8 world corners, mm) in one view, per the rules of engine.carve."""
+    full_pad = max(full_pad, pad)
     pc = cam.to_camera(corners)
     z = pc[:, 2]
     behind = z <= NEAR_MM
@@ -67,7 +68,7 @@ def naive_view_state(cam, corners, mask, dinfo, pad, full_pad=1.0):
     return PARTIAL
 
 
-def naive_carve(masks, cameras, level, partial, root_edge_mm, origin_mm, pad=0.5, inherit=True):
+def naive_carve(masks, cameras, level, partial, root_edge_mm, origin_mm, pad=1.0, inherit=True):
     """-> (states: dict (level, i, j, k) -> state, voxels: set of finest (i, j, k))."""
     masks = [np.asarray(m) > 0 for m in masks]
     dinfo = [_distortion_info(c, pad) for c in cameras]

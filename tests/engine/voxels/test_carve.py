@@ -117,7 +117,8 @@ def shapes_scene():
 
 @pytest.mark.parametrize("seed", range(4))
 @pytest.mark.parametrize("partial", ["keep", "drop"])
-def test_kernel_matches_naive_twin(seed, partial):
+@pytest.mark.parametrize("pad", [0.5, 1.0])
+def test_kernel_matches_naive_twin(seed, partial, pad):
     rng = np.random.default_rng(seed)
     cams = make_layout("sphere", 2 + seed % 2, 300, 64, 48)
     if seed >= 2:
@@ -125,8 +126,8 @@ def test_kernel_matches_naive_twin(seed, partial):
     masks = blob_masks(rng, cams)
     origin = TARGET - 128 + rng.uniform(-10, 10, 3)
     level = 4 + seed % 2
-    hull = carve(masks, cams, level=level, partial=partial, root_edge_mm=256.0, origin_mm=origin)
-    states, voxels = naive_carve(masks, cams, level, partial, 256.0, origin)
+    hull = carve(masks, cams, level=level, partial=partial, root_edge_mm=256.0, origin_mm=origin, pad_px=pad)
+    states, voxels = naive_carve(masks, cams, level, partial, 256.0, origin, pad=pad)
     assert node_dict(hull) == states
     assert voxel_set(hull) == voxels
     assert hull.n_voxels == len(voxels)  # no duplicates
