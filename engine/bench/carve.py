@@ -205,25 +205,40 @@ def print_profile(rows) -> None:
         print(f"{'':>3} " + " ".join(f"{r[c] / r['cv2']:>9.2f}x" for c in cols) + f" {1:>5.2f}x  of cv2")
 
 
-def _rss_child(level: int, count: int) -> None:
-    """In a fresh process: carve the benchmark hand at ``level``, build its distance field and
-    print the peak resident set (MB) before and after as JSON (see :func:`peak_rss_mb`)."""
-    import resource
+def _status_mb(key: str) -> float:
+    """A ``/proc/self/status`` memory line (VmRSS, VmHWM) in MB."""
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith(key + ":"):
+                return int(line.split()[1]) / 1024
+    raise OSError(f"no {key} in /proc/self/status")
 
+
+def _reset_peak() -> None:
+    """Reset the process's peak resident set (VmHWM) to its current one (Linux clear_refs 5)."""
+    with open("/proc/self/clear_refs", "w") as fh:
+        fh.write("5")
+
+
+def _rss_child(level: int, count: int) -> None:
+    """In a fresh process: carve the benchmark hand at ``level``, then query its distance field;
+    print resident-set figures (MB) as JSON (see :func:`peak_rss_mb`)."""
     cams, masks, verts = hand_scene(count)
     warmup()
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    base = _status_mb("VmRSS")
+    _reset_peak()
     hull = carve(masks, cams, level=level)
-    after_carve = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    carve_peak = _status_mb("VmHWM")
     hull.distance(verts)
-    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(json.dumps({"before": before, "carve": after_carve, "field": after, "voxels": hull.n_voxels}))
+    field_peak = _status_mb("VmHWM")
+    print(json.dumps({"before": base, "carve": carve_peak, "field": field_peak, "voxels": hull.n_voxels}))
 
 
 def peak_rss_mb(level: int = 10, count: int = 8) -> dict:
-    """Peak resident set (MB, ``getrusage``) of a fresh process that carves the benchmark hand at
-    ``level`` and queries its distance field: ``before`` (imports, scene, compiled kernels),
-    ``carve`` (after carving) and ``field`` (after the distance field), plus ``voxels``."""
+    """Resident set (MB) of a fresh process that carves the benchmark hand at ``level`` and
+    queries its distance field: ``before`` (imports, scene, compiled kernels), ``carve`` (the
+    peak while carving, counted from ``before``) and ``field`` (the peak up to the end of the
+    distance query), plus ``voxels``. Linux only (``/proc/self``)."""
     code = f"from engine.bench.carve import _rss_child; _rss_child({int(level)}, {int(count)})"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -239,9 +254,9 @@ def print_bench(repeats=15) -> None:
     print()
     m = peak_rss_mb(10, 8)
     print(
-        f"Peak RSS, level 10, 8 cameras, fresh process: {m['before']:.0f} MB before carving, "
-        f"{m['carve']:.0f} MB after carving ({m['voxels']} voxels), {m['field']:.0f} MB after the "
-        "distance field"
+        f"Resident set, level 10, 8 cameras, fresh process: {m['before']:.0f} MB before carving, "
+        f"peak {m['carve']:.0f} MB while carving ({m['voxels']} voxels), peak {m['field']:.0f} MB "
+        "with the distance field (limit 1024 MB)"
     )
 
 

@@ -63,7 +63,7 @@ def run_table1(levels=(6, 7, 8, 9), cameras=4, **fit_options):
     from ..solvers import run_to_end
     from ..solvers.torque import TorqueFit
     from ..synth.raster import simulate
-    from ..voxels.carve import carve
+    from ..voxels.carve import carve, warmup
 
     rig = load_rig()
     surf = build_surface(rig)
@@ -71,6 +71,7 @@ def run_table1(levels=(6, 7, 8, 9), cameras=4, **fit_options):
     q_true = rig.pose_vector(TARGET)
     masks = simulate(rig, q_true, cams, surf)
     # compile and warm up every kernel once so that times are steady-state
+    warmup()
     warm = carve(masks, cams, level=5)
     run_to_end(TorqueFit(warm, rig, surface=surf, max_iter=3, **fit_options))
     rows = {}

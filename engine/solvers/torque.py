@@ -176,7 +176,7 @@ class TorqueFit:
         self.done = False
         self.converged = False
         self.elapsed = 0.0
-        self._hist_out, self._hist_ratio, self._hist_q = [], [], []
+        self._hist_inside, self._hist_q = [], []  # per iteration; history() derives the rest
         self._vlink = np.ascontiguousarray(self.surface.link, np.int64)
         self._dof_link = np.ascontiguousarray(rig.dof_link, np.int64)
         self._desc = np.ascontiguousarray(self.sets.descendant)
@@ -216,11 +216,25 @@ class TorqueFit:
         return near
 
     def _record(self, inside):
-        n = self.rig.n_links
-        inside_per_link = np.bincount(self._vlink[inside], minlength=n)
-        self._hist_out.append(int((~inside[self._hand]).sum()))
-        self._hist_ratio.append((self._joint_links @ inside_per_link) / self._joint_totals)
+        # the containment array is fresh per evaluation and never written after: keep it, and
+        # derive the outside counts and convergence ratios once, in _history (same integers)
+        self._hist_inside.append(inside)
         self._hist_q.append(self.q.copy())
+
+    def _history(self) -> dict:
+        """outside (t,) int64 hand vertices outside, ratio (t, joints) float64 the share of each
+        joint's related vertices inside, angles (t, d) float64 - one row per recorded iteration."""
+        if not self._hist_inside:
+            return {"outside": np.array([]), "ratio": np.array([]), "angles": np.array(self._hist_q)}
+        ins = np.array(self._hist_inside)
+        per_link = np.zeros((ins.shape[0], self.rig.n_links), np.int64)
+        for link in range(self.rig.n_links):
+            per_link[:, link] = ins[:, self._vlink == link].sum(axis=1)
+        return {
+            "outside": (~ins[:, self._hand]).sum(axis=1),
+            "ratio": (per_link @ self._joint_links.T) / self._joint_totals,
+            "angles": np.array(self._hist_q),
+        }
 
     @property
     def progress(self) -> float:
@@ -409,11 +423,7 @@ class TorqueFit:
             time_s=self.elapsed,
             converged=self.converged,
             outside_fraction=float((~inside[self._hand]).mean()),
-            history={
-                "outside": np.array(self._hist_out),
-                "ratio": np.array(self._hist_ratio),
-                "angles": np.array(self._hist_q),
-            },
+            history=self._history(),
             joint_names=self.sets.names,
             solver=self.solver,
             stop_reasons=reasons,

@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..voxels.contain import point_in_grid
+from ..voxels.contain import point_in_cells
 
 RUNNING, AT_LIMIT, OSCILLATION = 0, 1, 2
 #: Half-width (cells) of the window searched for a vertex's nearest occupied voxel before the
@@ -81,6 +81,7 @@ def _joint_torques(
     way along that circle in which the vertex reaches the voxel model first (searched in steps
     of ``probe_rad`` within the DOF's remaining range). |(v - p) x f . a| = the vertex's
     distance from the axis; a vertex that meets no voxel either way contributes nothing."""
+    inv = 1.0 / h  # point_in_cells: point_in_grid with the reciprocal hoisted (same answers)
     for k in range(dof_link.shape[0]):
         out[k] = 0.0
         if not active[k]:
@@ -115,13 +116,13 @@ def _joint_torques(
             for m in range(1, n + 1):
                 cs = cos_m[m]  # cos / sin of m probe steps, tabulated by the caller
                 sn = sin_m[m]
-                if m <= n_up and point_in_grid(
-                    c0 + cs * u0 + sn * w0, c1 + cs * u1 + sn * w1, c2 + cs * u2 + sn * w2, g0, h, occ
+                if m <= n_up and point_in_cells(
+                    c0 + cs * u0 + sn * w0, c1 + cs * u1 + sn * w1, c2 + cs * u2 + sn * w2, g0, h, inv, occ
                 ):
                     s += rho
                     break
-                if m <= n_down and point_in_grid(
-                    c0 + cs * u0 - sn * w0, c1 + cs * u1 - sn * w1, c2 + cs * u2 - sn * w2, g0, h, occ
+                if m <= n_down and point_in_cells(
+                    c0 + cs * u0 - sn * w0, c1 + cs * u1 - sn * w1, c2 + cs * u2 - sn * w2, g0, h, inv, occ
                 ):
                     s -= rho
                     break

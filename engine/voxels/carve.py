@@ -208,7 +208,7 @@ def default_origin(cameras, root_edge_mm: float = DEFAULT_ROOT_EDGE_MM) -> np.nd
     return np.linalg.solve(A, b) - 0.5 * root_edge_mm
 
 
-def _carve_levels(cams, sats, level, root_edge_mm, pad, chunk):
+def _carve_levels(cams, sats, level, root_edge_mm, pad, chunk, parallel_min):
     """Classify the octree level by level -> ((node_ijk, node_state, node_child, level_start),
     stats dict of per-level lists: tests, camera_tests, full, partial, empty, level_ms)."""
     pad_full = max(pad, FULL_PAD_PX)
@@ -234,7 +234,7 @@ def _carve_levels(cams, sats, level, root_edge_mm, pad, chunk):
             state = np.empty(n, np.int8)
             views = np.empty(n, np.int64)
             ntests = np.empty(n, np.int32)
-            if parents.shape[0] >= PARALLEL_MIN_PARENTS:
+            if parents.shape[0] >= parallel_min:
                 _classify_children(
                     parents, pviews, cams["base"], E_all[lev], *fixed, chunk, state, views, ntests
                 )
@@ -323,6 +323,7 @@ def carve(
     *,
     pad_px: float = DEFAULT_PAD_PX,
     chunk: int = CHUNK_PARENTS,
+    parallel_min: int = PARALLEL_MIN_PARENTS,
 ) -> Hull:
     """Carve the visual hull of silhouettes with an octree.
 
@@ -344,6 +345,8 @@ def carve(
         Rectangle padding of the node test, px (see the module doc), at least 0.5.
     chunk : int
         Partial parents per parallel work item (speed only; results do not depend on it).
+    parallel_min : int
+        Levels with fewer partial parents run on one thread (speed only, as ``chunk``).
 
     Returns
     -------
@@ -356,8 +359,9 @@ def carve(
         Wrong mask count, size or dtype, unusable cameras, bad level/policy/root/origin.
     """
     origin = _check_args(cameras, level, partial, root_edge_mm, origin_mm, pad_px)
-    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
-        raise HullError(f"chunk must be a positive integer, got {chunk!r}")
+    for name, v in (("chunk", chunk), ("parallel_min", parallel_min)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise HullError(f"{name} must be a positive integer, got {v!r}")
     level = int(level)
     root_edge_mm = float(root_edge_mm)
     if not isinstance(masks, (list, tuple)):
@@ -368,7 +372,9 @@ def carve(
     sats = summed_area_tables(masks)
     cams = _pack_cameras(cameras, origin, float(pad_px))
     t_levels = time.perf_counter()
-    nodes, stats = _carve_levels(cams, sats, level, root_edge_mm, float(pad_px), int(chunk))
+    nodes, stats = _carve_levels(
+        cams, sats, level, root_edge_mm, float(pad_px), int(chunk), int(parallel_min)
+    )
     t_out = time.perf_counter()
     node_ijk, node_state, node_child, level_start = nodes
     voxels = assemble_voxels(node_ijk, node_state, level_start, partial == "keep")
@@ -430,7 +436,15 @@ def warmup() -> None:
     ]
     m = np.zeros((24, 32), np.uint8)
     m[8:16, 10:22] = 255
-    hull = carve([m, m], cams, level=3, root_edge_mm=64.0, origin_mm=(-32.0, -32.0, -32.0))
+    for parallel_min in (1, PARALLEL_MIN_PARENTS):  # the parallel and the one-thread level kernel
+        hull = carve(
+            [m, m],
+            cams,
+            level=3,
+            root_edge_mm=64.0,
+            origin_mm=(-32.0, -32.0, -32.0),
+            parallel_min=parallel_min,
+        )
     hull.contains(np.zeros((1, 3)))
     if not hull.is_empty:
         hull.distance(np.zeros((1, 3)))

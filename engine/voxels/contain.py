@@ -8,6 +8,12 @@ its cell ``floor((p - g0) / h)`` (divided by ``h``, never multiplied by ``1 / h`
 differently on cell faces) lies in the grid and ``occ`` is non-zero there. A point outside the
 grid, or with a NaN coordinate, is outside.
 
+Speed, same answer: :func:`cell_floor` first multiplies by ``inv = 1 / h`` (a division costs
+several multiplications) and divides only when the product lies within ``8 u |y|`` of an integer
+(u = 2^-53): the product is within ``3 u |y|`` of the true quotient and the rounded quotient
+within ``u |y|`` of it, so away from an integer both have the same floor, and ``y - floor(y)``
+and ``floor(y) + 1 - y`` are exact. Measured 2.3x faster on 4,820 hand vertices (issue 15).
+
 Kernels (``@njit(cache=True)``): :func:`point_in_grid` for one point (inside other kernels'
 loops), :func:`contains_serial` and :func:`contains_parallel` for (n, 3) points (serial for the
 solvers' few thousand points per call, where a thread pool costs more than the work). Callers
@@ -21,28 +27,47 @@ import numpy as np
 from numba import njit, prange
 
 
-@njit(cache=True)
-def point_in_grid(px, py, pz, g0, h, occ):
-    """Whether the point (px, py, pz) mm lies in an occupied cell.
+@njit(cache=True, inline="always")
+def cell_floor(d, h, inv):
+    """``floor(d / h)`` exactly, for ``inv = 1 / h`` (module doc: multiply, divide near integers)."""
+    y = d * inv
+    f = np.floor(y)
+    tol = 8.9e-16 * abs(y)
+    if y - f > tol and f + 1.0 - y > tol:
+        return f
+    return np.floor(d / h)
 
-    g0 : (3,) float64, mm ; h : float, mm ; occ : (nx, ny, nz) uint8, non-zero = occupied."""
-    gx = np.floor((px - g0[0]) / h)
-    gy = np.floor((py - g0[1]) / h)
-    gz = np.floor((pz - g0[2]) / h)
+
+@njit(cache=True, inline="always")
+def point_in_cells(px, py, pz, g0, h, inv, occ):
+    """:func:`point_in_grid` with ``inv = 1 / h`` given (hoisted out of a caller's loop)."""
+    gx = cell_floor(px - g0[0], h, inv)
+    gy = cell_floor(py - g0[1], h, inv)
+    gz = cell_floor(pz - g0[2], h, inv)
     if 0.0 <= gx < occ.shape[0] and 0.0 <= gy < occ.shape[1] and 0.0 <= gz < occ.shape[2]:
         return occ[int(gx), int(gy), int(gz)] != 0
     return False
 
 
 @njit(cache=True)
+def point_in_grid(px, py, pz, g0, h, occ):
+    """Whether the point (px, py, pz) mm lies in an occupied cell.
+
+    g0 : (3,) float64, mm ; h : float, mm ; occ : (nx, ny, nz) uint8, non-zero = occupied."""
+    return point_in_cells(px, py, pz, g0, h, 1.0 / h, occ)
+
+
+@njit(cache=True)
 def contains_serial(points, g0, h, occ, out):
     """Grid membership of (n, 3) float64 points -> out (n,) bool, one thread."""
+    inv = 1.0 / h
     for i in range(points.shape[0]):
-        out[i] = point_in_grid(points[i, 0], points[i, 1], points[i, 2], g0, h, occ)
+        out[i] = point_in_cells(points[i, 0], points[i, 1], points[i, 2], g0, h, inv, occ)
 
 
 @njit(parallel=True, cache=True)
 def contains_parallel(points, g0, h, occ, out):
     """Grid membership of (n, 3) float64 points -> out (n,) bool, over all threads."""
+    inv = 1.0 / h
     for i in prange(points.shape[0]):
-        out[i] = point_in_grid(points[i, 0], points[i, 1], points[i, 2], g0, h, occ)
+        out[i] = point_in_cells(points[i, 0], points[i, 1], points[i, 2], g0, h, inv, occ)

@@ -125,9 +125,10 @@ def test_adaptive_steps_halve_on_oscillation():
     n = np.log2(2.0 / steps)
     assert np.allclose(n, np.round(n)) and np.all(np.diff(steps) <= 0)
     assert steps[0] == 2.0 and last <= 1.0 and last <= steps.min()
-    # closer than any point of the fixed grid (0.5 deg away at best); measured 0.0 here, 0.0-0.5
-    # for the other targets, and the fixed run 1.5 (it stops at 36)
-    assert abs(adaptive.pose[k] - 37.5) < 0.5 <= abs(fixed.pose[k] - 37.5)
+    # closer than the fixed run: measured 0.5 here (it stops at 37, on the halved grid; 0.0 on the
+    # tighter hull before the carver's 1 px empty test of issue 15), 0.0-0.5 for the other
+    # targets, and the fixed run 1.5 (it stops at 36)
+    assert abs(adaptive.pose[k] - 37.5) <= 0.5 < abs(fixed.pose[k] - 37.5)
 
 
 def test_empty_hull_bad_init_and_frame_mismatch_are_refused():

@@ -160,6 +160,11 @@ def test_results_do_not_depend_on_threads_or_chunks(hand):
         numba.set_num_threads(old)
     assert np.array_equal(ref.node_state, one.node_state)
     assert np.array_equal(ref.ijk, one.ijk)
+    # every level on the parallel kernel, or every level on one thread: the same hull
+    for parallel_min in (1, 10**9):
+        other = carve(masks, cams, level=7, chunk=3, parallel_min=parallel_min)
+        assert np.array_equal(ref.node_state, other.node_state) and np.array_equal(ref.ijk, other.ijk)
+        assert other.stats["camera_tests"] == ref.stats["camera_tests"]
 
 
 def test_state_constants_agree():

@@ -79,3 +79,27 @@ def test_hull_contains_uses_the_kernel_on_its_occupancy_grid():
     cell = np.floor((pts - hull.origin_mm) / 2.0).astype(int)
     voxels = set(map(tuple, ijk.tolist()))
     assert np.array_equal(got, [tuple(c) in voxels for c in cell.tolist()])
+
+
+def test_cell_floor_is_the_division_floor_near_every_face():
+    """The multiply-then-check rule of cell_floor gives floor(d / h) bit for bit, on values a few
+    ulps from cell faces where d * (1 / h) alone rounds to the wrong side."""
+    from engine.voxels.contain import cell_floor
+
+    rng = np.random.default_rng(15)
+    wrong_by_multiplying = 0
+    for h in (0.1, 1 / 3, 0.5, 2.0, 0.7, 512 / 2**9 * 1.1, 8.0 / 3.0, 1e-3 * np.pi):
+        k = rng.integers(-4000, 4000, 4000).astype(np.float64)
+        d = k * h
+        steps = rng.integers(-3, 4, d.shape)
+        d = np.array([np.nextafter(x, np.inf if s > 0 else -np.inf) if s else x for x, s in zip(d, steps)])
+        for _ in range(2):
+            d = np.where(
+                steps > 1, np.nextafter(d, np.inf), np.where(steps < -1, np.nextafter(d, -np.inf), d)
+            )
+        d = np.concatenate([d, rng.uniform(-5000, 5000, 2000) * h, [0.0, -0.0, 5e-324, -5e-324]])
+        inv = 1.0 / h
+        got = np.array([cell_floor(x, h, inv) for x in d])
+        assert np.array_equal(got, np.floor(d / h)), h
+        wrong_by_multiplying += int((np.floor(d * inv) != np.floor(d / h)).sum())
+    assert wrong_by_multiplying > 0  # the cases the division fallback is there for
