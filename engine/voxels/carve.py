@@ -64,9 +64,20 @@ Partial leaves at the finest level: ``partial="keep"`` (default) keeps them, a c
 dilated by up to one voxel (at 8 mm that is a finger's radius: fingers come out fat but never
 cut); ``"drop"`` drops them, an eroded hull that loses thin fingers entirely at coarse levels (a
 finger narrower than about two voxels has no full voxel in it). Measured on the simulated hand
-with 8 cameras (``engine.bench_carve.run_policy_table``): keep holds >= 99.9 % of the posed
-surface vertices at levels 6-9 (the rest within 0.01 mm), at 676 / 474 / 374 / 324 cm^3 for
-levels 6 / 7 / 8 / 9; drop holds 10 / 28 / 43 / 53 % of them at 56 / 128 / 184 / 218 cm^3.
+with 8 cameras (``engine.bench.carve.run_policy_table``): keep holds every posed surface vertex
+at levels 6-9, at 693 / 492 / 394 / 343 cm^3 for levels 6 / 7 / 8 / 9 (676 / 474 / 374 / 324
+with the old 0.5 px empty test, which lost a few); drop holds 10 / 28 / 43 / 53 % of them at
+56 / 128 / 184 / 218 cm^3 (the full test is unchanged).
+
+Speed (issue 15; ``python -m engine bench carve`` prints the profile of ``stats["phase_ms"]``).
+Validation and the tables cost about 1.4 times ``cv2.integral`` over the same masks (the masks
+binarised by numpy into one buffer, then ``cv2.integral`` in place: :mod:`engine.voxels.sat`);
+the level tests take the rest, almost all of it in the two finest levels (level 8: about 70 %
+of the node-view tests are at level 8 itself, 23 % at level 7), and the output (node arrays and
+voxels, :mod:`engine.voxels.octree_kernels`) a few per cent. Per parent block and view the
+kernel projects only the lattice points of children still alive and tests them with one
+rectangle count when ``pad_px`` is 1. Levels with fewer than ``PARALLEL_MIN_PARENTS`` partial
+parents run on one thread, so coarse levels never pay a parallel launch.
 """
 
 from __future__ import annotations
