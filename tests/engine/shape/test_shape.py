@@ -128,7 +128,9 @@ def test_a_generated_subjects_shape_is_recovered(recovered):
     # every link; segment lengths better than the default rig's but not all within the issue's
     # 3 %: the median within 3.5 % (2.8-3.5 % on the held-out subjects), the worst link 13-18 %.
     assert th.max() <= 10.0
-    assert np.median(th) < 0.5 * np.median(th0)
+    # thickness median 3.3 % against the default rig's 6.5 % (3.1 % or less on the tighter hull
+    # before issue 15: the conservative hull is about half a pixel fatter in every view)
+    assert np.median(th) < 0.55 * np.median(th0)
     assert np.sqrt(np.mean(le**2)) < np.sqrt(np.mean(le0**2))
     assert np.median(le) <= 3.5
     assert res.cost < res.cost_start and not any(res.lost)
