@@ -72,8 +72,8 @@ with the old 0.5 px empty test, which lost a few); drop holds 10 / 28 / 43 / 53 
 Speed (issue 15; ``python -m engine bench carve`` prints the profile of ``stats["phase_ms"]``).
 Validation and the tables cost about 1.4 times ``cv2.integral`` over the same masks (the masks
 binarised by numpy into one buffer, then ``cv2.integral`` in place: :mod:`engine.voxels.sat`);
-the level tests take the rest, almost all of it in the two finest levels (level 8: about 70 %
-of the node-view tests are at level 8 itself, 23 % at level 7), and the output (node arrays and
+the level tests take the rest, almost all of it in the two finest levels (level 8: 70 % of the
+node-view tests are at level 8 itself, 22 % at level 7), and the output (node arrays and
 voxels, :mod:`engine.voxels.octree_kernels`) a few per cent. Per parent block and view the
 kernel projects only the lattice points of children still alive and tests them with one
 rectangle count when ``pad_px`` is 1. Levels with fewer than ``PARALLEL_MIN_PARENTS`` partial
