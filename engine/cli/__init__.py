@@ -22,7 +22,22 @@ PROG, SCRIPT = "python -m engine", "handhull"
 
 def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     """The ``python -m engine`` parser with every subcommand (imports each command's module)."""
-    from . import bench, calib, cameras, carve, fit, rig, shape, silhouettes, simulate, surface, table1, track
+    from . import (
+        bench,
+        calib,
+        cameras,
+        carve,
+        export,
+        fit,
+        rig,
+        shape,
+        silhouettes,
+        simulate,
+        surface,
+        table1,
+        takes,
+        track,
+    )
 
     p = Parser(prog=prog, description="HandHull engine: multi-view silhouettes to hand pose.")
     p.add_argument("--version", action="version", version=f"HandHull {__version__}")
@@ -36,10 +51,12 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         surface,
         carve,
         track,
+        takes,
         shape,
         calib,
         silhouettes,
         fit,
+        export,
         table1,
         bench,
     ):

@@ -25,6 +25,7 @@ A = "{d}/out"  # the case's output (a file or folder name)
 COMMANDS = {
     "rig": (("rig",), None),
     "cameras": (("cameras", "--count", "3", "--size", "96x72", "--out", "OUT"), "file"),
+    "cameras convert": (("cameras", "convert", "{b}/cameras.json", "OUT"), "file"),
     "surface": (("surface", "--pose", "{b}/pose.json", "--out", "OUT"), "file"),
     "simulate": (
         ("simulate", "--pose", "{b}/pose.json", "--cameras", "{b}/cameras.json", "--out", "OUT"),
@@ -82,6 +83,8 @@ COMMANDS = {
     ),
     "table1": (("table1", "--out", "OUT"), "dir"),
     "bench": (("bench", "simulate", "--repeats", "1"), None),
+    "export keypoints": (("export", "keypoints", "{b}/pose.json", "--out", "OUT.csv"), "file"),
+    "export bvh": (("export", "bvh", "{b}/pose.json", "--out", "OUT.bvh"), "file"),
 }
 
 # -- bad option values: (command, option, values); a value may be a tuple of extra arguments --
@@ -229,6 +232,7 @@ CAMERA_COMMANDS = {
     "fit": ("name_dotdot", "fx_huge", "t_huge", "k1_huge", "deep", "fx_huge_int", "size_huge", "not_json"),
     "track": ("name_dotdot", "fx_huge", "k1_huge", "deep", "fx_huge_int", "size_huge", "directory"),
     "silhouettes": ("name_dotdot", "name_slash", "fx_huge", "deep", "fx_huge_int", "mask_size_mismatch"),
+    "cameras convert": ("not_json", "name_dotdot", "t_huge", "k1_huge", "deep", "binary", "directory"),
 }
 
 # -- broken pose files ---------------------------------------------------------------------------
@@ -316,6 +320,7 @@ OUTPUTS = {
 }
 OUTPUT_COMMANDS = (
     "cameras",
+    "cameras convert",
     "surface",
     "simulate",
     "carve",
@@ -324,18 +329,21 @@ OUTPUT_COMMANDS = (
     "calib board",
     "silhouettes",
     "table1",
+    "export keypoints",
+    "export bvh",
 )
 # (table1's figures come after a minute of fitting: only the paths it can check up front)
 SLOW_OUTPUTS = {"table1": ("under_a_file", "is_a_directory", "permission")}
 
 
 def _suffix(command, path):
-    ext = {"calib board": ".png", "carve": ".npz", "surface": ".obj", "track": ".jsonl"}.get(command, ".json")
+    ext = {"calib board": ".png", "carve": ".npz", "surface": ".obj", "track": ".jsonl"}
+    ext = {**ext, "export keypoints": ".csv", "export bvh": ".bvh"}.get(command, ".json")
     return path.replace("out.x", "out" + ext) if path.endswith("out.x") else path
 
 
 def _with_out(argv, out):
-    return tuple(out if a == "OUT" else (out + ".png" if a == "OUT.png" else a) for a in argv)
+    return tuple(out + a[3:] if a.startswith("OUT") else a for a in argv)
 
 
 def _replace_opt(argv, opt, value):
@@ -401,7 +409,10 @@ def generate() -> list:
     for command, names in CAMERA_COMMANDS.items():
         argv, _ = COMMANDS[command]
         for name in names:
-            new = _with_out(_replace_opt(argv, "--cameras", "{d}/cameras.json"), A)
+            if command == "cameras convert":  # its input is a positional argument
+                new = ("cameras", "convert", "{d}/cameras.json", A + ".toml")
+            else:
+                new = _with_out(_replace_opt(argv, "--cameras", "{d}/cameras.json"), A)
             cases.append(
                 Case(
                     f"{command}:cameras:{name}",
@@ -442,10 +453,12 @@ def generate() -> list:
             if command in SLOW_OUTPUTS and name not in SLOW_OUTPUTS[command]:
                 continue
             out = _suffix(command, file_out if kind == "file" else dir_out)
-            new = tuple(out if a in ("OUT", "OUT.png") else a for a in argv)
+            new = tuple(out if a.startswith("OUT") else a for a in argv)
             cases.append(Case(f"{command}:output:{name}", new, _output_setup(which), fault=fault))
     argv, _ = COMMANDS["calib run"]
     for name, path in (("report_under_a_file", "{d}/afile/r.json"), ("report_is_dir", "{d}/adir")):
         new = (*_with_out(argv, A), "--report", path)
         cases.append(Case(f"calib run:output:{name}", new, _output_setup("both")))
-    return cases
+    from tests.helpers.fuzz_export import export_cases
+
+    return cases + export_cases(POSE_FILES, _write_input)

@@ -3,7 +3,9 @@
 Operators ``handhull.import_poses`` (key ``poses.jsonl`` on the rig), ``handhull.retarget`` (onto
 the chosen armature with the chosen bone map), ``handhull.save_bonemap`` (write the map as JSON
 to edit; choose "JSON file" to use it), ``handhull.export_bvh`` / ``handhull.export_fbx`` (the rig
-or the retarget target, over the panel's frame range). Each poll says why it is unavailable.
+or the retarget target, over the panel's frame range), ``handhull.export_keypoints`` (the rig's 21
+keypoints per frame of that range). Each poll says why it is unavailable. The same operators are
+the File > Import / Export entries (:mod:`addon.ui.menus`).
 """
 
 from __future__ import annotations
@@ -15,8 +17,13 @@ from bpy.props import EnumProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ...convert import inputs
+from ...convert.rig import is_rig_object
 from ...core.runtime import engine_module
 from .base import _first, _object_mode, _refuse, _Reporting
+
+#: The keypoint file suffixes (``engine.export.keypoints.SUFFIXES``, kept here so that drawing
+#: the file browser imports no engine module).
+KEYPOINT_SUFFIXES = (".csv", ".npy", ".npz")
 
 WHICH = [
     ("RIG", "HandHull rig", "The HandHull armature"),
@@ -46,8 +53,16 @@ def _export_object(context, which):
     return inputs.rig_object(context) if which == "RIG" else inputs.settings(context).retarget_target
 
 
+def _why_no_import_rig(context):
+    """Import Poses keys the rig in use, or builds one when the scene has none; several rigs and
+    none chosen is the one refusal."""
+    if inputs.rig_object(context) is None and any(is_rig_object(o) for o in context.scene.objects):
+        return inputs.why_no_rig(context)
+    return None
+
+
 class HANDHULL_OT_import_poses(_Reporting, bpy.types.Operator, ImportHelper):
-    """Key a tracked sequence (poses.jsonl from `python -m engine track`) on the rig, with its fit quality"""
+    """Key a tracked poses.jsonl on the rig with its fit quality (with no rig in the scene, add the file's)"""
 
     bl_idname = "handhull.import_poses"
     bl_label = "Import Poses (.jsonl)"
@@ -57,19 +72,42 @@ class HANDHULL_OT_import_poses(_Reporting, bpy.types.Operator, ImportHelper):
 
     @classmethod
     def poll(cls, context):
-        return _refuse(cls, _first(_object_mode(context), inputs.why_no_rig(context)))
+        return _refuse(cls, _first(_object_mode(context), _why_no_import_rig(context)))
 
     def execute(self, context):
         def run():
             from ...convert.sequence import key_sequence_file
 
-            frames, _, quality = key_sequence_file(
-                inputs.rig_object(context), Path(bpy.path.abspath(self.filepath))
-            )
+            path = Path(bpy.path.abspath(self.filepath))
+            arm = inputs.rig_object(context)
+            added = ""
+            if arm is None:
+                arm = _rig_for_file(context, path)
+                added = f" on a new rig {arm.name}"
+            frames, _, quality = key_sequence_file(arm, path)
             lost = sum(bool(q.get("lost")) for q in quality)
-            self.report({"INFO"}, f"keyed {len(frames)} frames ({frames.min()}-{frames.max()}), {lost} lost")
+            self.report(
+                {"INFO"}, f"keyed {len(frames)} frames ({frames.min()}-{frames.max()}){added}, {lost} lost"
+            )
 
         return self.guard(run)
+
+
+def _rig_for_file(context, path):
+    """Build, at the 3D cursor, the rig ``path``'s poses name (``engine.export.motion.file_rig``),
+    once the whole file has been read without a refusal; it becomes the rig in use."""
+    from ...convert.rig import build_rig
+
+    motion = engine_module("export.motion")
+    rig = motion.file_rig(path)
+    motion.load_motion(path, rig)  # refuses a bad file before anything changes
+    arm, _ = build_rig(rig, context=context)
+    for o in context.view_layer.objects:
+        o.select_set(False)
+    arm.select_set(True)
+    context.view_layer.objects.active = arm
+    inputs.settings(context).rig = arm
+    return arm
 
 
 class HANDHULL_OT_retarget(_Reporting, bpy.types.Operator):
@@ -173,6 +211,40 @@ class HANDHULL_OT_export_fbx(_ExportBase, bpy.types.Operator, ExportHelper):
         return export_fbx(obj, path, start, end, context)
 
 
+class HANDHULL_OT_export_keypoints(_Reporting, bpy.types.Operator, ExportHelper):
+    """Export the rig's 21 keypoints per frame of the range (mm, MediaPipe order): .csv, .npy, .npz"""
+
+    bl_idname = "handhull.export_keypoints"
+    bl_label = "Export Keypoints"
+    filename_ext = ".csv"
+    filter_glob: StringProperty(default="*.csv;*.npy;*.npz", options={"HIDDEN"})
+
+    @classmethod
+    def poll(cls, context):
+        return _refuse(cls, _first(_object_mode(context), inputs.why_no_rig(context)))
+
+    def check(self, context):
+        """Keep a name ending in .npy or .npz as it is (ExportHelper would add .csv)."""
+        if Path(self.filepath).suffix.lower() in KEYPOINT_SUFFIXES:
+            return False
+        return super().check(context)
+
+    def execute(self, context):
+        def run():
+            from ...convert.export import export_keypoints
+
+            s = inputs.settings(context)
+            arm = inputs.rig_object(context)
+            path = export_keypoints(
+                arm, Path(bpy.path.abspath(self.filepath)), s.frame_start, s.frame_end, context
+            )
+            self.report(
+                {"INFO"}, f"wrote 21 keypoints x frames {s.frame_start}-{s.frame_end} of {arm.name} to {path}"
+            )
+
+        return self.guard(run)
+
+
 class HANDHULL_PT_animation(bpy.types.Panel):
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
@@ -201,6 +273,7 @@ class HANDHULL_PT_animation(bpy.types.Panel):
             row.label(text=label)
             row.operator("handhull.export_bvh", text="BVH").which = which
             row.operator("handhull.export_fbx", text="FBX").which = which
+        box.operator("handhull.export_keypoints", text="Keypoints (CSV/NPY)")
 
 
 CLASSES = (
@@ -209,5 +282,6 @@ CLASSES = (
     HANDHULL_OT_save_bonemap,
     HANDHULL_OT_export_bvh,
     HANDHULL_OT_export_fbx,
+    HANDHULL_OT_export_keypoints,
     HANDHULL_PT_animation,
 )
