@@ -20,7 +20,7 @@ from tests.helpers.takes import make_batch
 
 
 class Keep(InProcess):
-    """The in-process runner, keeping every chunk's result."""
+    """The in-process runner, keeping every chunk's result (bridges too: they come through one)."""
 
     def __init__(self):
         super().__init__()
@@ -30,6 +30,11 @@ class Keep(InProcess):
         for spec, res, err in super().run(specs):
             self.kept.append(res)
             yield spec, res, err
+
+    def one(self, spec):
+        res = super().one(spec)
+        self.kept.append(res)
+        return res
 
 
 def test_chunks_start_with_the_search_and_the_seam_does_not_jump(tmp_path):
