@@ -5,5 +5,5 @@ Times are medians over repeats after a warm-up call (numba compiled and cached);
 is shared and noisy, so compare rows of one run, not runs. :mod:`.common` holds the timing and
 table helpers; one module per benchmark (simulate, carve, track, accuracy and its subject rows
 in subjects, table1, peer: HandHull against MediaPipe Hands + triangulation, its files in
-peer_io).
+peer_io; calib: calibration against ground truth on rendered rigs, its rigs in calib_rig).
 """

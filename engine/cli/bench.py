@@ -12,7 +12,7 @@ from ..errors import HandHullError
 from ..synth.poses import ALL_CLASSES
 
 #: The benchmarks, in the order of ``--help``.
-BENCHMARKS = ("simulate", "carve", "policy", "track", "accuracy", "peer")
+BENCHMARKS = ("simulate", "carve", "policy", "track", "accuracy", "peer", "calib")
 
 
 def add_command(sub) -> None:
@@ -35,6 +35,12 @@ def add_command(sub) -> None:
         "--detections", default=None, help="peer --score: the peer's JSON (default DIR/detections.json)"
     )
     s.add_argument("--kind", default="organic", choices=SUBJECT_KINDS, help="peer --render: subject kind")
+    s.add_argument(
+        "--part",
+        choices=("all", "accuracy", "scale"),
+        default="all",
+        help="calib: the rendered rigs' accuracy table, the scale table, or both",
+    )
     s.set_defaults(func=run)
 
 
@@ -228,3 +234,11 @@ def run(args) -> None:
         run_accuracy(args)
     elif args.what == "peer":
         run_peer(args)
+    elif args.what == "calib":
+        from ..bench.calib import run_calib_bench
+
+        run_calib_bench(
+            seed=0 if args.seed is None else args.seed,
+            accuracy=args.part in ("all", "accuracy"),
+            scale=args.part in ("all", "scale"),
+        )

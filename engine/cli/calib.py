@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 
 from ..cameras.calib import (
     DEFAULT_DICTIONARY,
@@ -17,10 +15,12 @@ from ..cameras.calib import (
     make_board,
     write_board,
 )
-from ..cameras.calib.solve import check_counts
+from ..cameras.calib.solve import DEFAULT_MAX_VIEWS, check_counts
+from ..cameras.calib.sparse import CAUCHY_PX
 from ..cameras.camera import save_cameras
 from ..errors import CalibrationError
 from ..io.atomic import atomic_files
+from .calib_report import Bars, report_paths, write_report_files
 from .common import camera_offset, output
 
 
@@ -72,10 +72,31 @@ def add_command(subparsers) -> None:
         metavar="CAMERA=N",
         help="video frame offset of a camera started later (its frame N is frame 0)",
     )
+    s.add_argument(
+        "--max-views",
+        type=int,
+        default=DEFAULT_MAX_VIEWS,
+        help=f"views per camera chosen for coverage of the image and board angles (default "
+        f"{DEFAULT_MAX_VIEWS}; 0 = every view)",
+    )
     s.add_argument("--k3", action="store_true", help="estimate k3 too (default: k3 = 0)")
     s.add_argument("--no-distortion", action="store_true", help="assume distortion-free cameras")
-    s.add_argument("--refine-intrinsics", action="store_true", help="refine intrinsics jointly too")
-    s.add_argument("--report", default=None, help="also write the report as JSON here")
+    s.add_argument(
+        "--fix-intrinsics",
+        action="store_true",
+        help="keep each camera's own intrinsics in the joint solve (default: refined jointly)",
+    )
+    s.add_argument("--refine-intrinsics", action="store_true", help="(the default now; kept for old scripts)")
+    s.add_argument(
+        "--loss-px", type=float, default=CAUCHY_PX, help=f"Cauchy loss scale, px (default {CAUCHY_PX})"
+    )
+    s.add_argument(
+        "--report",
+        default=None,
+        metavar="DIR",
+        help="also write the report: DIR/report.json and DIR/<camera>.png (a .json path: the JSON "
+        "there, the PNGs beside it)",
+    )
     s.set_defaults(func=run_calibration)
 
 
@@ -94,13 +115,40 @@ def run_board(args) -> None:
 def run_calibration(args) -> None:
     output(args.out)
     if args.report:
-        output(args.report)
+        output(args.report, "file" if args.report.lower().endswith(".json") else "dir")
     check_counts(args.min_corners, args.min_views, args.every)
+    if args.max_views < 0:
+        raise CalibrationError(f"--max-views must be 0 (every view) or more, got {args.max_views}")
+    if args.fix_intrinsics and args.refine_intrinsics:
+        raise CalibrationError("--fix-intrinsics and --refine-intrinsics contradict each other")
     if args.world != "board" and not (args.world.startswith("camera:") and len(args.world) > 7):
         raise CalibrationError(f"--world must be 'board' or 'camera:NAME', got {args.world!r}")
     board = load_board(args.board)
-    dets, sizes = detect_folder(args.images, board, every=args.every, offsets=dict(args.offset))
-    res = calibrate(
+    bars = Bars()
+    try:
+        dets, sizes = detect_folder(
+            args.images, board, every=args.every, offsets=dict(args.offset), progress=bars.detect
+        )
+        res = _solve(args, board, dets, sizes, bars)
+    finally:
+        bars.close()
+    paths = [args.out]
+    if args.report:
+        json_path, pngs = report_paths(args.report, [c.name for c in res.cameras])
+        paths += [json_path, *pngs.values()]
+    with atomic_files(*paths) as temps:  # all or none
+        save_cameras(temps[0], res.cameras)
+        if args.report:
+            write_report_files(temps[1], dict(zip(pngs, temps[2:])), res)
+    print(format_report(res))
+    print(
+        f"wrote {len(res.cameras)} cameras to {args.out}"
+        + (f" and the report to {args.report}" if args.report else "")
+    )
+
+
+def _solve(args, board, dets, sizes, bars):
+    return calibrate(
         dets,
         sizes,
         board,
@@ -110,12 +158,8 @@ def run_calibration(args) -> None:
         min_views=args.min_views,
         fix_k3=not args.k3,
         zero_distortion=args.no_distortion,
-        refine_intrinsics=args.refine_intrinsics,
+        refine_intrinsics=not args.fix_intrinsics,
+        max_views=args.max_views or None,
+        loss_px=args.loss_px,
+        progress=bars.solve,
     )
-    paths = [args.out] + ([args.report] if args.report else [])
-    with atomic_files(*paths) as temps:  # both or neither
-        save_cameras(temps[0], res.cameras)
-        if args.report:
-            Path(temps[1]).write_text(json.dumps(res.to_dict(), indent=1) + "\n", encoding="utf-8")
-    print(format_report(res))
-    print(f"wrote {len(res.cameras)} cameras to {args.out}")

@@ -48,11 +48,13 @@ from .board import (
 )
 from .detect import IMAGE_SUFFIXES, VIDEO_SUFFIXES, Detection, camera_views, detect, detect_folder
 from .report import CalibrationResult, CameraReport, format_report
-from .solve import DEFAULT_MIN_CORNERS, DEFAULT_MIN_VIEWS, calibrate, change_world
+from .select import select_views
+from .solve import DEFAULT_MAX_VIEWS, DEFAULT_MIN_CORNERS, DEFAULT_MIN_VIEWS, calibrate, change_world
 
 __all__ = [
     "DEFAULT_DICTIONARY",
     "DEFAULT_MARKER_FRACTION",
+    "DEFAULT_MAX_VIEWS",
     "DEFAULT_MIN_CORNERS",
     "DEFAULT_MIN_VIEWS",
     "IMAGE_SUFFIXES",
@@ -71,5 +73,6 @@ __all__ = [
     "format_report",
     "load_board",
     "make_board",
+    "select_views",
     "write_board",
 ]

@@ -119,8 +119,29 @@ def camera_views(folder, every: int = 1, offset: int = 0):
         cap.release()
 
 
-def detect_folder(folder, board: Board, every: int = 1, offsets=None) -> tuple:
+def count_views(folder, every: int = 1, offset: int = 0) -> int:
+    """How many views :func:`camera_views` will yield (a video's frame count as its container
+    states it, which may be approximate)."""
+    files = sorted(p for p in Path(folder).iterdir() if p.is_file())
+    images = [p for p in files if p.suffix.lower() in IMAGE_SUFFIXES]
+    if images:
+        return len(images[::every])
+    videos = [p for p in files if p.suffix.lower() in VIDEO_SUFFIXES]
+    if len(videos) != 1:
+        return 0
+    cap = cv2.VideoCapture(str(videos[0]))
+    try:
+        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if cap.isOpened() else 0
+    finally:
+        cap.release()
+    return max(0, (n - offset + every - 1) // every)
+
+
+def detect_folder(folder, board: Board, every: int = 1, offsets=None, progress=None) -> tuple:
     """Detect the board in every camera's views under ``folder`` (``folder/<camera>/...``).
+
+    ``progress(done, total)`` (optional) is called after every view read; ``total`` counts the
+    views of every camera (:func:`count_views`).
 
     Returns
     -------
@@ -143,6 +164,8 @@ def detect_folder(folder, board: Board, every: int = 1, offsets=None) -> tuple:
     if not isinstance(every, int) or every < 1:
         raise CalibrationError(f"every must be a positive integer, got {every!r}")
     detections, sizes = {}, {}
+    total = sum(count_views(c, every, int(offsets.get(c.name, 0))) for c in cams) if progress else 0
+    done = 0
     for cam in cams:
         dets = {}
         for view, img in camera_views(cam, every, int(offsets.get(cam.name, 0))):
@@ -153,6 +176,9 @@ def detect_folder(folder, board: Board, every: int = 1, offsets=None) -> tuple:
                     f"views are {sizes[cam.name][0]}x{sizes[cam.name][1]}"
                 )
             dets[view] = detect(img, board)
+            if progress is not None:
+                done += 1
+                progress(done, max(total, done))
         if not dets:
             raise CalibrationError(f"camera {cam.name!r}: no images or video in {cam}")
         detections[cam.name] = dets

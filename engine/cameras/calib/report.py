@@ -16,6 +16,10 @@ class CameraReport:
     rms_px: float
     joint_rms_px: float = float("nan")
     dropped: list = field(default_factory=list)
+    #: views with enough corners (``views`` of them were chosen, :mod:`.select`)
+    usable: int = 0
+    #: the joint solve's diagnostics (:func:`.quality.camera_quality`); arrays for the plots
+    quality: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {
@@ -26,7 +30,31 @@ class CameraReport:
             "rms_px": round(self.rms_px, 4),
             "joint_rms_px": round(self.joint_rms_px, 4),
             "dropped_views": list(self.dropped),
+            "usable_views": self.usable,
+            **_quality_json(self.quality),
         }
+
+
+def _quality_json(q: dict) -> dict:
+    """The JSON part of a camera's diagnostics (no per-corner arrays)."""
+    if not q:
+        return {}
+    return {
+        "percentiles_px": {k: round(v, 4) for k, v in q["percentiles_px"].items()},
+        "heat_map": q["heat"].tolist(),
+        "coverage": round(q["coverage"], 4),
+        "reach": round(q["reach"], 4),
+        "board_tilt_deg": {
+            "min": round(q["tilt_deg"][0], 2),
+            "median": round(q["tilt_deg"][1], 2),
+            "max": round(q["tilt_deg"][2], 2),
+        },
+        "board_tilts_deg": [[round(t, 2), round(a, 1)] for t, a in q["tilts"]],
+        "shared_views": q["shared_views"],
+        "view_rms_px": {v: round(r, 4) for v, r in q["view_rms_px"].items()},
+        "view_weight": {v: round(r, 4) for v, r in q["view_weight"].items()},
+        "outlier_views": list(q["outlier_views"]),
+    }
 
 
 @dataclass
@@ -51,12 +79,23 @@ class CalibrationResult:
     world: str
     board_poses: dict
     rms_px: float
+    #: warnings of :mod:`.quality`: ``{"camera", "kind", "message"}``
+    warnings: list = field(default_factory=list)
+    #: the refinement (``"joint"``, ``"dense"`` or ``"init"``) and its iterations
+    method: str = "joint"
+    iterations: int = 0
 
     def to_dict(self) -> dict:
         return {
             "world": self.world,
+            "method": self.method,
+            "iterations": self.iterations,
             "rms_px": round(self.rms_px, 4),
-            "cameras": [r.to_dict() for r in self.reports],
+            "cameras": [
+                {**r.to_dict(), "K": c.K.tolist(), "dist": c.dist.tolist()}
+                for r, c in zip(self.reports, self.cameras)
+            ],
+            "warnings": list(self.warnings),
         }
 
 
@@ -77,4 +116,5 @@ def format_report(result: CalibrationResult) -> str:
     lines.append(
         f"world: {result.world}; {len(result.board_poses)} board poses; joint RMS {result.rms_px:.3f} px"
     )
+    lines += [f"warning: {w['message']}" for w in result.warnings]
     return "\n".join(lines)

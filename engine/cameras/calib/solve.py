@@ -11,20 +11,18 @@ import numpy as np
 from ...errors import CalibrationError
 from ..camera import make_camera
 from .board import Board
-from .bundle import _bundle, _rodrigues
-from .detect import Detection
+from .bundle import _bundle, _project
+from .joint import joint_refine
+from .percam import DEFAULT_INIT_VIEWS, _intrinsics, _pose_views, _spans
+from .quality import camera_quality, shared_counts
 from .report import CalibrationResult, CameraReport
+from .select import select_views
+from .sparse import CAUCHY_PX
 
 #: Fewest ChArUco corners for a view to count: 6 points pin a planar pose with some redundancy.
 DEFAULT_MIN_CORNERS = 6
 #: Fewest views per camera for intrinsics: 3 tilted views fix fx, fy, cx, cy and the distortion.
 DEFAULT_MIN_VIEWS = 3
-#: A corner whose error exceeds this many times the camera's median error is an outlier ...
-OUTLIER_FACTOR = 4.0
-#: ... if it also exceeds this, px (refined corners on sharp images are good to ~0.05-0.1 px).
-OUTLIER_MIN_PX = 0.3
-#: Rounds of outlier rejection and recalibration per camera.
-OUTLIER_ROUNDS = 4
 
 
 def _check_detections(detections, sizes, board):
@@ -52,62 +50,6 @@ def check_counts(min_corners, min_views, every: int = 1) -> None:
     for name, v, lo in (("min_corners", min_corners, 4), ("min_views", min_views, 1), ("every", every, 1)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
             raise CalibrationError(f"{name} must be an integer >= {lo}, got {v!r}")
-
-
-def _intrinsics(name, views, size, obj, flags, min_views, min_corners):
-    """calibrateCamera on one camera's views, rejecting outlier corners and views.
-
-    Rounds of: calibrate; drop corners whose reprojection error exceeds
-    max(:data:`OUTLIER_MIN_PX`, :data:`OUTLIER_FACTOR` x the camera's median error) (a
-    foreshortened corner the refinement moved to the wrong saddle); drop views left with fewer
-    than ``min_corners``; until nothing changes (at most :data:`OUTLIER_ROUNDS`).
-
-    Returns
-    -------
-    (K, dist (5,), {view: (R, t) board -> camera}, {view: Detection kept}, rms px, [dropped views])
-    """
-    views = dict(views)
-    dropped = []
-    for _round in range(OUTLIER_ROUNDS):
-        keys = sorted(views)
-        if len(keys) < min_views:
-            raise CalibrationError(
-                f"camera {name!r}: the board was found in only {len(keys)} usable views; intrinsics need "
-                f"at least {min_views}: capture more views with the board filling much of the frame, tilted "
-                "in different directions (up to about 50 degrees)"
-            )
-        op = [obj[views[k].ids].astype(np.float32).reshape(-1, 1, 3) for k in keys]
-        ip = [views[k].corners.astype(np.float32).reshape(-1, 1, 2) for k in keys]
-        try:
-            rms, K, dist, rv, tv = cv2.calibrateCamera(op, ip, size, None, None, flags=flags)
-        except cv2.error as e:
-            raise CalibrationError(
-                f"camera {name!r}: OpenCV could not calibrate ({e.err}); the views may "
-                "all show the board at the same angle: add tilted views"
-            ) from None
-        poses, errs = {}, {}
-        for k, o, i, r, t in zip(keys, op, ip, rv, tv):
-            proj, _ = cv2.projectPoints(o, r, t, K, dist)
-            errs[k] = np.linalg.norm((proj - i).reshape(-1, 2), axis=1)
-            poses[k] = (_rodrigues(r), np.asarray(t, dtype=np.float64).ravel())
-        thr = max(OUTLIER_MIN_PX, OUTLIER_FACTOR * float(np.median(np.concatenate(list(errs.values())))))
-        changed = False
-        for k in keys:
-            keep = errs[k] <= thr
-            if keep.all():
-                continue
-            changed = True
-            if keep.sum() < min_corners:
-                del views[k]
-                dropped.append(k)
-            else:
-                views[k] = Detection(views[k].ids[keep], views[k].corners[keep])
-        if not changed:
-            break
-    if not np.isfinite(K).all() or not np.isfinite(dist).all():
-        raise CalibrationError(f"camera {name!r}: calibration diverged (NaN); add views at varied tilts")
-    poses = {k: poses[k] for k in views}
-    return K, dist.ravel()[:5], poses, views, float(rms), sorted(dropped)
 
 
 def _pose_inv(R, t):
@@ -140,6 +82,16 @@ def _chain(cams, views_by_cam, poses, world):
     return cam_pose, view_pose
 
 
+#: Refinements of :func:`calibrate`: the sparse joint bundle adjustment (default, :mod:`.sparse`),
+#: the dense refinement of before (``"dense"``, :mod:`.bundle`: extrinsics and board poses, the
+#: intrinsics too with ``refine_intrinsics``; kept as the benchmark's baseline), or none
+#: (``"init"``: per-camera intrinsics and chained poses).
+METHODS = ("joint", "dense", "init")
+#: Views per camera the view selection keeps (:mod:`.select`): intrinsics stop improving long
+#: before (the benchmark's cameras see 9-21), and per-camera calibrateCamera grows with them.
+DEFAULT_MAX_VIEWS = 60
+
+
 def calibrate(
     detections,
     sizes,
@@ -150,9 +102,14 @@ def calibrate(
     min_views: int = DEFAULT_MIN_VIEWS,
     fix_k3: bool = True,
     zero_distortion: bool = False,
-    refine_intrinsics: bool = False,
+    refine_intrinsics: bool = True,
+    method: str = "joint",
+    max_views: int | None = DEFAULT_MAX_VIEWS,
+    init_views: int | None = DEFAULT_INIT_VIEWS,
+    loss_px: float = CAUCHY_PX,
+    progress=None,
 ) -> CalibrationResult:
-    """Intrinsics per camera, then every camera in one world frame, refined jointly.
+    """Intrinsics per camera, then every camera in one world frame, then one joint solve.
 
     Parameters
     ----------
@@ -170,33 +127,74 @@ def calibrate(
     zero_distortion : bool
         Assume distortion-free cameras (undistorted or synthetic images).
     refine_intrinsics : bool
-        Refine the intrinsics in the joint refinement too (default: fixed per camera).
+        Refine intrinsics and distortion in the joint solve (default); False keeps each camera's
+        own calibration and refines poses only.
+    method : {"joint", "dense", "init"}
+        See :data:`METHODS`.
+    max_views : int or None
+        Views per camera chosen for coverage (:mod:`.select`); None uses every view.
+    init_views : int or None
+        Of those, how many (again chosen for coverage) calibrate each camera on its own; the
+        others get their board pose from that calibration (:mod:`.percam`). None: all of them.
+    loss_px : float
+        Scale of the joint solve's Cauchy loss, px (:mod:`.sparse`).
+    progress : callable or None
+        ``progress(stage, done, total)`` with stage ``"intrinsics"`` (cameras) or ``"joint"``
+        (solver iterations; ``total`` is the cap, the solve may stop sooner).
 
     Returns
     -------
     CalibrationResult
     """
     check_counts(min_corners, min_views)
+    for name, n in (("max_views", max_views), ("init_views", init_views)):
+        if n is not None:
+            if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+                raise CalibrationError(f"{name} must be a positive integer or None, got {n!r}")
+            if n < min_views:
+                raise CalibrationError(f"{name} ({n}) must be at least min_views ({min_views})")
+    if method not in METHODS:
+        raise CalibrationError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if not (isinstance(loss_px, (int, float)) and np.isfinite(loss_px) and loss_px > 0):
+        raise CalibrationError(f"loss scale must be a positive number of px, got {loss_px!r}")
     _check_detections(detections, sizes, board)
     obj = board.object_points()
     flags = cv2.CALIB_FIX_K3 if fix_k3 else 0
     if zero_distortion:
         flags |= cv2.CALIB_FIX_K1 | cv2.CALIB_FIX_K2 | cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST
     cams = sorted(detections)
-    reports, K, dist, poses, kept = {}, {}, {}, {}, {}
+    good = {}
     for c in cams:
-        good = {v: d for v, d in detections[c].items() if len(d.ids) >= min_corners}
-        if not good:
+        good[c] = {
+            v: d for v, d in detections[c].items() if len(d.ids) >= min_corners and _spans(obj[d.ids], board)
+        }
+        if not good[c]:
             best = max((len(d.ids) for d in detections[c].values()), default=0)
+            if best >= min_corners:
+                raise CalibrationError(
+                    f"camera {c!r}: in every view with {min_corners} corners or more they lie all on "
+                    "one line of the board, which leaves its pose undetermined; capture views with "
+                    "more of the board in the picture"
+                )
             raise CalibrationError(
                 f"camera {c!r}: the board was not found in any of its {len(detections[c])} views (at most "
                 f"{best} corners seen, {min_corners} needed); check that --board matches the printed "
                 "board (squares, dictionary), and that the board is in focus, evenly lit and fills a "
                 "good part of the frame"
             )
+    chosen = select_views(good, sizes, obj, max_views)
+    first = select_views({c: {v: good[c][v] for v in chosen[c]} for c in cams}, sizes, obj, init_views)
+    reports, K, dist, poses, kept = {}, {}, {}, {}, {}
+    for n, c in enumerate(cams):
+        views = {v: good[c][v] for v in first[c]}
         K[c], dist[c], poses[c], kept[c], rms, dropped = _intrinsics(
-            c, good, sizes[c], obj, flags, min_views, min_corners
+            c, views, sizes[c], obj, flags, min_views, min_corners
         )
+        rest = {v: good[c][v] for v in chosen[c] if v not in views}
+        more, more_kept, more_dropped = _pose_views(rest, K[c], dist[c], obj, min_corners)
+        poses[c].update(more)
+        kept[c].update(more_kept)
+        dropped = sorted(dropped + more_dropped)
         reports[c] = CameraReport(
             c,
             len(detections[c]),
@@ -205,26 +203,11 @@ def calibrate(
             rms,
             dropped=dropped,
         )
+        reports[c].usable = len(good[c])
+        if progress is not None:
+            progress("intrinsics", n + 1, len(cams))
     views_by_cam = {c: set(poses[c]) for c in cams}
-    if world == "board":
-        all_views = sorted(set().union(*views_by_cam.values()))
-        if world_view is None:
-            world_view = max(
-                all_views, key=lambda v: (sum(v in s for s in views_by_cam.values()), -all_views.index(v))
-            )
-        elif world_view not in all_views:
-            raise CalibrationError(
-                f"world view {world_view!r} is not a usable view of any camera; "
-                f"usable views: {', '.join(all_views[:10])}"
-            )
-        anchor = ("board", world_view)
-    elif isinstance(world, str) and world.startswith("camera:"):
-        name = world.split(":", 1)[1]
-        if name not in cams:
-            raise CalibrationError(f"world camera {name!r} is not one of {', '.join(cams)}")
-        anchor = ("camera", name)
-    else:
-        raise CalibrationError(f"world must be 'board' or 'camera:<name>', got {world!r}")
+    anchor = _anchor(world, world_view, cams, views_by_cam)
     cam_pose, view_pose = _chain(cams, views_by_cam, poses, anchor)
     lost = [c for c in cams if c not in cam_pose]
     if lost:
@@ -240,25 +223,105 @@ def calibrate(
                 d = kept[c][v]
                 obs[(c, v)] = (obj[d.ids], d.corners)
     intr = {c: np.concatenate([[K[c][0, 0], K[c][1, 1], K[c][0, 2], K[c][1, 2]], dist[c]]) for c in cams}
-    cam_pose, view_pose, intr, by_cam = _bundle(
-        cams, obs, cam_pose, view_pose, intr, anchor, refine_intrinsics and not zero_distortion, fix_k3
+    iterations = 0
+    if method == "joint":
+        step = None if progress is None else (lambda i, n, _cost: progress("joint", i, n))
+        cam_pose, view_pose, intr, res, weights, iterations = joint_refine(
+            cams,
+            obs,
+            cam_pose,
+            view_pose,
+            intr,
+            anchor,
+            refine_intrinsics=refine_intrinsics,
+            distortion=not zero_distortion,
+            k3=not fix_k3,
+            loss_px=loss_px,
+            progress=step,
+        )
+    else:
+        if method == "dense":
+            cam_pose, view_pose, intr, _ = _bundle(
+                cams,
+                obs,
+                cam_pose,
+                view_pose,
+                intr,
+                anchor,
+                refine_intrinsics and not zero_distortion,
+                fix_k3,
+            )
+        res = {
+            k: _project(o, *_compose(cam_pose[k[0]], view_pose[k[1]]), intr[k[0]]) - i
+            for k, (o, i) in obs.items()
+        }
+        weights = {k: np.ones(len(r)) for k, r in res.items()}
+    return _result(
+        cams, sizes, intr, cam_pose, view_pose, obs, res, weights, reports, anchor, method, iterations
     )
-    out = []
+
+
+def _compose(cp, vp):
+    """Board -> camera of a camera pose (world -> camera) and a board pose (board -> world)."""
+    return cp[0] @ vp[0], cp[0] @ vp[1] + cp[1]
+
+
+def _anchor(world, world_view, cams, views_by_cam):
+    if world == "board":
+        all_views = sorted(set().union(*views_by_cam.values()))
+        if world_view is None:
+            world_view = max(
+                all_views, key=lambda v: (sum(v in s for s in views_by_cam.values()), -all_views.index(v))
+            )
+        elif world_view not in all_views:
+            raise CalibrationError(
+                f"world view {world_view!r} is not a usable view of any camera; "
+                f"usable views: {', '.join(all_views[:10])}"
+            )
+        return ("board", world_view)
+    if isinstance(world, str) and world.startswith("camera:"):
+        name = world.split(":", 1)[1]
+        if name not in cams:
+            raise CalibrationError(f"world camera {name!r} is not one of {', '.join(cams)}")
+        return ("camera", name)
+    raise CalibrationError(f"world must be 'board' or 'camera:<name>', got {world!r}")
+
+
+def _result(cams, sizes, intr, cam_pose, view_pose, obs, res, weights, reports, anchor, method, iterations):
+    """The cameras, and every camera's report from the final residuals (:mod:`.quality`)."""
+    out, warnings = [], []
+    shared = shared_counts(cams, obs)
     for c in cams:
         i = intr[c]
         Kc = [[i[0], 0, i[2]], [0, i[1], i[3]], [0, 0, 1]]
         R, t = cam_pose[c]
         U, _, Vt = np.linalg.svd(R)  # re-orthonormalise after the refinement's increments
         out.append(make_camera(c, int(sizes[c][0]), int(sizes[c][1]), Kc, U @ Vt, t, i[4:9]))
-        r = by_cam[c].reshape(-1, 2)
-        reports[c].joint_rms_px = float(np.sqrt(np.mean(np.sum(r**2, axis=1))))
-    allr = np.concatenate([by_cam[c] for c in cams]).reshape(-1, 2)
+        mine = [k for k in obs if k[0] == c]
+        fields, warn = camera_quality(
+            c,
+            sizes[c],
+            Kc,
+            U @ Vt,
+            {k: res[k] for k in mine},
+            {k: weights[k] for k in mine},
+            {k: obs[k] for k in mine},
+            view_pose,
+            shared[c],
+        )
+        reports[c].joint_rms_px = fields.pop("rms_px")
+        reports[c].quality = fields
+        warnings += warn
+    allr = np.concatenate([r for r in res.values()]).reshape(-1, 2)
     return CalibrationResult(
         out,
         [reports[c] for c in cams],
         f"{anchor[0]}:{anchor[1]}",
         view_pose,
         float(np.sqrt(np.mean(np.sum(allr**2, axis=1)))),
+        warnings=warnings,
+        method=method,
+        iterations=iterations,
     )
 
 

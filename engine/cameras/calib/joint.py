@@ -1,0 +1,115 @@
+"""Glue between :func:`engine.cameras.calib.calibrate`'s dictionaries (poses as (R, t) pairs,
+intrinsics as 9-vectors) and the sparse joint bundle adjustment of :mod:`.sparse`. Units mm, px.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .bundle import _project
+from .quality import outlier_pairs
+from .sparse import CAUCHY_PX, MAX_ITERATIONS, JointProblem, solve_joint
+
+#: Indices of the distortion among a camera's 15 parameters: k1, k2, p1, p2 and k3.
+DISTORTION = (4, 5, 6, 7)
+K3 = 8
+
+
+def free_mask(intrinsics=True, distortion=True, k3=False, pose=True):
+    """(15,) bool: which of a camera's parameters the joint solve moves."""
+    m = np.zeros(15, dtype=bool)
+    m[:4] = intrinsics
+    m[list(DISTORTION)] = intrinsics and distortion
+    m[K3] = intrinsics and distortion and k3
+    m[9:] = pose
+    return m
+
+
+def joint_refine(
+    cams,
+    obs,
+    cam_pose,
+    view_pose,
+    intr,
+    anchor,
+    refine_intrinsics=True,
+    distortion=True,
+    k3=False,
+    loss_px=CAUCHY_PX,
+    iterations=MAX_ITERATIONS,
+    progress=None,
+):
+    """One joint solve of every camera (intrinsics, distortion, pose) and every board pose.
+
+    Parameters
+    ----------
+    cams : list of str
+    obs : {(camera, view): ((n, 3) board mm, (n, 2) px)}
+    cam_pose : {camera: (R, t)} world -> camera; view_pose : {view: (R, t)} board -> world
+    intr : {camera: (9,) [fx, fy, cx, cy, k1, k2, p1, p2, k3]}
+    anchor : ("board", view) or ("camera", name): the gauge, held fixed.
+    progress : callable(i, n, cost) or None
+
+    Views that disagree with the rest (:func:`.quality.outlier_pairs`) are down-weighted by the
+    Cauchy loss; if there are any, a second solve from the first's result leaves them out (a
+    loss whose influence only falls as 1/r still lets 24 corners 5 px off pull one way together).
+
+    Returns
+    -------
+    cam_pose, view_pose, intr (as given, refined), residuals {(camera, view): (n, 2) px} (of
+    every pair, the left-out ones too), weights {(camera, view): (n,)} (the robust loss's weight
+    of each corner at the end), iterations done.
+    """
+    free = {}
+    for c in cams:
+        free[c] = free_mask(refine_intrinsics, distortion, k3, not (anchor[0] == "camera" and c == anchor[1]))
+    state = (cam_pose, view_pose, intr)
+    state, residuals, weights, done = _solve(cams, obs, state, free, anchor, loss_px, iterations, progress)
+    bad = [k for k in outlier_pairs(residuals) if k[1] != anchor[1] or anchor[0] != "board"]
+    if bad:  # down-weighted so far; the final pass leaves them out
+        kept = {k: o for k, o in obs.items() if k not in bad}
+        state2, res2, w2, more = _solve(cams, kept, state, free, anchor, loss_px, iterations, progress)
+        cp, vp, it = state2
+        vp = {**state[1], **vp}  # a view seen by its outlier camera alone keeps its pose
+        for k in bad:
+            r = _project(obs[k][0], *_compose(cp[k[0]], vp[k[1]]), it[k[0]]) - obs[k][1]
+            res2[k] = r
+            w2[k] = 1.0 / (1.0 + np.sum(r**2, axis=1) / loss_px**2)
+        state, residuals, weights, done = (cp, vp, it), res2, w2, done + more
+    return (*state, residuals, weights, done)
+
+
+def _compose(cp, vp):
+    return cp[0] @ vp[0], cp[0] @ vp[1] + cp[1]
+
+
+def _solve(cams, obs, state, free, anchor, loss_px, iterations, progress):
+    cam_pose, view_pose, intr = state
+    views = sorted({k[1] for k in obs} | ({anchor[1]} if anchor[0] == "board" else set()))
+    views = [v for v in views if v in view_pose]
+    fixed_view = anchor[1] if anchor[0] == "board" else None
+    problem = JointProblem(cams, views, obs, free, fixed_view, loss_px)
+    params = (
+        np.array([intr[c] for c in cams], dtype=np.float64),
+        np.array([cam_pose[c][0] for c in cams], dtype=np.float64),
+        np.array([cam_pose[c][1] for c in cams], dtype=np.float64),
+        np.array([view_pose[v][0] for v in views], dtype=np.float64),
+        np.array([view_pose[v][1] for v in views], dtype=np.float64),
+    )
+    params, done = solve_joint(problem, params, iterations, progress)
+    it, Rc, tc, Rv, tv = params
+    res = problem.project(params)
+    w, _ = problem.weights(res)
+    residuals, weights = {}, {}
+    for p, k in enumerate(problem.keys):
+        n = int(problem.valid[p].sum())
+        residuals[k] = res[p, :n]
+        weights[k] = w[p, :n]
+    cam_out = {c: (_orthonormal(Rc[i]), tc[i]) for i, c in enumerate(cams)}
+    view_out = {v: (_orthonormal(Rv[i]), tv[i]) for i, v in enumerate(views)}
+    return (cam_out, view_out, {c: it[i] for i, c in enumerate(cams)}), residuals, weights, done
+
+
+def _orthonormal(R):
+    U, _, Vt = np.linalg.svd(R)
+    return U @ Vt
