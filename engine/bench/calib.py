@@ -10,7 +10,8 @@ printed size fixes the scale, so a scale error is an error to see, not to align 
 Rows: the old default (the dense refinement of extrinsics and board poses, intrinsics fixed per
 camera, every view), the old ``--refine-intrinsics``, the per-camera calibration alone (the
 joint solve's start), the joint default; the same for cameras without distortion
-(``--no-distortion``) and for a rig of 4 cameras. The scale rows time the default on synthetic
+(``--no-distortion``) and for a rig of 4 cameras, and the joint solve with p1 = p2 = 0 held
+(``--no-tangential``: the truth's lenses have none). The scale rows time the default on synthetic
 corners (projected, 0.1 px noise, no renders) of 10,000 camera-views, the joint solve of all
 of them, and the old dense solver against the sparse one on a smaller set.
 """
@@ -54,13 +55,21 @@ def _row(name, true, res, seconds):
         row[col] = f"{e[:, k].max():.3f} ({e[:, k].mean():.3f})" + (" *" if e[:, k].max() > target else "")
     row["RMS px"] = f"{res.rms_px:.3f}"
     row["s"] = f"{seconds:.1f}"
+    row["cpu s"] = f"{CPU[0]:.1f}"
     return row
 
 
 def _timed(fn, *args, **kwargs):
-    t0 = time.perf_counter()
+    """(result, wall seconds); the CPU seconds of the call go to :data:`CPU` (the shared
+    machine's load stretches wall time, not CPU time)."""
+    t0, c0 = time.perf_counter(), time.process_time()
     out = fn(*args, **kwargs)
+    CPU[0] = time.process_time() - c0
     return out, time.perf_counter() - t0
+
+
+#: CPU seconds of the last :func:`_timed` call.
+CPU = [0.0]
 
 
 def accuracy_rows(seed=0, progress=print):
@@ -79,6 +88,8 @@ def accuracy_rows(seed=0, progress=print):
         if distorted and n == 6:
             runs.append(("old --refine-intrinsics", dict(method="dense", max_views=None)))
         runs += [("per-camera init", dict(method="init")), ("joint (default)", dict())]
+        if distorted:
+            runs.append(("joint --no-tangential", dict(fix_tangential=True)))
         for name, kw in runs:
             res, s = _timed(calibrate, dets, sizes, board, zero_distortion=zd, **kw)
             flag = " --no-distortion" if zd else ""
@@ -102,10 +113,11 @@ def _scale_problem(n_views, seed=0, cams=6):
 
 
 def _refine_seconds(dets, sizes, board, **kw):
-    """(result, seconds of the refinement alone): the run's time less that of its start."""
-    _, s0 = _timed(lambda: calibrate(dets, sizes, board, method="init", max_views=kw.get("max_views")))
-    res, s = _timed(lambda: calibrate(dets, sizes, board, **kw))
-    return res, max(s - s0, 1e-3)
+    """(result, CPU seconds of the refinement alone): the run's less that of its start."""
+    _timed(calibrate, dets, sizes, board, method="init", max_views=kw.get("max_views"))
+    c0 = CPU[0]
+    res, _ = _timed(calibrate, dets, sizes, board, **kw)
+    return res, max(CPU[0] - c0, 1e-3)
 
 
 def scale_rows(n_views=10_000, small=300, seed=0, progress=print):
@@ -114,23 +126,28 @@ def scale_rows(n_views=10_000, small=300, seed=0, progress=print):
     board, true, dets, sizes, total = _scale_problem(n_views, seed)
     progress(f"scale: {total} camera-views of synthetic corners")
     rows = []
-    res, s = _timed(lambda: calibrate(dets, sizes, board))
+    res, s = _timed(calibrate, dets, sizes, board)
     used = sum(r.views for r in res.reports)
-    rows.append({"run": f"default: selects {used} of {total} camera-views, solves", "s": f"{s:.1f}"})
-    res, s = _timed(lambda: calibrate(dets, sizes, board, max_views=None))
+    run = f"default: selects {used} of {total} camera-views, solves ({res.iterations} iterations)"
+    rows.append({"run": run, "s": f"{s:.1f}", "cpu s": f"{CPU[0]:.1f}"})
+    res, s = _timed(calibrate, dets, sizes, board, max_views=None)
     used = sum(r.views for r in res.reports)
-    rows.append({"run": f"every view: {used} camera-views ({res.iterations} iterations)", "s": f"{s:.1f}"})
-    _, s = _refine_seconds(dets, sizes, board, max_views=None)
-    rows.append({"run": f"  of which the joint solve of {used} camera-views", "s": f"{s:.1f}"})
+    run = f"every view: {used} camera-views ({res.iterations} iterations)"
+    rows.append({"run": run, "s": f"{s:.1f}", "cpu s": f"{CPU[0]:.1f}"})
+    _, c = _refine_seconds(dets, sizes, board, max_views=None)
+    rows.append({"run": f"  of which the joint solve of {used} camera-views", "s": "", "cpu s": f"{c:.1f}"})
+    for r in rows:
+        progress(f"{r['run']}: {r['s']} s, {r['cpu s']} cpu s")
     board, true, dets, sizes, total = _scale_problem(small, seed)
     res, s1 = _refine_seconds(dets, sizes, board, max_views=None)
     used = sum(r.views for r in res.reports)
-    rows.append(
-        {"run": f"sparse joint solve, {used} camera-views ({res.iterations} iterations)", "s": f"{s1:.2f}"}
-    )
+    run = f"sparse joint solve, {used} camera-views ({res.iterations} iterations)"
+    rows.append({"run": run, "s": "", "cpu s": f"{s1:.2f}"})
     _, s2 = _refine_seconds(dets, sizes, board, max_views=None, method="dense", refine_intrinsics=True)
-    rows.append({"run": f"old dense refinement, the same {used}, intrinsics free", "s": f"{s2:.2f}"})
-    rows.append({"run": "ratio dense / sparse", "s": f"{s2 / s1:.0f}x"})
+    rows.append(
+        {"run": f"old dense refinement, the same {used}, intrinsics free", "s": "", "cpu s": f"{s2:.2f}"}
+    )
+    rows.append({"run": "ratio dense / sparse", "s": "", "cpu s": f"{s2 / s1:.0f}x"})
     return rows
 
 
@@ -138,9 +155,9 @@ def run_calib_bench(seed=0, scale=True, accuracy=True) -> None:
     """Print both tables (module doc)."""
     if accuracy:
         rows = accuracy_rows(seed)
-        cols = ["rig, calib run", *TARGETS, "RMS px", "s"]
+        cols = ["rig, calib run", *TARGETS, "RMS px", "s", "cpu s"]
         print("worst camera (mean); * above the target " + ", ".join(f"{k} {v}" for k, v in TARGETS.items()))
         print_table(rows, cols)
     if scale:
         rows = scale_rows(seed=seed)
-        print_table(rows, ["run", "s"])
+        print_table(rows, ["run", "s", "cpu s"])

@@ -82,6 +82,11 @@ def add_command(subparsers) -> None:
     s.add_argument("--k3", action="store_true", help="estimate k3 too (default: k3 = 0)")
     s.add_argument("--no-distortion", action="store_true", help="assume distortion-free cameras")
     s.add_argument(
+        "--no-tangential",
+        action="store_true",
+        help="keep p1 = p2 = 0 (well-centred lenses; they trade against the principal point)",
+    )
+    s.add_argument(
         "--fix-intrinsics",
         action="store_true",
         help="keep each camera's own intrinsics in the joint solve (default: refined jointly)",
@@ -157,6 +162,7 @@ def _solve(args, board, dets, sizes, bars):
         min_corners=args.min_corners,
         min_views=args.min_views,
         fix_k3=not args.k3,
+        fix_tangential=args.no_tangential,
         zero_distortion=args.no_distortion,
         refine_intrinsics=not args.fix_intrinsics,
         max_views=args.max_views or None,

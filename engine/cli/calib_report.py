@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 #: Bins across the image of the PNG's heat map (rows follow the aspect ratio).
-PLOT_BINS = 48
+PLOT_BINS = 32
 
 
 def report_paths(report, cameras):
@@ -51,6 +51,7 @@ def write_report_files(json_path, pngs, result) -> None:
             cmap="viridis",
             interpolation="nearest",
         )
+        ax.set_facecolor("0.85")  # cells without a corner
         ax.plot([cam.K[0, 2]], [cam.K[1, 2]], "r+", ms=12)
         ax.set_xlim(0, cam.width)
         ax.set_ylim(cam.height, 0)
@@ -68,6 +69,8 @@ def write_report_files(json_path, pngs, result) -> None:
                 ax.text(v, ax.get_ylim()[1] * 0.95, name, rotation=90, va="top", ha="right", fontsize=8)
         ax.set_title(
             f"reprojection error: RMS {rep.joint_rms_px:.3f} px, max {q['percentiles_px']['max']:.2f}"
+            + (f"\n(without {len(q['outlier_views'])} outlier views)" if q["outlier_views"] else ""),
+            fontsize=10,
         )
         ax.set_xlabel("px")
         ax.set_ylabel("corners")

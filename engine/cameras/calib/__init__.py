@@ -19,21 +19,28 @@ World frame (``world=``):
 - ``"camera:<name>"``: that camera's frame.
 
 Solve. (1) Per camera: ChArUco corners in every image (``cv2.aruco.CharucoDetector``, then
-``cv2.cornerSubPix``), views with fewer than ``min_corners`` dropped, ``cv2.calibrateCamera`` on
-the rest, with rounds of outlier-corner rejection (see :func:`.solve._intrinsics`). (2) Per view and
-camera, the board pose from that calibration. (3) A breadth-first walk over the camera-view
-graph from the world anchor chains these poses into a first estimate of every camera's pose and
-every board pose. (4) A joint refinement (Levenberg-Marquardt on all reprojection residuals,
-Huber-weighted, block-wise numeric Jacobians) of camera extrinsics and board poses, with the
-intrinsics fixed (default) or refined too.
+``cv2.cornerSubPix``); views with fewer than ``min_corners`` corners, or with all of them on one
+line of the board, are unusable. (2) View selection (:mod:`.select`): up to ``max_views`` views
+per camera chosen for coverage of its image and of the board's angles. (3) Per camera,
+``cv2.calibrateCamera`` on up to ``init_views`` of them, with rounds of outlier-corner rejection
+(:mod:`.percam`), and the board pose of every other chosen view by ``cv2.solvePnP``. (4) A
+breadth-first walk over the camera-view graph from the world anchor chains these poses into a
+first estimate of every camera's pose and every board pose. (5) One joint bundle adjustment
+(:mod:`.sparse`, :mod:`.joint`) of every camera's intrinsics and distortion, every camera pose and
+every board pose under a Cauchy loss, the gauge held by the world anchor; views that disagree
+with the rest are left out of a final pass. (6) The report (:mod:`.quality`): error percentiles,
+where corners were found, the board angles, warnings.
 
 Views: ``DIR/<camera>/`` holds images (the file stem is the view id: same stem = same moment
 for every camera) or one video file (the view id is the frame index, ``%06d``, after the
 camera's frame offset; ``every`` keeps one frame in that many).
 
 Modules: :mod:`.board` (the board and its files), :mod:`.detect` (corners in images, reading
-views), :mod:`.solve` (:func:`calibrate`), :mod:`.bundle` (the joint refinement), :mod:`.report`
-(results and the printed table). The names below are the package's public interface.
+views), :mod:`.select` (view selection), :mod:`.percam` (per-camera calibration), :mod:`.solve`
+(:func:`calibrate`), :mod:`.sparse` and :mod:`.joint` (the joint bundle adjustment),
+:mod:`.bundle` (the dense refinement of before, the benchmark's baseline), :mod:`.quality` and
+:mod:`.report` (diagnostics, results and the printed table). The names below are the package's
+public interface.
 """
 
 from ...errors import CalibrationError

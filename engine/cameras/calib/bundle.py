@@ -1,5 +1,7 @@
-"""The joint refinement of a calibration: Levenberg-Marquardt on every corner's reprojection
-residual (px), Huber-weighted, with block-wise numeric Jacobians.
+"""The dense refinement of a calibration, the default before the sparse joint solve of
+:mod:`.sparse` and kept as its baseline (``calibrate(method="dense")``, ``bench calib``):
+Levenberg-Marquardt on every corner's reprojection residual (px), Huber-weighted, with
+block-wise numeric Jacobians and the whole normal matrix solved densely.
 
 Poses are (R (3, 3), t (3,) mm) pairs; camera poses map world -> camera, board poses board ->
 world. Intrinsics are the vector ``[fx, fy, cx, cy, k1, k2, p1, p2, k3]`` (OpenCV's model).

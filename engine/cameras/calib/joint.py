@@ -15,11 +15,12 @@ DISTORTION = (4, 5, 6, 7)
 K3 = 8
 
 
-def free_mask(intrinsics=True, distortion=True, k3=False, pose=True):
+def free_mask(intrinsics=True, distortion=True, k3=False, pose=True, tangential=True):
     """(15,) bool: which of a camera's parameters the joint solve moves."""
     m = np.zeros(15, dtype=bool)
     m[:4] = intrinsics
     m[list(DISTORTION)] = intrinsics and distortion
+    m[[6, 7]] = intrinsics and distortion and tangential
     m[K3] = intrinsics and distortion and k3
     m[9:] = pose
     return m
@@ -36,6 +37,7 @@ def joint_refine(
     distortion=True,
     k3=False,
     loss_px=CAUCHY_PX,
+    tangential=True,
     iterations=MAX_ITERATIONS,
     progress=None,
 ):
@@ -62,7 +64,8 @@ def joint_refine(
     """
     free = {}
     for c in cams:
-        free[c] = free_mask(refine_intrinsics, distortion, k3, not (anchor[0] == "camera" and c == anchor[1]))
+        pose = not (anchor[0] == "camera" and c == anchor[1])
+        free[c] = free_mask(refine_intrinsics, distortion, k3, pose, tangential)
     state = (cam_pose, view_pose, intr)
     state, residuals, weights, done = _solve(cams, obs, state, free, anchor, loss_px, iterations, progress)
     bad = [k for k in outlier_pairs(residuals) if k[1] != anchor[1] or anchor[0] != "board"]

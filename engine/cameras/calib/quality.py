@@ -92,16 +92,17 @@ def camera_quality(name, size, K, cam_R, residuals, weights, obs, view_pose, sha
 
     Returns
     -------
-    (dict of CameraReport fields, list of warnings)
+    (dict of CameraReport fields, list of warnings): the RMS and percentiles are of the views
+    kept (outlier views apart, their RMS is in ``view_rms_px``); the heat map, of every corner.
     """
     keys = sorted(residuals)
-    err = np.concatenate([np.linalg.norm(residuals[k], axis=1) for k in keys])
+    outliers = [k[1] for k in outlier_pairs(residuals)]
+    err = np.concatenate([np.linalg.norm(residuals[k], axis=1) for k in keys if k[1] not in outliers])
     corners = np.concatenate([obs[k][1] for k in keys])
     view_rms = {k[1]: float(np.sqrt(np.mean(np.sum(residuals[k] ** 2, axis=1)))) for k in keys}
     view_w = {k[1]: float(np.mean(weights[k])) for k in keys}
     tilts = [board_tilt(cam_R, view_pose[k[1]][0]) for k in keys]
     med = float(np.median(list(view_rms.values())))
-    outliers = [k[1] for k in outlier_pairs(residuals)]
     gx, gy = grid_shape(size)
     cells = np.unique(cell_index(corners, size))
     fields = {
@@ -158,7 +159,8 @@ def camera_quality(name, size, K, cam_R, residuals, weights, obs, view_pose, sha
                 "camera": name,
                 "kind": "outliers",
                 "message": (
-                    f"camera {name!r}: {len(outliers)} view{'s' if len(outliers) > 1 else ''} disagree with "
+                    f"camera {name!r}: {len(outliers)} "
+                    f"{'views disagree' if len(outliers) > 1 else 'view disagrees'} with "
                     f"the rest: {worst}{more}, against a median of {med:.2f} px (down-weighted, then left "
                     "out of the final solve); check for a board that moved, a frame from another "
                     "moment, or a wrong frame offset"

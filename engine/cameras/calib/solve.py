@@ -101,6 +101,7 @@ def calibrate(
     min_corners: int = DEFAULT_MIN_CORNERS,
     min_views: int = DEFAULT_MIN_VIEWS,
     fix_k3: bool = True,
+    fix_tangential: bool = False,
     zero_distortion: bool = False,
     refine_intrinsics: bool = True,
     method: str = "joint",
@@ -124,6 +125,8 @@ def calibrate(
         A view needs ``min_corners`` corners; a camera needs ``min_views`` such views.
     fix_k3 : bool
         Keep k3 = 0 (webcams and phones rarely need it; it overfits with few views).
+    fix_tangential : bool
+        Keep p1 = p2 = 0 (a well-centred lens): they trade against the principal point.
     zero_distortion : bool
         Assume distortion-free cameras (undistorted or synthetic images).
     refine_intrinsics : bool
@@ -159,7 +162,7 @@ def calibrate(
         raise CalibrationError(f"loss scale must be a positive number of px, got {loss_px!r}")
     _check_detections(detections, sizes, board)
     obj = board.object_points()
-    flags = cv2.CALIB_FIX_K3 if fix_k3 else 0
+    flags = (cv2.CALIB_FIX_K3 if fix_k3 else 0) | (cv2.CALIB_ZERO_TANGENT_DIST if fix_tangential else 0)
     if zero_distortion:
         flags |= cv2.CALIB_FIX_K1 | cv2.CALIB_FIX_K2 | cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST
     cams = sorted(detections)
@@ -236,6 +239,7 @@ def calibrate(
             refine_intrinsics=refine_intrinsics,
             distortion=not zero_distortion,
             k3=not fix_k3,
+            tangential=not fix_tangential,
             loss_px=loss_px,
             progress=step,
         )

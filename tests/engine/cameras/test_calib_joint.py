@@ -137,6 +137,16 @@ def test_no_distortion_keeps_distortion_zero(board):
     assert np.all(rig_errors(cams, res.cameras).max(axis=0) < [0.2, 0.2, 1.2, 0.15])
 
 
+def test_no_tangential_holds_p1_p2_and_frees_the_principal_point(board, rig, joint):
+    cams, _, dets, sizes = rig
+    res = calib.calibrate(dets, sizes, board, fix_tangential=True)
+    assert all(np.all(c.dist[2:] == 0) for c in res.cameras) and any(c.dist[2] != 0 for c in joint.cameras)
+    # the truth has no tangential distortion: without p1, p2 to trade against, the principal
+    # point and so the rotations come out better (measured seed 3: 0.24 -> 0.05 %, 0.22 -> 0.03 deg)
+    e_free, e_fixed = rig_errors(cams, joint.cameras).max(0), rig_errors(cams, res.cameras).max(0)
+    assert e_fixed[1] < 0.5 * e_free[1] and e_fixed[3] < 0.5 * e_free[3], (e_free, e_fixed)
+
+
 def test_gauge_world_camera_or_board_same_rig(board, rig, joint):
     cams, _, dets, sizes = rig
     by_cam = calib.calibrate(dets, sizes, board, world="camera:cam02")
