@@ -380,3 +380,33 @@ def test_cli_report_folder_and_progress(tmp_path, board, small_rig, capsys):
     calib.calibrate(dets, sizes, board, progress=lambda s, d, n: stages.append((s, d, n)))
     assert [s for s in stages if s[0] == "intrinsics"] == [("intrinsics", k, 3) for k in (1, 2, 3)]
     assert stages[-1][0] == "joint" and stages[-1][1] >= 2
+
+
+# -- the benchmark -------------------------------------------------------------------------------
+
+
+def test_bench_rig_errors_are_after_a_rigid_alignment():
+    cams = rig_cameras(4, seed=1)
+    R = rodrigues(np.array([[0.2, -0.4, 0.3]]))[0]
+    moved = calib.change_world(cams, R, np.array([50.0, -20.0, 300.0]))
+    assert np.abs(rig_errors(cams, moved)).max() < 1e-9  # a rigid motion of the whole rig is free
+    c = moved[2]
+    K = c.K.copy()
+    K[0, 0] *= 1.01
+    K[0, 2] += 12.8
+    off = [*moved[:2], type(c)(c.name, c.width, c.height, K, c.R, c.t + [0, 0, 2.0], c.dist), moved[3]]
+    e = rig_errors(cams, off)
+    assert e[2, 0] == pytest.approx(1.0) and e[2, 1] == pytest.approx(1.0)  # 12.8 px of 1280
+    assert 0 < e[:, 2].max() < 2.0 and e[:, 3].max() < 1e-9  # the moved centre, shared by the fit
+
+
+def test_bench_calib_scale_table(monkeypatch, capsys):
+    from engine.bench import calib as bench_calib
+
+    full = bench_calib.scale_rows
+    monkeypatch.setattr(bench_calib, "scale_rows", lambda seed=0: full(n_views=150, small=40, seed=seed))
+    assert main(["bench", "calib", "--part", "scale"]) == 0
+    out = capsys.readouterr().out
+    table = out[out.index("run  ") :].splitlines()[1:]  # the table, after the progress lines
+    assert [line.split()[0] for line in table] == ["default:", "every", "of", "sparse", "old", "ratio"]
+    assert all(float(line.split()[-1].rstrip("x")) > 0 for line in table)  # CPU seconds, the ratio
