@@ -200,7 +200,7 @@ class JointProblem:
         nc, nv = len(self.cams), len(self.views)
         U = _damp(U, lam)
         V = _damp(V, lam)
-        Vi = np.linalg.inv(V)
+        Vi = spd_inverse(V)
         Y = W @ Vi[self.pair_view]  # (P, 15, 6)
         Wf = np.zeros((nv, nc, N_CAM, 6))
         Yf = np.zeros((nv, nc, N_CAM, 6))
@@ -211,9 +211,8 @@ class JointProblem:
             S[a * N_CAM : (a + 1) * N_CAM, a * N_CAM : (a + 1) * N_CAM] += U[a]
         rhs = -gc + np.einsum("vaik,vk->ai", Yf, gv)
         S = 0.5 * (S + S.T)
-        try:
-            dc = np.linalg.solve(S, rhs.ravel())
-        except np.linalg.LinAlgError:
+        dc = cholesky_solve(S, rhs.ravel())
+        if dc is None:  # not positive definite (cannot happen with damping, but never crash)
             dc = np.linalg.lstsq(S, rhs.ravel(), rcond=None)[0]
         dc = dc.reshape(nc, N_CAM)
         back = np.zeros((nv, 6))
@@ -234,6 +233,46 @@ class JointProblem:
             rodrigues(dv[:, :3]) @ Rv,
             tv + dv[:, 3:6],
         )
+
+
+def spd_inverse(V):
+    """Inverses of symmetric positive definite matrices (n, k, k) by a batched Cholesky
+    factorisation in plain numpy (:func:`cholesky_solve` says why not LAPACK's)."""
+    k = V.shape[1]
+    L = np.zeros_like(V)
+    for j in range(k):
+        d = V[:, j, j] - np.sum(L[:, j, :j] ** 2, axis=1)
+        L[:, j, j] = np.sqrt(np.maximum(d, 1e-300))
+        off = V[:, j + 1 :, j] - np.einsum("nik,nk->ni", L[:, j + 1 :, :j], L[:, j, :j])
+        L[:, j + 1 :, j] = off / L[:, j, j][:, None]
+    Li = np.zeros_like(V)  # L^-1, lower triangular, by forward substitution
+    for i in range(k):
+        Li[:, i, i] = 1.0 / L[:, i, i]
+        for j in range(i):
+            Li[:, i, j] = -np.sum(L[:, i, j:i] * Li[:, j:i, j], axis=1) / L[:, i, i]
+    return np.einsum("nki,nkj->nij", Li, Li)
+
+
+def cholesky_solve(A, b):
+    """Solve ``A x = b`` for a symmetric positive definite ``A`` ((n, n), n ~ 100) by a Cholesky
+    factorisation in plain numpy, in a fixed order of operations: LAPACK's through a threaded
+    BLAS rounds differently with the thread count, and the solve must not. None if ``A`` is not
+    positive definite."""
+    n = len(A)
+    L = np.zeros_like(A)
+    for j in range(n):
+        d = A[j, j] - np.sum(L[j, :j] ** 2)
+        if not d > 0:
+            return None
+        L[j, j] = np.sqrt(d)
+        L[j + 1 :, j] = (A[j + 1 :, j] - np.sum(L[j + 1 :, :j] * L[j, :j], axis=1)) / L[j, j]
+    y = np.zeros(n)
+    for i in range(n):
+        y[i] = (b[i] - np.sum(L[i, :i] * y[:i])) / L[i, i]
+    x = np.zeros(n)
+    for i in range(n - 1, -1, -1):
+        x[i] = (y[i] - np.sum(L[i + 1 :, i] * x[i + 1 :])) / L[i, i]
+    return x
 
 
 def _damp(H, lam):

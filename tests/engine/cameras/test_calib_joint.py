@@ -410,3 +410,26 @@ def test_bench_calib_scale_table(monkeypatch, capsys):
     table = out[out.index("run  ") :].splitlines()[1:]  # the table, after the progress lines
     assert [line.split()[0] for line in table] == ["default:", "every", "of", "sparse", "old", "ratio"]
     assert all(float(line.split()[-1].rstrip("x")) > 0 for line in table)  # CPU seconds, the ratio
+
+
+def test_joint_step_does_not_depend_on_the_blas_thread_count():
+    """LAPACK through a threaded BLAS rounds differently with the thread count; the solve's own
+    Cholesky factorisations do not (the step of one small problem, bit for bit, 1 and 2 threads)."""
+    import os
+    import subprocess
+    import sys
+
+    from tests.helpers import ROOT
+
+    code = (
+        "import hashlib, numpy as np; import tests.engine.cameras.test_calib_joint as T; "
+        "pr, p = T.small_problem(); dc, dv = pr.schur_step(pr.normal_equations(p), 1e-3); "
+        "print(hashlib.sha1(dc.tobytes() + dv.tobytes()).hexdigest())"
+    )
+    out = set()
+    for n in ("1", "2"):
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": n, "OMP_NUM_THREADS": n, "MKL_NUM_THREADS": n}
+        r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr[-2000:]
+        out.add(r.stdout.strip())
+    assert len(out) == 1
