@@ -1,7 +1,8 @@
 """The joint bundle adjustment of a calibration: every camera's intrinsics and distortion, every
 camera pose and every board pose at once, by Levenberg-Marquardt on the corners' reprojection
 errors (px) under a Cauchy loss, with analytic Jacobians and the board poses eliminated by a
-Schur complement. numpy only (scipy is not in Blender).
+Schur complement. numpy only (scipy is not in Blender); the small factorisations are its own
+Cholesky, so the result does not depend on the BLAS thread count.
 
 Parameters. A camera has 15: ``[fx, fy, cx, cy, k1, k2, p1, p2, k3]`` (OpenCV's model) and its
 pose increment ``[w (3), dt (3)]`` (world -> camera: ``R <- exp(w) R``, ``t <- t + dt``); a board
@@ -22,7 +23,7 @@ Sparsity. Every corner involves one camera and one board pose, so the normal equ
 ``[[U, W], [W^T, V]]`` with ``U`` block-diagonal per camera (15 x 15), ``V`` block-diagonal per
 board pose (6 x 6) and ``W`` one 15 x 6 block per (camera, view) pair. Eliminating the board
 poses leaves the reduced camera system ``S = U - W V^-1 W^T`` (15 n_cameras square, dense),
-solved directly; the board poses follow by back-substitution. Cost per iteration: linear in the
+solved by Cholesky; the board poses follow by back-substitution. Cost per iteration: linear in the
 corners, quadratic in the cameras.
 """
 
