@@ -7,11 +7,17 @@ parser, the handler is ``args.func``); :mod:`.common` holds what they share. Not
 Errors in the input (HandHullError and its kinds, missing files, bad arguments) print one line
 on stderr and exit with code 2, never a traceback. ``--version`` prints the version
 (``engine.__version__``). The console script ``handhull`` (``pyproject.toml``) is the same command.
+
+A command that makes numba compile (the first run after an install, or after a kernel changed)
+prints ``compiling kernels (first run only)`` on stderr once, as the compile starts, when stderr
+is a terminal, like ``track``'s progress bar (:func:`engine.warmup.announce_compiles`); kernels
+loaded from the cache print nothing, and logs and pipes get no extra line.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 from .. import __version__
 from .common import Parser, guarded
@@ -22,7 +28,24 @@ PROG, SCRIPT = "python -m engine", "handhull"
 
 def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     """The ``python -m engine`` parser with every subcommand (imports each command's module)."""
-    from . import bench, calib, cameras, carve, fit, rig, shape, silhouettes, simulate, surface, table1, track
+    from . import (
+        bench,
+        calib,
+        cameras,
+        carve,
+        export,
+        fit,
+        rig,
+        run,
+        shape,
+        silhouettes,
+        simulate,
+        surface,
+        table1,
+        takes,
+        track,
+        warmup,
+    )
 
     p = Parser(prog=prog, description="HandHull engine: multi-view silhouettes to hand pose.")
     p.add_argument("--version", action="version", version=f"HandHull {__version__}")
@@ -36,12 +59,16 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         surface,
         carve,
         track,
+        takes,
         shape,
         calib,
         silhouettes,
+        run,
         fit,
+        export,
         table1,
         bench,
+        warmup,
     ):
         command.add_command(sub)
     return p
@@ -56,7 +83,17 @@ def main(argv=None, prog: str = PROG) -> int:
 
     def run():
         args = parser.parse_args(argv)
-        args.func(args)
+        args.argv = list(sys.argv[1:] if argv is None else argv)  # (the run record's command)
+        from ..runtime import configure_numba
+        from ..warmup import announce_compiles
+
+        configure_numba()
+        listener = announce_compiles() if sys.stderr.isatty() else None  # as track's progress bar
+        try:
+            args.func(args)
+        finally:
+            if listener is not None:
+                listener.close()
 
     return guarded(run)
 

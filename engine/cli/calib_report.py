@@ -37,6 +37,8 @@ def write_report_files(json_path, pngs, result) -> None:
     for w in result.warnings:
         warn.setdefault(w["camera"], []).append(w["kind"])
     for rep, cam in zip(result.reports, result.cameras):
+        if rep.name not in pngs:  # no diagnostics (the fisheye calibration's cameras)
+            continue
         q = rep.quality
         fig = plt.figure(figsize=(13, 4.2))
         ax = fig.add_subplot(1, 3, 1)

@@ -162,8 +162,10 @@ class SequenceJob:
         forearm=None,
     ):
         from ..model.surface import build_surface, hand_only
+        from ..runtime import configure_numba
         from .filters import make_filter
 
+        configure_numba()  # the chunk size of the kernels this thread launches (engine.runtime)
         self.cameras = list(cameras)
         if not self.cameras:
             raise HandHullError("no cameras given: pass the list from engine.load_cameras(path)")
@@ -343,7 +345,9 @@ class SequenceJob:
         if self.solver is not None:
             kw["solver"] = self.solver
         if self.silhouettes is not False:
-            kw.update(masks=cur.masks, cameras=self.cameras)
+            from ..cameras.fisheye import fit_masks
+
+            kw.update(masks=fit_masks(cur.masks), cameras=self.cameras)  # a fisheye's centre samples
         if min_iter is not None:
             kw["max_iter"] = max(int(kw.get("max_iter", min_iter)), min_iter)
         return make_fit(cur.hull, self.rig, init=init, surface=self.surface, base=self.base, **kw)

@@ -127,12 +127,16 @@ TOP = (
     "surface",
     "carve",
     "track",
+    "takes",
     "shape",
     "calib",
     "silhouettes",
+    "run",
     "fit",
+    "export",
     "table1",
     "bench",
+    "warmup",
 )
 
 
@@ -140,7 +144,15 @@ def test_the_command_tree_is_complete():
     """The help tests below walk the parser: it must hold every command and every step."""
     paths = [p for p, _ in COMMANDS]
     assert [p[0] for p in paths if len(p) == 1] == list(TOP)
-    assert [p for p in paths if len(p) > 1] == [("calib", "board"), ("calib", "run")]
+    steps = [
+        ("cameras", "convert"),
+        ("calib", "board"),
+        ("calib", "run"),
+        ("calib", "offsets"),
+        ("export", "keypoints"),
+        ("export", "bvh"),
+    ]
+    assert [p for p in paths if len(p) > 1] == steps
 
 
 @pytest.mark.parametrize("path", [p for p, _ in COMMANDS], ids=" ".join)
@@ -202,12 +214,14 @@ def test_the_help_lists_every_command_in_order(capsys):
         "surface",
         "carve",
         "track",
+        "takes",
         "shape",
         "calib",
         "silhouettes",
+        "run",
         "fit",
     )
-    commands += ("table1", "bench")
+    commands += ("export", "table1", "bench", "warmup")
     listed = [m.group(1) for m in re.finditer(r"^    (\S+)", out, re.M)]
     assert listed == list(commands)
 
