@@ -12,7 +12,18 @@ from ..errors import HandHullError
 from ..synth.poses import ALL_CLASSES
 
 #: The benchmarks, in the order of ``--help``.
-BENCHMARKS = ("simulate", "carve", "policy", "track", "load", "takes", "accuracy", "peer", "pipeline")
+BENCHMARKS = (
+    "simulate",
+    "carve",
+    "policy",
+    "track",
+    "load",
+    "takes",
+    "accuracy",
+    "peer",
+    "pipeline",
+    "calib",
+)
 
 
 def add_command(sub) -> None:
@@ -38,6 +49,12 @@ def add_command(sub) -> None:
         "--lengths", type=int, nargs="+", default=None, help="pipeline: frame counts (default 60 240)"
     )
     s.add_argument("--kind", default="organic", choices=SUBJECT_KINDS, help="peer --render: subject kind")
+    s.add_argument(
+        "--part",
+        choices=("all", "accuracy", "scale"),
+        default="all",
+        help="calib: the rendered rigs' accuracy table, the scale table, or both",
+    )
     s.set_defaults(func=run)
 
 
@@ -249,4 +266,12 @@ def run(args) -> None:
             run_bench_pipeline(
                 lengths, _one(args.cameras, CAMERAS, "camera"), _one(args.levels, LEVEL, "level"), args.out
             )
+        )
+    elif args.what == "calib":
+        from ..bench.calib import run_calib_bench
+
+        run_calib_bench(
+            seed=0 if args.seed is None else args.seed,
+            accuracy=args.part in ("all", "accuracy"),
+            scale=args.part in ("all", "scale"),
         )

@@ -4,7 +4,6 @@ views (mm, px; ``--fisheye`` lenses too); estimate cameras' frame offsets from t
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from ..cameras.calib import (
@@ -19,7 +18,8 @@ from ..cameras.calib import (
     write_board,
 )
 from ..cameras.calib.fisheye import calibrate_fisheye
-from ..cameras.calib.solve import check_counts
+from ..cameras.calib.solve import DEFAULT_MAX_VIEWS, check_counts
+from ..cameras.calib.sparse import CAUCHY_PX
 from ..cameras.camera import save_cameras
 from ..cameras.offsets import (
     DEFAULT_MAX_SHIFT,
@@ -32,6 +32,7 @@ from ..cameras.offsets import (
 )
 from ..errors import CalibrationError
 from ..io.atomic import atomic_files
+from .calib_report import Bars, report_paths, write_report_files
 from .common import camera_offset, output
 
 
@@ -84,6 +85,13 @@ def add_command(subparsers) -> None:
         help="video frame offset of a camera started later (its frame N is frame 0)",
     )
     s.add_argument(
+        "--max-views",
+        type=int,
+        default=DEFAULT_MAX_VIEWS,
+        help=f"views per camera chosen for coverage of the image and board angles (default "
+        f"{DEFAULT_MAX_VIEWS}; 0 = every view)",
+    )
+    s.add_argument(
         "--offsets",
         default=None,
         metavar="FILE",
@@ -98,8 +106,27 @@ def add_command(subparsers) -> None:
     s.add_argument("--fisheye", action="store_true", help="fisheye lenses (OpenCV's fisheye model, k1..k4)")
     s.add_argument("--k3", action="store_true", help="estimate k3 too (default: k3 = 0)")
     s.add_argument("--no-distortion", action="store_true", help="assume distortion-free cameras")
-    s.add_argument("--refine-intrinsics", action="store_true", help="refine intrinsics jointly too")
-    s.add_argument("--report", default=None, help="also write the report as JSON here")
+    s.add_argument(
+        "--no-tangential",
+        action="store_true",
+        help="keep p1 = p2 = 0 (well-centred lenses; they trade against the principal point)",
+    )
+    s.add_argument(
+        "--fix-intrinsics",
+        action="store_true",
+        help="keep each camera's own intrinsics in the joint solve (default: refined jointly)",
+    )
+    s.add_argument("--refine-intrinsics", action="store_true", help="(the default now; kept for old scripts)")
+    s.add_argument(
+        "--loss-px", type=float, default=CAUCHY_PX, help=f"Cauchy loss scale, px (default {CAUCHY_PX})"
+    )
+    s.add_argument(
+        "--report",
+        default=None,
+        metavar="DIR",
+        help="also write the report: DIR/report.json and DIR/<camera>.png (a .json path: the JSON "
+        "there, the PNGs beside it)",
+    )
     s.set_defaults(func=run_calibration)
     s = sub.add_parser("offsets", help="estimate the cameras' frame offsets from the board seen moving")
     s.add_argument(
@@ -131,8 +158,12 @@ def run_board(args) -> None:
 def run_calibration(args) -> None:
     output(args.out)
     if args.report:
-        output(args.report)
+        output(args.report, "file" if args.report.lower().endswith(".json") else "dir")
     check_counts(args.min_corners, args.min_views, args.every)
+    if args.max_views < 0:
+        raise CalibrationError(f"--max-views must be 0 (every view) or more, got {args.max_views}")
+    if args.fix_intrinsics and args.refine_intrinsics:
+        raise CalibrationError("--fix-intrinsics and --refine-intrinsics contradict each other")
     if args.world != "board" and not (args.world.startswith("camera:") and len(args.world) > 7):
         raise CalibrationError(f"--world must be 'board' or 'camera:NAME', got {args.world!r}")
     if args.fisheye and (args.k3 or args.no_distortion or args.refine_intrinsics):
@@ -146,39 +177,61 @@ def run_calibration(args) -> None:
     if offsets_out is not None:
         output(offsets_out)
     board = load_board(args.board)
-    if args.estimate_offsets:
-        dets, sizes = detect_folder(args.images, board)
-        offsets, ref = _estimate(dets, sizes, board, args, None, DEFAULT_MAX_SHIFT)
-        dets = apply_offsets(dets, normalised(offsets), args.every)
-    else:
-        dets, sizes = detect_folder(args.images, board, every=args.every, offsets=offsets)
-    if args.fisheye:
-        res = calibrate_fisheye(
-            dets, sizes, board, args.world, args.world_view, args.min_corners, args.min_views
-        )
-    else:
-        res = calibrate(
-            dets,
-            sizes,
-            board,
-            world=args.world,
-            world_view=args.world_view,
-            min_corners=args.min_corners,
-            min_views=args.min_views,
-            fix_k3=not args.k3,
-            zero_distortion=args.no_distortion,
-            refine_intrinsics=args.refine_intrinsics,
-        )
-    paths = [args.out] + ([args.report] if args.report else [])
-    with atomic_files(*paths) as temps:  # both or neither
+    bars = Bars()
+    try:
+        if args.estimate_offsets:
+            dets, sizes = detect_folder(args.images, board, progress=bars.detect)
+            offsets, ref = _estimate(dets, sizes, board, args, None, DEFAULT_MAX_SHIFT)
+            dets = apply_offsets(dets, normalised(offsets), args.every)
+        else:
+            dets, sizes = detect_folder(
+                args.images, board, every=args.every, offsets=offsets, progress=bars.detect
+            )
+        if args.fisheye:
+            res = calibrate_fisheye(
+                dets, sizes, board, args.world, args.world_view, args.min_corners, args.min_views
+            )
+        else:
+            res = _solve(args, board, dets, sizes, bars)
+    finally:
+        bars.close()
+    paths = [args.out]
+    if args.report:
+        # the PNGs need the joint solve's diagnostics (the fisheye calibration has none: JSON only)
+        with_plots = [r.name for r in res.reports if getattr(r, "quality", None)]
+        json_path, pngs = report_paths(args.report, with_plots)
+        paths += [json_path, *pngs.values()]
+    with atomic_files(*paths) as temps:  # all or none
         save_cameras(temps[0], res.cameras)
         if args.report:
-            Path(temps[1]).write_text(json.dumps(res.to_dict(), indent=1) + "\n", encoding="utf-8")
+            write_report_files(temps[1], dict(zip(pngs, temps[2:])), res)
     if offsets_out is not None:
         save_offsets(offsets_out, offsets, ref)
         print(f"wrote {offsets_out}")
     print(format_report(res))
-    print(f"wrote {len(res.cameras)} cameras to {args.out}")
+    print(
+        f"wrote {len(res.cameras)} cameras to {args.out}"
+        + (f" and the report to {args.report}" if args.report else "")
+    )
+
+
+def _solve(args, board, dets, sizes, bars):
+    return calibrate(
+        dets,
+        sizes,
+        board,
+        world=args.world,
+        world_view=args.world_view,
+        min_corners=args.min_corners,
+        min_views=args.min_views,
+        fix_k3=not args.k3,
+        fix_tangential=args.no_tangential,
+        zero_distortion=args.no_distortion,
+        refine_intrinsics=not args.fix_intrinsics,
+        max_views=args.max_views or None,
+        loss_px=args.loss_px,
+        progress=bars.solve,
+    )
 
 
 def given_offsets(args) -> dict:

@@ -119,8 +119,11 @@ def camera_views(folder, every: int = 1, offset: int = 0):
         cap.release()
 
 
-def detect_folder(folder, board: Board, every: int = 1, offsets=None) -> tuple:
+def detect_folder(folder, board: Board, every: int = 1, offsets=None, progress=None) -> tuple:
     """Detect the board in every camera's views under ``folder`` (``folder/<camera>/...``).
+
+    ``progress(done, total)`` (optional) is called after every view read; ``total`` counts the
+    views of every camera (as :class:`FolderDetection` does).
 
     Returns
     -------
@@ -129,8 +132,14 @@ def detect_folder(folder, board: Board, every: int = 1, offsets=None) -> tuple:
     sizes : {camera: (width, height)}
     """
     job = FolderDetection(folder, board, every, offsets)
-    while job.step():
-        pass
+    last = 0
+    while True:
+        more = job.step()
+        if progress is not None and job.done > last:
+            last = job.done
+            progress(last, max(job.total, last))
+        if not more:
+            break
     return job.result()
 
 
