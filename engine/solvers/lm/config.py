@@ -138,6 +138,21 @@ ABD_FLEXED_DEG, ABD_LOCK_FLEX_DEG = 10.0, 90.0
 #: A fit whose coupled fingers are more than COUPLING_FREE_DEG + LOST_COUPLING_DEG apart looks
 #: lost (its widened search tries the four fingers curled together).
 LOST_COUPLING_DEG = 5.0
+#: A fit with a finger's MP abducted more than LOST_ABD_DEG beyond what its flexion allows (the
+#: rule above) looks lost: a finger pushed sideways into a gap its tangled neighbours left.
+#: Measured from rest on the rig's own hand (105 natural poses, seed 7): correct fits exceed the
+#: rule by at most 1.4 deg, a tangle that went unflagged by 27.
+LOST_ABD_DEG = 10.0
+#: The DIP follows the PIP (the oblique retinacular ligament and the one flexor profundus: natural
+#: hands keep the DIP near 2/3 of the PIP, a soft prior, not a rule; ../shared/notes/method.md):
+#: the LM's default ``dip_prior``, W_DIP squared mm of residual per squared degree that a DIP
+#: departs from 2/3 of its PIP (0.1 mm per degree: 30 deg off weighs like one contour point 3 mm
+#: off, next to the thousands of rows the silhouettes give). It decides only where the images
+#: cannot: a DIP hidden inside a fist, which the fit otherwise leaves wherever the search put it.
+#: Measured from rest on the rig's own hand (natural poses, seed 7): a fit with a DIP 45 deg off
+#: and one with three fingers tangled (mean finger error 3.4 and 7.3 deg) came out at 0.6 and
+#: 0.2 deg, fits from the truth moved by less than 0.05 deg.
+W_DIP = 0.01
 #: The widened search of a fit from rest that looks lost (engine/solvers/lm/widen.py): at most
 #: WIDEN_FACTOR times the LM iterations the normal path used (at least WIDEN_MIN_ITERS, never past
 #: ``max_iter``), so a lost fit costs at most three times a normal one. The fingers' joint

@@ -127,7 +127,7 @@ class LMFit(Objective, GlobalSearch, Widening):
         cameras=None,
         search="auto",
         estimate_scale=False,
-        dip_prior=0.0,
+        dip_prior=C.W_DIP,
         prior_pose=None,
         prior_weight=0.0,
         contact_weight=C.W_CONTACT,

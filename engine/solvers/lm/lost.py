@@ -54,6 +54,15 @@ it flagged none of 88 good fits, 23 of 29 bad ones and 2 of 31 in between. At 20
 silhouettes are too coarse to tell a finger that is 5 mm off. Missed, at every resolution:
 fingers curled wrongly inside a fist's silhouette (the ring or little finger's DIP straight for
 60 deg, abducted to its limit), which neither sticks out nor leaves an outline unexplained.
+
+Anatomy covers part of that (:func:`lost_measures`' other keys, thresholds in :mod:`.config`):
+two fingers' capsules overlapping by more than LOST_CONTACT_MM (``overlap_mm``), neighbouring
+MP flexions more than COUPLING_FREE_DEG + LOST_COUPLING_DEG apart (``coupling_deg``, the excess
+over the free band), and a finger's MP abducted more than LOST_ABD_DEG beyond what its flexion
+allows (``abd_deg``: the collateral ligaments, :data:`~.config.ABD_FLEXED_DEG`): the finger
+pushed sideways into the gap a tangle left. The straight DIP is the DIP prior's
+(:data:`~.config.W_DIP`), not the rule's: a DIP off its PIP is common in fits that are otherwise
+right, and the prior puts it back where the images say nothing.
 """
 
 from __future__ import annotations
@@ -72,7 +81,9 @@ def lost_measures(fit, q, s=1.0) -> dict:
     -------
     dict
         ``far_outside`` (the largest share over the digits), ``digit`` (which digit that is),
-        ``unexplained`` (share of the counted contour points), ``counted`` (how many counted).
+        ``unexplained`` (share of the counted contour points), ``counted`` (how many counted),
+        ``overlap_mm`` and ``overlap`` (the deepest pair), ``coupling_deg``, ``abd_deg`` and
+        ``abd_digit`` (the anatomical tests of the module doc).
     """
     push, pull, counted, _, tested = rule_rows(fit, q, s)
     worst, digit = 0.0, ""
@@ -93,7 +104,22 @@ def lost_measures(fit, q, s=1.0) -> dict:
             (abs(float(q[a]) - float(q[b])) - C.COUPLING_FREE_DEG for a, b in fit._coupling_pairs),
             default=-C.COUPLING_FREE_DEG,
         ),
+        **_abduction(fit, q),
     }
+
+
+def _abduction(fit, q) -> dict:
+    """``abd_deg``: the largest excess of a finger's MP abduction over what its flexion allows
+    (the rule of :data:`~.config.ABD_FLEXED_DEG`; <= 0 within it) and ``abd_digit``, whose."""
+    worst, digit = -np.inf, ""
+    for abd, flex, lim_lo, lim_hi in fit._abd_limits:
+        a = float(q[abd])
+        f = min(max(float(q[flex]), 0.0), C.ABD_LOCK_FLEX_DEG) / C.ABD_LOCK_FLEX_DEG
+        lim = lim_hi if a > 0 else lim_lo
+        excess = abs(a) - (lim - (lim - C.ABD_FLEXED_DEG) * f)
+        if excess > worst:
+            worst, digit = excess, fit.rig.dof_names[abd].split(".")[0]
+    return {"abd_deg": float(worst) if digit else 0.0, "abd_digit": digit}
 
 
 def _digit_vertices(fit) -> dict:
@@ -207,5 +233,10 @@ def verdict(measures: dict) -> str:
         why.append(
             f"neighbouring fingers' MP flexions {measures['coupling_deg'] + C.COUPLING_FREE_DEG:.0f} deg "
             "apart (fingers tangled)"
+        )
+    if measures.get("abd_deg", 0.0) > C.LOST_ABD_DEG:
+        why.append(
+            f"the {measures['abd_digit']} finger abducted {measures['abd_deg']:.0f} deg beyond what its "
+            "flexion allows (fingers tangled)"
         )
     return ", ".join(why)

@@ -166,11 +166,19 @@ def test_tangled_fingers_that_explain_the_silhouettes_are_flagged(fist_scene):
     m = lost_measures(f, apart)
     assert m["coupling_deg"] == pytest.approx(70 - config.COUPLING_FREE_DEG)
     assert "MP flexions 70 deg apart" in verdict(m)
+    assert truth["abd_deg"] <= 0
+    sideways = q.copy()
+    sideways[RIG.dof_index("little.mp.abd")] = -40  # its limit, at 70 deg of MP flexion
+    m = lost_measures(f, sideways)
+    lim = -RIG.dof_min[RIG.dof_index("little.mp.abd")]
+    allowed = lim - (lim - config.ABD_FLEXED_DEG) * 70 / config.ABD_LOCK_FLEX_DEG
+    assert m["abd_digit"] == "little" and m["abd_deg"] == pytest.approx(40 - allowed)
+    assert m["abd_deg"] > config.LOST_ABD_DEG and "little finger abducted" in verdict(m)
 
 
 def test_the_priors_are_zero_on_natural_poses_and_push_a_tangle_apart(fist_scene):
     q, masks, hull = fist_scene
-    f = make_fit(hull, RIG, init=q, surface=SURF, masks=masks, cameras=CAMS, coupling_weight=1.0)
+    f = make_fit(hull, RIG, init=q, surface=SURF, masks=masks, cameras=CAMS, coupling_weight=1.0, dip_prior=0)
     for i in range(20):  # natural poses (seed 0) of the rig's hand: no prior row is active
         r, _ = f._prior_terms(make_pose(RIG, "natural", i, 0, SURF))
         assert r.shape == (0,)
@@ -181,5 +189,43 @@ def test_the_priors_are_zero_on_natural_poses_and_push_a_tangle_apart(fist_scene
     k_abd, k_flex = RIG.dof_index("ring.mp.abd"), RIG.dof_index("ring.mp.flex")
     # the step that lowers the prior moves the abduction back towards 0 and unflexes the MP
     assert J[0, k_abd] > 0 and J[0, k_flex] > 0
-    off = make_fit(hull, RIG, init=q, surface=SURF, masks=masks, cameras=CAMS)  # the default: off
-    assert off._prior_terms(bad)[0].shape == (0,)
+    off = make_fit(hull, RIG, init=q, surface=SURF, masks=masks, cameras=CAMS, dip_prior=0)
+    assert off._prior_terms(bad)[0].shape == (0,)  # the coupling's default: off
+
+
+def test_the_dip_prior_is_on_by_default_and_weighs_the_departure_from_two_thirds_of_the_pip(fist_scene):
+    q, masks, hull = fist_scene
+    f = make_fit(hull, RIG, init=q, surface=SURF, masks=masks, cameras=CAMS)
+    assert f.dip_prior == config.W_DIP > 0
+    r, J = f._prior_terms(q)
+    w = np.sqrt(config.W_DIP)
+    expect = [
+        w * (q[RIG.dof_index(f"{d}.dip.flex")] - 2 / 3 * q[RIG.dof_index(f"{d}.pip.flex")])
+        for d in ("index", "middle", "ring", "little")
+    ]
+    assert sorted(np.round(r, 9)) == sorted(np.round(expect, 9))
+    assert np.allclose(np.abs(J).sum(axis=1), w * (1 + 2 / 3))
+
+
+def test_a_dip_hidden_in_a_fist_follows_its_pip():
+    """A natural grasp (seed 7, pose 17) whose ring DIP the silhouettes do not show: from rest
+    the fit once left it about 30 deg straighter than the truth (mean finger error 3.4 deg), the
+    DIP prior puts it back. The price, on a pose whose DIPs ignore the rule (the random class, a
+    little DIP 71 deg off it) fitted from the truth: its worst DIP 2 deg nearer the rule (measured
+    3.9 deg off with the prior, 1.8 without), the mean finger error 0.2 deg more."""
+    q = make_pose(RIG, "natural", 17, 7, SURF)
+    masks = simulate(RIG, q, CAMS, SURF)
+    hull = carve(masks, CAMS, level=8)
+    res = fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS)
+    err = np.abs(res.pose - q)[FINGER]
+    assert err.mean() < 1.5 and err.max() < 5.0 and not res.lost
+    q = make_pose(RIG, "random", 3, 0, SURF)
+    masks = simulate(RIG, q, CAMS, SURF)
+    hull = carve(masks, CAMS, level=8)
+    dip = [RIG.dof_index(f"{d}.dip.flex") for d in ("index", "middle", "ring", "little")]
+    pip = [RIG.dof_index(f"{d}.pip.flex") for d in ("index", "middle", "ring", "little")]
+    assert np.abs(q[dip] - 2 / 3 * q[pip]).max() > 20  # the rule is broken by the truth
+    with_prior = fit(hull, RIG, init=q, surface=SURF, masks=masks, cameras=CAMS)
+    without = fit(hull, RIG, init=q, surface=SURF, masks=masks, cameras=CAMS, dip_prior=0)
+    e1, e0 = (np.abs(r.pose - q)[FINGER] for r in (with_prior, without))
+    assert e1.mean() < e0.mean() + 0.3 and e1.max() < e0.max() + 2.5
