@@ -1,7 +1,9 @@
 """The "HandHull" tab of the 3D Viewport sidebar: one panel per step of the job.
 
 Drawing reads Blender state only (no engine import): Rig, Cameras, Silhouettes, Estimate,
-Results.
+Results. The main panel also shows the kernels' state (``addon.core.kernels``: compiling in the
+background after enable, ready, failed); :func:`watch_kernels`, a timer, redraws it until the
+compile ends.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import bpy
 from ..convert import inputs
 from ..convert.keyframes import OUTSIDE_PROP
 from ..convert.sequence import LOST_PROP
+from ..core import kernels
 from .ops.base import RUNNING
 
 
@@ -34,6 +37,28 @@ class HANDHULL_PT_main(_Panel, bpy.types.Panel):
                 col.label(text=f"Running: {s.progress:.0f} % (Esc cancels)")
         elif s.status:
             col.label(text=s.status)
+        now = kernels.state()
+        col.label(
+            text=kernels.status_text(),
+            icon={"compiling": "TIME", "loading": "TIME", "failed": "ERROR"}.get(now, "CHECKMARK"),
+        )
+
+
+def _redraw_views():
+    wm = getattr(bpy.context, "window_manager", None)
+    for window in getattr(wm, "windows", ()):
+        for area in window.screen.areas:
+            if area.type == "VIEW_3D":
+                area.tag_redraw()
+
+
+def watch_kernels():
+    """``bpy.app.timers`` callback: load cached kernels in the background (1 s after enable), redraw
+    the panel each second while the kernels compile or load, and once when they are done; then
+    stop (returns None)."""
+    running = kernels.preload() in kernels.BUSY  # also starts loading cached kernels
+    _redraw_views()
+    return 1.0 if running else None
 
 
 class _Sub(_Panel):
@@ -117,6 +142,8 @@ class HANDHULL_PT_silhouettes(_Sub, bpy.types.Panel):
         row = box.row(align=True)
         row.operator("handhull.cut_silhouettes", icon="IMAGE_ZDEPTH")
         row.operator("handhull.preview_silhouette", icon="IMAGE_DATA")
+        if RUNNING:
+            box.label(text=f"{s.progress:.0f} % done (Esc cancels)")
         img = bpy.data.images.get("HandHull silhouette")
         if img is not None and img.preview is not None:
             box.template_icon(icon_value=img.preview.icon_id, scale=8.0)

@@ -8,6 +8,12 @@ transparency), the alpha channel is the silhouette when it varies, and an RGBA i
 is the same everywhere (all opaque or all clear) is refused, since it holds no silhouette. A mask
 read from a file must show some background: one that is hand everywhere is refused ("no
 background in view X"), since a view that sees no background carves nothing away.
+
+Fisheye cameras. Masks on disk are the fisheye pictures; carving and fitting take the virtual
+pinhole of each fisheye camera (:func:`engine.cameras.fisheye.pinhole_views`): :func:`load_masks`
+given such a virtual camera reads the fisheye mask, checks it against the fisheye's size and
+remaps it (conservatively, :func:`engine.cameras.fisheye.remap_mask`). :func:`check_masks` refuses
+a fisheye camera itself, which the pinhole carver and solvers cannot project.
 """
 
 from __future__ import annotations
@@ -59,20 +65,23 @@ def load_masks(folder, cameras, frame: int | None = None) -> list:
             f"{len(missing)} of {len(paths)} masks missing, first {missing[0]} "
             f"(one mask per camera, named after it{hint})"
         )
+    from ..cameras.fisheye import remap_mask, source_of
+
     masks = []
     for cam, p in zip(cameras, paths):
         m = read_mask(p)
-        if m.shape != (cam.height, cam.width):
+        src = source_of(cam) or cam  # a virtual pinhole's mask is its fisheye's picture
+        if m.shape != (src.height, src.width):
             raise MaskError(
                 f"mask {p} is {m.shape[1]}x{m.shape[0]} but camera {cam.name!r} is "
-                f"{cam.width}x{cam.height}; render the masks at the cameras' resolution"
+                f"{src.width}x{src.height}; render the masks at the cameras' resolution"
             )
         if m.min() > 0:
             raise MaskError(
                 f"no background in view {cam.name} ({p} is hand everywhere): check the mask or the "
                 "threshold that cut it"
             )
-        masks.append(m)
+        masks.append(m if src is cam else remap_mask(m, cam))
     return masks
 
 
@@ -97,12 +106,18 @@ def check_sequence(folder, cameras, frames) -> None:
         )
 
 
-def check_masks(masks, cameras) -> list:
-    """Validate in-memory masks against the cameras -> list of (h, w) bool arrays."""
+def validate_masks(masks, cameras) -> list:
+    """Validate in-memory masks against the cameras -> the list of (h, w) arrays as given
+    (``np.asarray``, no copy); values > 0 are foreground (see :func:`check_masks`)."""
     if len(masks) != len(cameras):
         raise MaskError(f"{len(masks)} masks for {len(cameras)} cameras: give one mask per camera")
     out = []
     for m, cam in zip(masks, cameras):
+        if getattr(cam, "is_fisheye", False):
+            raise MaskError(
+                f"camera {cam.name!r} has a fisheye lens: carve and fit with its virtual pinhole "
+                "(engine.cameras.fisheye.pinhole_views; load_masks remaps the masks for it)"
+            )
         m = np.asarray(m)
         if m.shape != (cam.height, cam.width):
             raise MaskError(
@@ -112,8 +127,13 @@ def check_masks(masks, cameras) -> list:
             raise MaskError(f"mask for camera {cam.name!r} has dtype {m.dtype}; use bool or uint8")
         if m.dtype.kind == "f" and not np.isfinite(m).all():
             raise MaskError(f"mask for camera {cam.name!r} contains NaN")
-        out.append(m > 0)
+        out.append(m)
     return out
+
+
+def check_masks(masks, cameras) -> list:
+    """Validate in-memory masks against the cameras -> list of (h, w) bool arrays (``m > 0``)."""
+    return [m > 0 for m in validate_masks(masks, cameras)]
 
 
 def save_masks(folder, cameras, masks, frame: int | None = None) -> list:

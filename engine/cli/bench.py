@@ -12,7 +12,7 @@ from ..errors import HandHullError
 from ..synth.poses import ALL_CLASSES
 
 #: The benchmarks, in the order of ``--help``.
-BENCHMARKS = ("simulate", "carve", "policy", "track", "accuracy", "peer")
+BENCHMARKS = ("simulate", "carve", "policy", "track", "load", "takes", "accuracy", "peer", "pipeline")
 
 
 def add_command(sub) -> None:
@@ -22,7 +22,7 @@ def add_command(sub) -> None:
         "--repeats",
         type=int,
         default=None,
-        help="simulate, carve: timed repeats per row (default 30 and 9)",
+        help="simulate, carve, load: timed repeats per row (default 30, 15 and 7 rounds)",
     )
     add_accuracy_args(s)
     s.add_argument(
@@ -33,6 +33,9 @@ def add_command(sub) -> None:
     )
     s.add_argument(
         "--detections", default=None, help="peer --score: the peer's JSON (default DIR/detections.json)"
+    )
+    s.add_argument(
+        "--lengths", type=int, nargs="+", default=None, help="pipeline: frame counts (default 60 240)"
     )
     s.add_argument("--kind", default="organic", choices=SUBJECT_KINDS, help="peer --render: subject kind")
     s.set_defaults(func=run)
@@ -213,9 +216,9 @@ def run(args) -> None:
 
         bench_simulate(**repeats)
     elif args.what == "carve":
-        from ..bench.carve import print_table, run_bench_carve
+        from ..bench.carve import print_bench
 
-        print_table(run_bench_carve(**repeats))
+        print_bench(**repeats)
     elif args.what == "policy":
         from ..bench.carve import print_policy_table, run_policy_table
 
@@ -224,7 +227,26 @@ def run(args) -> None:
         from ..bench.track import print_table, run_bench_track
 
         print_table(run_bench_track())
+    elif args.what == "load":
+        from ..bench.load import print_bench_load
+
+        print_bench_load(**({} if args.repeats is None else {"rounds": args.repeats}))
+    elif args.what == "takes":
+        from ..bench.takes import print_table, run_bench_takes
+
+        print_table(run_bench_takes())
     elif args.what == "accuracy":
         run_accuracy(args)
     elif args.what == "peer":
         run_peer(args)
+    elif args.what == "pipeline":
+        from ..bench.pipeline import CAMERAS, LENGTHS, LEVEL, print_table, run_bench_pipeline
+
+        lengths = tuple(args.lengths or LENGTHS)
+        if min(lengths) < 2:
+            raise HandHullError("--lengths: give frame counts of at least 2, e.g. --lengths 60 240")
+        print_table(
+            run_bench_pipeline(
+                lengths, _one(args.cameras, CAMERAS, "camera"), _one(args.levels, LEVEL, "level"), args.out
+            )
+        )

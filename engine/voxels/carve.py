@@ -13,20 +13,31 @@ every view: kept, not split) or PARTIAL (split until the finest level, where the
 policy keeps or drops it).
 
 The node test (O(1) per view). Project the 8 corners, take their bounding box and count
-foreground pixel centres with a summed-area table (:mod:`engine.sat`) in two rectangles: the
-*cell rectangle*, the box padded by ``pad_px`` (default 0.5: every pixel whose square cell
-touches the box), and the *lattice rectangle*, padded by ``FULL_PAD_PX`` = 1 (the pixel centres
-enclosing the box). No foreground in the cell rectangle -> empty in that view; a lattice
-rectangle inside the image and all foreground -> inside in that view (the projection lies in the
-lattice polygon of foreground centres: inside the true silhouette when that is convex);
-otherwise partial. Pixel centres outside the image count as background, so a node whose
+foreground pixel centres with a summed-area table (:mod:`engine.voxels.sat`) in the *lattice
+rectangle*, the box padded by ``pad_px`` (default 1 = ``FULL_PAD_PX``: the pixel centres
+enclosing the box). Inside the image and all foreground -> inside in that view (the projection
+lies in the lattice polygon of foreground centres: inside the true silhouette when that is
+convex); no foreground -> empty in that view; otherwise partial. Why 1 px for the empty test
+too: a mask pixel is foreground when its *centre* lies in the silhouette (the simulator's rule,
+a segmenter's at half coverage), so a point on the outline can sit in a pixel whose centre is
+background. With 0.5 px (every pixel whose cell touches the box, the rule before issue 15) such
+a node was emptied: 1 of the 4,820 surface vertices of the demo pose lay 0.04 mm outside the
+level-8 hull, 2 to 8 per pose at level 9. With 1 px the rectangle holds the 4 pixel centres
+around every point of the box, and a half-plane through a point of a unit square holds one of
+its corners, so wherever the outline is straight at the scale of a pixel no node touching the
+silhouette is emptied (on 7 poses, plain and distorted cameras, levels 6-9: every vertex
+inside; the hull grows by 2-6 % in volume). ``pad_px`` from 0.5 to 64 sets the empty test's
+padding (0.5: the old, tighter rectangle, then tested separately from the lattice one);
+the full test always uses ``max(pad_px, 1)``. Pixel centres outside the image count as
+background, so a node whose
 rectangle leaves the image is at most partial and one wholly outside is empty (unseen regions
 do not stay partial). A node inside a view stays inside it for all its descendants (their cubes
 project into the parent's rectangle), so children only re-test the views in which the parent
 was partial; for cameras without distortion this is exactly what re-testing would give, with
 distortion it is the tighter, still correct answer. The 8 children of a partial parent are
-tested together: per view the 27 points of their 3 x 3 x 3 corner lattice are projected once
-(:mod:`engine.carve_kernels`).
+tested together: per view the points of their 3 x 3 x 3 corner lattice that a child still alive
+needs are projected once (:mod:`engine.voxels.carve_kernels`), view by view over blocks of
+parents.
 
 Behind the camera. A corner at camera depth ``z <= NEAR_MM`` (1 mm, the near-plane rule of
 :mod:`engine.cameras.projection`) is not projectable. A node with all 8 corners so is empty for
@@ -53,9 +64,20 @@ Partial leaves at the finest level: ``partial="keep"`` (default) keeps them, a c
 dilated by up to one voxel (at 8 mm that is a finger's radius: fingers come out fat but never
 cut); ``"drop"`` drops them, an eroded hull that loses thin fingers entirely at coarse levels (a
 finger narrower than about two voxels has no full voxel in it). Measured on the simulated hand
-with 8 cameras (``engine.bench_carve.run_policy_table``): keep holds >= 99.9 % of the posed
-surface vertices at levels 6-9 (the rest within 0.01 mm), at 676 / 474 / 374 / 324 cm^3 for
-levels 6 / 7 / 8 / 9; drop holds 10 / 28 / 43 / 53 % of them at 56 / 128 / 184 / 218 cm^3.
+with 8 cameras (``engine.bench.carve.run_policy_table``): keep holds every posed surface vertex
+at levels 6-9, at 693 / 492 / 394 / 343 cm^3 for levels 6 / 7 / 8 / 9 (676 / 474 / 374 / 324
+with the old 0.5 px empty test, which lost a few); drop holds 10 / 28 / 43 / 53 % of them at
+56 / 128 / 184 / 218 cm^3 (the full test is unchanged).
+
+Speed (issue 15; ``python -m engine bench carve`` prints the profile of ``stats["phase_ms"]``).
+Validation and the tables cost about 1.4 times ``cv2.integral`` over the same masks (the masks
+binarised by numpy into one buffer, then ``cv2.integral`` in place: :mod:`engine.voxels.sat`);
+the level tests take the rest, almost all of it in the two finest levels (level 8: 70 % of the
+node-view tests are at level 8 itself, 22 % at level 7), and the output (node arrays and
+voxels, :mod:`engine.voxels.octree_kernels`) a few per cent. Per parent block and view the
+kernel projects only the lattice points of children still alive and tests them with one
+rectangle count when ``pad_px`` is 1. Levels with fewer than ``PARALLEL_MIN_PARENTS`` partial
+parents run on one thread, so coarse levels never pay a parallel launch.
 """
 
 from __future__ import annotations
@@ -67,10 +89,11 @@ import numpy as np
 
 from ..cameras.camera import Camera
 from ..cameras.projection import NEAR_MM
-from ..capture.masks import check_masks
+from ..capture.masks import validate_masks
 from ..errors import CameraError, MaskError
-from .carve_kernels import _children_ijk, _classify_children, _classify_root, _expand, _partial_parents
-from .hull import EMPTY, FULL, PARTIAL, Hull, HullError
+from .carve_kernels import _classify_children, _classify_children_serial, _classify_root
+from .hull import Hull, HullError
+from .octree_kernels import assemble_voxels, count_states, next_level
 from .sat import summed_area_tables
 
 #: Finest levels accepted by :func:`carve`: 1 (256 mm) to 10 (0.5 mm for a 512 mm root).
@@ -84,16 +107,20 @@ ROOT_EDGE_RANGE_MM, MAX_ORIGIN_MM = (1.0e-3, 1.0e5), 1.0e6
 DEFAULT_LEVEL = 8
 #: Partial-leaf policies (see the module doc).
 PARTIAL_POLICIES = ("keep", "drop")
-#: Rectangle padding, px: 0.5 counts every pixel whose square cell touches the corner rectangle,
-#: so a sub-pixel node between pixel centres is never emptied by sampling alone.
-DEFAULT_PAD_PX = 0.5
+#: Padding of the empty test, px: 1 keeps every pixel centre within a pixel of the corners' box,
+#: the 4 centres around each of its points, so a node on the silhouette's outline is never
+#: emptied by pixel sampling (0.5, every cell touching the box, lost outline vertices: module doc).
+DEFAULT_PAD_PX = 1.0
 #: Padding of the full test, px: 1 takes the pixel centres enclosing the corners' box, so a full
 #: node projects inside the lattice polygon of foreground centres (inside the true silhouette of
 #: a convex shape), not merely into foreground pixel cells.
 FULL_PAD_PX = 1.0
 #: Parents per parallel work item of a level (scratch is per item, so results do not depend on
-#: the thread count); 32 parents = 256 children keeps a launch worth its cost on small levels.
-CHUNK_PARENTS = 32
+#: the thread count); 256 parents = 2048 children, tested view by view.
+CHUNK_PARENTS = 256
+#: Levels with fewer partial parents than this run on one thread: a parallel launch costs more
+#: than the work (tens of microseconds, far more when the cores are shared).
+PARALLEL_MIN_PARENTS = 1024
 #: Views are tracked as bits of an int64: at most 64 cameras (as make_layout).
 MAX_CAMERAS = 64
 #: Growth of the sampled undistorted image box (relative), covering the border between samples.
@@ -192,6 +219,62 @@ def default_origin(cameras, root_edge_mm: float = DEFAULT_ROOT_EDGE_MM) -> np.nd
     return np.linalg.solve(A, b) - 0.5 * root_edge_mm
 
 
+def _carve_levels(cams, sats, level, root_edge_mm, pad, chunk, parallel_min):
+    """Classify the octree level by level -> ((node_ijk, node_state, node_child, level_start),
+    stats dict of per-level lists: tests, camera_tests, full, partial, empty, level_ms)."""
+    pad_full = max(pad, FULL_PAD_PX)
+    # edge vectors of every level at once: E[l, c, a] = R_c[:, a] * root_edge / 2^l
+    scale = root_edge_mm / np.left_shift(1, np.arange(level + 1)).astype(np.float64)
+    E_all = np.ascontiguousarray(cams["R"].transpose(0, 2, 1)[None] * scale[:, None, None, None])
+    fixed = (cams["intr"], cams["dist"], cams["dinfo"], cams["sizes"], sats, pad, pad_full, NEAR_MM)
+    levels_ijk, levels_state, levels_child = [], [], []
+    stats = {k: [] for k in ("tests", "camera_tests", "full", "partial", "empty", "level_ms")}
+    ijk = np.zeros((1, 3), np.int32)
+    views = np.empty(1, np.int64)
+    state = np.empty(1, np.int8)
+    ntests = np.empty(1, np.int32)
+    start = 1
+    for lev in range(level + 1):
+        t_level = time.perf_counter()
+        if lev == 0:
+            _classify_root(cams["base"], E_all[0], *fixed, state, views, ntests)
+        else:
+            parents, pviews, ijk = next_level(ijk, state, views, start, levels_child[-1])
+            start += ijk.shape[0]
+            n = ijk.shape[0]
+            state = np.empty(n, np.int8)
+            views = np.empty(n, np.int64)
+            ntests = np.empty(n, np.int32)
+            if parents.shape[0] >= parallel_min:
+                _classify_children(
+                    parents, pviews, cams["base"], E_all[lev], *fixed, chunk, state, views, ntests
+                )
+            elif n:
+                _classify_children_serial(
+                    parents, pviews, cams["base"], E_all[lev], *fixed, state, views, ntests
+                )
+        levels_ijk.append(ijk)
+        levels_state.append(state)
+        levels_child.append(np.empty(ijk.shape[0], np.int32))  # filled by next_level
+        n_empty, n_full, n_part, n_view = count_states(state, ntests)
+        stats["tests"].append(int(ijk.shape[0]))
+        stats["camera_tests"].append(int(n_view))
+        stats["empty"].append(int(n_empty))
+        stats["full"].append(int(n_full))
+        stats["partial"].append(int(n_part))
+        stats["level_ms"].append(1e3 * (time.perf_counter() - t_level))
+    levels_child[-1][:] = -1  # the finest level has no children
+    level_start = np.zeros(level + 2, np.int64)
+    np.cumsum(stats["tests"], out=level_start[1:])
+    nodes = (
+        np.concatenate(levels_ijk),
+        np.concatenate(levels_state),
+        np.concatenate(levels_child),
+        level_start,
+    )
+    return nodes, stats
+
+
 # ---------------------------------------------------------------------------------------------
 # public API
 
@@ -251,6 +334,7 @@ def carve(
     *,
     pad_px: float = DEFAULT_PAD_PX,
     chunk: int = CHUNK_PARENTS,
+    parallel_min: int = PARALLEL_MIN_PARENTS,
 ) -> Hull:
     """Carve the visual hull of silhouettes with an octree.
 
@@ -272,6 +356,8 @@ def carve(
         Rectangle padding of the node test, px (see the module doc), at least 0.5.
     chunk : int
         Partial parents per parallel work item (speed only; results do not depend on it).
+    parallel_min : int
+        Levels with fewer partial parents run on one thread (speed only, as ``chunk``).
 
     Returns
     -------
@@ -284,93 +370,38 @@ def carve(
         Wrong mask count, size or dtype, unusable cameras, bad level/policy/root/origin.
     """
     origin = _check_args(cameras, level, partial, root_edge_mm, origin_mm, pad_px)
-    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
-        raise HullError(f"chunk must be a positive integer, got {chunk!r}")
+    for name, v in (("chunk", chunk), ("parallel_min", parallel_min)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise HullError(f"{name} must be a positive integer, got {v!r}")
     level = int(level)
     root_edge_mm = float(root_edge_mm)
     if not isinstance(masks, (list, tuple)):
         raise MaskError("masks must be a list of (height, width) arrays, one per camera")
-    masks = check_masks(masks, cameras)
     t_start = time.perf_counter()
+    masks = validate_masks(masks, cameras)
+    t_sat = time.perf_counter()
     sats = summed_area_tables(masks)
     cams = _pack_cameras(cameras, origin, float(pad_px))
-    nc = len(cameras)
-    pad, pad_full = float(pad_px), max(float(pad_px), FULL_PAD_PX)
-    levels_ijk, levels_state, levels_child = [], [], []
-    tests, cam_tests, n_full, n_partial, n_empty = [], [], [], [], []
-    ijk = np.zeros((1, 3), np.int32)
-    views = np.empty(1, np.int64)
-    state = np.empty(1, np.int8)
-    ntests = np.empty(1, np.int32)
-    start = 1
-    for lev in range(level + 1):
-        E = np.ascontiguousarray(cams["R"].transpose(0, 2, 1) * (root_edge_mm / (1 << lev)))
-        args = (
-            cams["base"],
-            E,
-            cams["intr"],
-            cams["dist"],
-            cams["dinfo"],
-            cams["sizes"],
-            sats,
-            pad,
-            pad_full,
-            NEAR_MM,
-        )
-        if lev == 0:
-            _classify_root(*args, state, views, ntests)
-        else:
-            parents, pviews = _partial_parents(ijk, state, views, start, levels_child[-1])
-            start += 8 * parents.shape[0]
-            ijk = _children_ijk(parents)
-            n = ijk.shape[0]
-            state = np.empty(n, np.int8)
-            views = np.empty(n, np.int64)
-            ntests = np.empty(n, np.int32)
-            if n:
-                _classify_children(parents, pviews, *args, int(chunk), state, views, ntests)
-        levels_ijk.append(ijk)
-        levels_state.append(state)
-        levels_child.append(np.empty(ijk.shape[0], np.int32))  # filled by _partial_parents
-        counts = np.bincount(state, minlength=3)
-        tests.append(int(ijk.shape[0]))
-        cam_tests.append(int(ntests.sum()))
-        n_empty.append(int(counts[EMPTY]))
-        n_full.append(int(counts[FULL]))
-        n_partial.append(int(counts[PARTIAL]))
-    levels_child[-1][:] = -1  # the finest level has no children
-
-    # occupied voxels: full nodes of every level expanded, plus partial leaves under "keep"
-    kept_ijk, kept_shift = [], []
-    for lev, (lijk, lstate) in enumerate(zip(levels_ijk, levels_state)):
-        sel = lstate == FULL
-        if lev == level and partial == "keep":
-            sel |= lstate == PARTIAL
-        kept_ijk.append(lijk[sel])
-        kept_shift.append(np.full(int(np.count_nonzero(sel)), level - lev, np.int64))
-    kept = np.ascontiguousarray(np.concatenate(kept_ijk))
-    shift = np.concatenate(kept_shift)
-    starts = np.zeros(kept.shape[0] + 1, np.int64)
-    np.cumsum(np.left_shift(np.int64(1), 3 * shift), out=starts[1:])
-    voxels = np.empty((int(starts[-1]), 3), np.int32)
-    if kept.shape[0]:
-        _expand(kept, shift, starts, voxels)
-    seconds = time.perf_counter() - t_start
-
-    counts = np.array(tests, np.int64)
-    level_start = np.zeros(level + 2, np.int64)
-    np.cumsum(counts, out=level_start[1:])
-    node_level = np.repeat(np.arange(level + 1, dtype=np.int8), counts)
-    stats = {
-        "tests": tests,
-        "camera_tests": cam_tests,
-        "full": n_full,
-        "partial": n_partial,
-        "empty": n_empty,
-        "n_cameras": nc,
-        "pad_px": float(pad_px),
-        "seconds": seconds,
-    }
+    t_levels = time.perf_counter()
+    nodes, stats = _carve_levels(
+        cams, sats, level, root_edge_mm, float(pad_px), int(chunk), int(parallel_min)
+    )
+    t_out = time.perf_counter()
+    node_ijk, node_state, node_child, level_start = nodes
+    voxels = assemble_voxels(node_ijk, node_state, level_start, partial == "keep")
+    node_level = np.repeat(np.arange(level + 1, dtype=np.int8), np.diff(level_start))
+    t_end = time.perf_counter()
+    stats.update(
+        n_cameras=len(cameras),
+        pad_px=float(pad_px),
+        seconds=t_end - t_start,
+        phase_ms={
+            "check": 1e3 * (t_sat - t_start),
+            "sat": 1e3 * (t_levels - t_sat),
+            "levels": stats.pop("level_ms"),
+            "output": 1e3 * (t_end - t_out),
+        },
+    )
     return Hull(
         voxel_size_mm=root_edge_mm / (1 << level),
         origin_mm=origin,
@@ -379,9 +410,9 @@ def carve(
         partial=partial,
         ijk=voxels,
         node_level=node_level,
-        node_ijk=np.concatenate(levels_ijk),
-        node_state=np.concatenate(levels_state),
-        node_child=np.concatenate(levels_child),
+        node_ijk=node_ijk,
+        node_state=node_state,
+        node_child=node_child,
         level_start=level_start,
         stats=stats,
     )
@@ -416,7 +447,15 @@ def warmup() -> None:
     ]
     m = np.zeros((24, 32), np.uint8)
     m[8:16, 10:22] = 255
-    hull = carve([m, m], cams, level=3, root_edge_mm=64.0, origin_mm=(-32.0, -32.0, -32.0))
+    for parallel_min in (1, PARALLEL_MIN_PARENTS):  # the parallel and the one-thread level kernel
+        hull = carve(
+            [m, m],
+            cams,
+            level=3,
+            root_edge_mm=64.0,
+            origin_mm=(-32.0, -32.0, -32.0),
+            parallel_min=parallel_min,
+        )
     hull.contains(np.zeros((1, 3)))
     if not hull.is_empty:
         hull.distance(np.zeros((1, 3)))

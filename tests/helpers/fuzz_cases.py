@@ -81,8 +81,27 @@ COMMANDS = {
         ("silhouettes", "--images", "{b}/images", "--plates", "{b}/plates", "--out", "OUT"),
         "dir",
     ),
+    "run": (
+        (
+            "run",
+            "--videos",
+            "{b}/imgseq",
+            "--plates",
+            "{b}/plates",
+            "--cameras",
+            "{b}/cameras.json",
+            "--level",
+            "5",
+            "--no-progress",
+            "--out",
+            "OUT",
+        ),
+        "dir",
+    ),
     "table1": (("table1", "--out", "OUT"), "dir"),
     "bench": (("bench", "simulate", "--repeats", "1"), None),
+    "export keypoints": (("export", "keypoints", "{b}/pose.json", "--out", "OUT.csv"), "file"),
+    "export bvh": (("export", "bvh", "{b}/pose.json", "--out", "OUT.bvh"), "file"),
 }
 
 # -- bad option values: (command, option, values); a value may be a tuple of extra arguments --
@@ -156,6 +175,19 @@ OPTIONS = [
     ("silhouettes", "--images", ("{d}/missing", "{b}/afile")),
     ("silhouettes", "--plates", ("{d}/missing", "{b}/seq")),
     ("silhouettes", "--method", ("magic",)),
+    ("run", "--frames", ("1:2", "0-5", "")),
+    ("run", "--level", ("0",)),
+    ("run", "--method", ("magic",)),
+    ("run", "--threshold", ("nan",)),
+    ("run", "--offsets", ("nosuch=3",)),
+    ("run", "--sheet-frames", ("-1",)),
+    ("run", "--videos", ("{d}/missing", "{b}/images")),
+    ("run", "--plates", ("{b}/seq",)),
+    ("run", "--rig", ("no_such_rig",)),
+    ("run", "--hand-length", ("0",)),
+    ("run", "--board-videos", ("{b}/calib",)),
+    ("run", "--fps", ("0", "nan")),
+    ("run", "--keypoints", ("xml",)),
     ("table1", "--cameras", ("5",)),
     ("bench", "--repeats", ("0", "-1")),
 ]
@@ -230,6 +262,7 @@ CAMERA_COMMANDS = {
     "fit": ("name_dotdot", "fx_huge", "t_huge", "k1_huge", "deep", "fx_huge_int", "size_huge", "not_json"),
     "track": ("name_dotdot", "fx_huge", "k1_huge", "deep", "fx_huge_int", "size_huge", "directory"),
     "silhouettes": ("name_dotdot", "name_slash", "fx_huge", "deep", "fx_huge_int", "mask_size_mismatch"),
+    "run": ("not_json", "directory", "mask_size_mismatch"),
     "cameras convert": ("not_json", "name_dotdot", "t_huge", "k1_huge", "deep", "binary", "directory"),
 }
 
@@ -255,6 +288,7 @@ POSE_COMMANDS = {
     "simulate": ("--pose", POSE_FILES),
     "fit": ("--init", ("unknown_dof", "huge_int", "deep", "nan_value", "missing")),
     "track": ("--init", ("unknown_dof", "huge_int", "deep", "out_of_range", "missing")),
+    "run": ("--init", ("unknown_dof", "missing")),
 }
 
 
@@ -296,10 +330,21 @@ def _garbage_video(where):
     return setup
 
 
+def _garbage_video_beside_sequences(d, b):
+    """cam01 a video that is no video, the other cameras the valid image sequences."""
+    _garbage_video("vid/cam01.mp4")(d, b)
+    for cam in ("cam02", "cam03"):
+        shutil.copytree(b / "imgseq" / cam, d / "vid" / cam)
+
+
 MEDIA = {
     "silhouettes:media:garbage_video": (
         ("silhouettes", "--images", "{d}/vid", "--method", "learn", "--out", A),
         _garbage_video("vid/cam01.mp4"),
+    ),
+    "run:media:garbage_video": (
+        ("run", "--videos", "{d}/vid", "--method", "learn", "--cameras", "{b}/cameras.json", "--out", A),
+        _garbage_video_beside_sequences,
     ),
     "calib run:media:garbage_video": (
         ("calib", "run", "--images", "{d}/calib", "--board", "{b}/board.json", "--out", A),
@@ -326,19 +371,23 @@ OUTPUT_COMMANDS = (
     "track",
     "calib board",
     "silhouettes",
+    "run",
     "table1",
+    "export keypoints",
+    "export bvh",
 )
 # (table1's figures come after a minute of fitting: only the paths it can check up front)
 SLOW_OUTPUTS = {"table1": ("under_a_file", "is_a_directory", "permission")}
 
 
 def _suffix(command, path):
-    ext = {"calib board": ".png", "carve": ".npz", "surface": ".obj", "track": ".jsonl"}.get(command, ".json")
+    ext = {"calib board": ".png", "carve": ".npz", "surface": ".obj", "track": ".jsonl"}
+    ext = {**ext, "export keypoints": ".csv", "export bvh": ".bvh"}.get(command, ".json")
     return path.replace("out.x", "out" + ext) if path.endswith("out.x") else path
 
 
 def _with_out(argv, out):
-    return tuple(out if a == "OUT" else (out + ".png" if a == "OUT.png" else a) for a in argv)
+    return tuple(out + a[3:] if a.startswith("OUT") else a for a in argv)
 
 
 def _replace_opt(argv, opt, value):
@@ -448,10 +497,12 @@ def generate() -> list:
             if command in SLOW_OUTPUTS and name not in SLOW_OUTPUTS[command]:
                 continue
             out = _suffix(command, file_out if kind == "file" else dir_out)
-            new = tuple(out if a in ("OUT", "OUT.png") else a for a in argv)
+            new = tuple(out if a.startswith("OUT") else a for a in argv)
             cases.append(Case(f"{command}:output:{name}", new, _output_setup(which), fault=fault))
     argv, _ = COMMANDS["calib run"]
     for name, path in (("report_under_a_file", "{d}/afile/r.json"), ("report_is_dir", "{d}/adir")):
         new = (*_with_out(argv, A), "--report", path)
         cases.append(Case(f"calib run:output:{name}", new, _output_setup("both")))
-    return cases
+    from tests.helpers.fuzz_export import export_cases
+
+    return cases + export_cases(POSE_FILES, _write_input)
