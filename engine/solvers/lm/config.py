@@ -149,9 +149,13 @@ LOST_ABD_DEG = 10.0
 #: departs from 2/3 of its PIP (0.1 mm per degree: 30 deg off weighs like one contour point 3 mm
 #: off, next to the thousands of rows the silhouettes give). It decides only where the images
 #: cannot: a DIP hidden inside a fist, which the fit otherwise leaves wherever the search put it.
-#: Measured from rest on the rig's own hand (natural poses, seed 7): a fit with a DIP 45 deg off
-#: and one with three fingers tangled (mean finger error 3.4 and 7.3 deg) came out at 0.6 and
-#: 0.2 deg, fits from the truth moved by less than 0.05 deg.
+#: Measured on training seeds (never the held-out one), from rest unless said: 105 natural poses
+#: of the rig's own hand (seed 7) 3 wrong -> 1, mean finger error 1.20 -> 1.01 deg; generated
+#: subjects (seed 3, 21 poses each, default rig, 1 px noise) finger median, rest / tracking:
+#: the rig 0.92 -> 0.90 / 0.83 -> 0.83, proportions 2.56 -> 2.33 / 2.14 -> 2.16, organic with its
+#: arm 3.48 -> 3.83 / 3.12 -> 2.98 (its mean 6.28 -> 5.66, MPJPE 8.3 -> 4.8 mm, fits over 20 mm
+#: 2 -> 0). The price, on poses that ignore the rule: a random-class DIP 71 deg off 2/3 of its
+#: PIP, fitted from the truth, comes out 2 deg nearer the rule (tests/engine/solvers/lm/test_lost.py).
 W_DIP = 0.01
 #: The widened search of a fit from rest that looks lost (engine/solvers/lm/widen.py): at most
 #: WIDEN_FACTOR times the LM iterations the normal path used (at least WIDEN_MIN_ITERS, never past
