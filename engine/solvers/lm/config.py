@@ -138,6 +138,25 @@ ABD_FLEXED_DEG, ABD_LOCK_FLEX_DEG = 10.0, 90.0
 #: A fit whose coupled fingers are more than COUPLING_FREE_DEG + LOST_COUPLING_DEG apart looks
 #: lost (its widened search tries the four fingers curled together).
 LOST_COUPLING_DEG = 5.0
+#: A fit with a finger's MP abducted more than LOST_ABD_DEG beyond what its flexion allows (the
+#: rule above) looks lost: a finger pushed sideways into a gap its tangled neighbours left.
+#: Measured from rest on the rig's own hand (105 natural poses, seed 7): correct fits exceed the
+#: rule by at most 1.4 deg, a tangle that went unflagged by 27.
+LOST_ABD_DEG = 10.0
+#: The DIP follows the PIP (the oblique retinacular ligament and the one flexor profundus: natural
+#: hands keep the DIP near 2/3 of the PIP, a soft prior, not a rule; ../shared/notes/method.md):
+#: the LM's default ``dip_prior``, W_DIP squared mm of residual per squared degree that a DIP
+#: departs from 2/3 of its PIP (0.1 mm per degree: 30 deg off weighs like one contour point 3 mm
+#: off, next to the thousands of rows the silhouettes give). It decides only where the images
+#: cannot: a DIP hidden inside a fist, which the fit otherwise leaves wherever the search put it.
+#: Measured on training seeds (never the held-out one), from rest unless said: 105 natural poses
+#: of the rig's own hand (seed 7) 3 wrong -> 1, mean finger error 1.20 -> 1.01 deg; generated
+#: subjects (seed 3, 21 poses each, default rig, 1 px noise) finger median, rest / tracking:
+#: the rig 0.92 -> 0.90 / 0.83 -> 0.83, proportions 2.56 -> 2.33 / 2.14 -> 2.16, organic with its
+#: arm 3.48 -> 3.83 / 3.12 -> 2.98 (its mean 6.28 -> 5.66, MPJPE 8.3 -> 4.8 mm, fits over 20 mm
+#: 2 -> 0). The price, on poses that ignore the rule: a random-class DIP 71 deg off 2/3 of its
+#: PIP, fitted from the truth, comes out 2 deg nearer the rule (tests/engine/solvers/lm/test_lost.py).
+W_DIP = 0.01
 #: The widened search of a fit from rest that looks lost (engine/solvers/lm/widen.py): at most
 #: WIDEN_FACTOR times the LM iterations the normal path used (at least WIDEN_MIN_ITERS, never past
 #: ``max_iter``), so a lost fit costs at most three times a normal one. The fingers' joint
