@@ -149,7 +149,8 @@ LOST_ABD_DEG = 10.0
 #: departs from 2/3 of its PIP (0.1 mm per degree: 30 deg off weighs like one contour point 3 mm
 #: off, next to the thousands of rows the silhouettes give). It decides only where the images
 #: cannot: a DIP hidden inside a fist, which the fit otherwise leaves wherever the search put it.
-#: Measured on training seeds (never the held-out one), from rest unless said: 105 natural poses
+#: Measured on training seeds (never the held-out one; on the hull before issue 15 padded its
+#: empty test by 1 px), from rest unless said: 105 natural poses
 #: of the rig's own hand (seed 7) 3 wrong -> 1, mean finger error 1.20 -> 1.01 deg; generated
 #: subjects (seed 3, 21 poses each, default rig, 1 px noise) finger median, rest / tracking:
 #: the rig 0.92 -> 0.90 / 0.83 -> 0.83, proportions 2.56 -> 2.33 / 2.14 -> 2.16, organic with its
