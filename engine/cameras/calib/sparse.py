@@ -38,6 +38,15 @@ MAX_ITERATIONS = 100
 LAMBDA0 = 1e-4
 TOLERANCE = 1e-10
 N_CAM = 15
+#: A weak prior on the tangential terms p1, p2 (zero-mean; the deviation in the corners' own
+#: units, squared px at unit weight: at 0.1 px of corner noise it is a deviation of 1e-3). They
+#: trade against the principal point (2 px of cx at f = 1100 px turns the camera 0.1 deg), and a
+#: lens whose corners do not ask for them should not get them. Measured (`bench calib`, 6 and 4
+#: cameras without tangential distortion): worst rotation 0.091 -> 0.086 and 0.115 -> 0.076 deg;
+#: a deviation of 3e-3 or 1e-3 would do more there (1e-3: 0.022 deg) but pulls the real 2e-3 of
+#: tests/engine/cameras/test_calib.py's tangential camera to 0 (``--no-tangential`` holds them at 0).
+TANGENTIAL_SIGMA = 1e-2
+_TAN = (6, 7)
 
 
 def rodrigues(w):
@@ -165,7 +174,12 @@ class JointProblem:
         return 1.0 / (1.0 + s), float(self.loss_px**2 * np.sum(np.log1p(s)))
 
     def cost(self, params):
-        return self.weights(self.project(params))[1]
+        return self.weights(self.project(params))[1] + self._prior_cost(params[0])
+
+    def _prior_cost(self, intr):
+        """The tangential prior's cost (squares, as the corners'): only where p1, p2 are free."""
+        tan = intr[:, list(_TAN)] / TANGENTIAL_SIGMA
+        return float(np.sum(self.cam_mask[:, list(_TAN)] * tan**2))
 
     # -- the normal equations -----------------------------------------------------------------
 
@@ -192,7 +206,12 @@ class JointProblem:
         np.add.at(gc, self.pair_cam, np.einsum("pki,pk->pi", wJc, r))
         gv = np.zeros((nv, 6))
         np.add.at(gv, self.pair_view, np.einsum("pki,pk->pi", wJv, r))
-        return U, V, W, gc, gv, cost
+        intr = params[0]
+        for j in _TAN:  # the tangential prior: rows p / sigma, Jacobian 1 / sigma where free
+            free = self.cam_mask[:, j]
+            U[:, j, j] += free / TANGENTIAL_SIGMA**2
+            gc[:, j] += free * intr[:, j] / TANGENTIAL_SIGMA**2
+        return U, V, W, gc, gv, cost + self._prior_cost(intr)
 
     def schur_step(self, blocks, lam):
         """The damped Gauss-Newton step ``(H + lam diag(H)) d = -g`` by the Schur complement over

@@ -97,6 +97,13 @@ def test_schur_step_equals_dense_solve(anchor):
     # the same damped normal equations, assembled and solved densely (fixed parameters: identity)
     w = np.repeat(pr.weights(res)[0].ravel(), 2)
     H, g = Ja.T @ (w[:, None] * Ja), Ja.T @ (w * res.ravel())
+    from engine.cameras.calib.sparse import TANGENTIAL_SIGMA
+
+    for a in range(len(pr.cams)):  # the tangential prior's rows p / sigma, where p1, p2 are free
+        for j in (6, 7):
+            i, free = a * 15 + j, pr.cam_mask[a, j]
+            H[i, i] += free / TANGENTIAL_SIGMA**2
+            g[i] += free * params[0][a, j] / TANGENTIAL_SIGMA**2
     lam = 1e-3
     d = np.diag(H)
     delta = np.linalg.solve(H + np.diag(lam * d + np.where(d > 0, 1e-12 * (1 + d), 1.0)), -g)
