@@ -148,3 +148,81 @@ def test_operators_calibrate_cut_preview(run, tmp_path):
             bpy.ops.handhull.preview_silhouette()
     finally:
         addon.unregister()
+
+
+#: ``python -m engine run`` on these renders from rest: bounds on the finger DOFs and the 21
+#: keypoints against the truth. The tracked frames are the same image three times.
+RUN_FINGER_MEAN_DEG, RUN_KEYPOINT_MEAN_MM = 2.0, 3.0
+
+
+def _write_video(path, frames):
+    """A lossless FFV1 video of ``frames`` (BGR), checked to read back bit for bit."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    h, w = frames[0].shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), 30.0, (w, h))
+    assert writer.isOpened()
+    for f in frames:
+        writer.write(f)
+    writer.release()
+    cap = cv2.VideoCapture(str(path))
+    back = []
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        back.append(f)
+    cap.release()
+    assert len(back) == len(frames) and all(np.array_equal(a, b) for a, b in zip(back, frames))
+
+
+def test_engine_run_turns_the_cycles_renders_filmed_as_videos_into_the_animation(run, tmp_path):
+    """Issue 16's one command on the photoreal renders: a video per camera of the hand (its render
+    three times), a board video per camera (the board views in order; the plate where a camera
+    did not see the board), the plates; ``engine run`` calibrates, cuts and tracks from rest, and
+    its poses, BVH and keypoints are the hand's."""
+    from engine.cli import main
+    from engine.export.keypoints import motion_keypoints, read_keypoints_csv
+    from engine.model.kinematics import forward
+    from engine.tracking.records import load_poses
+    from tests.helpers.bvh_reader import joint_positions, read_bvh
+
+    out, gen, _ = run
+    names = [c.name for c in gen["cameras"]]
+    views = [v for v, *_ in gen["board_poses"]]
+    (tmp_path / "plates").mkdir()
+    for n in names:
+        (tmp_path / "plates" / f"{n}.png").write_bytes((out / "plates" / f"{n}.png").read_bytes())
+        plate = cv2.imread(str(out / "plates" / f"{n}.png"))
+        _write_video(tmp_path / "videos" / f"{n}.avi", [cv2.imread(str(out / "hand" / f"{n}.png"))] * 3)
+        board = [out / "board" / n / f"{v}.png" for v in views]
+        frames = [cv2.imread(str(p)) if p.is_file() else plate for p in board]
+        _write_video(tmp_path / "board" / n / "board.avi", frames)
+    (tmp_path / "board.json").write_bytes((out / "board.json").read_bytes())
+    (tmp_path / "config.toml").write_text(
+        '[input]\nvideos = "videos"\nplates = "plates"\nboard_videos = "board"\nboard = "board.json"\n'
+        f'[output]\nout = "out"\n[calibration]\nworld_view = "{views[0]}"\n'
+        "[tracking]\nlevel = 8\nprogress = false\n",
+        encoding="utf-8",
+    )
+    assert main(["run", str(tmp_path / "config.toml")]) == 0
+    done = tmp_path / "out"
+    rig, q = gen["rig"], gen["q"]
+    frames, est, _ = load_poses(done / "poses.jsonl", rig)
+    assert frames.tolist() == [0, 1, 2]
+    finger = np.abs(est[:, 6:] - q[6:])
+    # the calibration's world is the board at the first view (board -> world: R0, t0)
+    R0, t0 = gen["board_poses"][0][1], gen["board_poses"][0][2]
+    kp = motion_keypoints(rig, est) @ R0.T + t0
+    mpjpe = np.linalg.norm(kp - motion_keypoints(rig, q[None]), axis=2)
+    print(
+        f"engine run on Cycles: finger mean {finger.mean():.2f} deg, max {finger.max():.1f}; "
+        f"MPJPE {mpjpe.mean():.2f} mm"
+    )
+    assert finger.mean() < RUN_FINGER_MEAN_DEG and mpjpe.mean() < RUN_KEYPOINT_MEAN_MM
+    bvh = read_bvh((done / "poses.bvh").read_text())
+    worst = max(
+        float(np.abs(joint_positions(bvh, f)[0] - forward(rig, p)[:, :3, 3]).max()) for f, p in enumerate(est)
+    )
+    assert worst < 1e-3, worst  # mm
+    kframes, kcsv = read_keypoints_csv(done / "keypoints.csv")
+    assert list(kframes) == [0, 1, 2] and np.abs(kcsv - motion_keypoints(rig, est)).max() < 1e-3
