@@ -151,8 +151,10 @@ def test_operators_calibrate_cut_preview(run, tmp_path):
 
 
 #: ``python -m engine run`` on these renders from rest: bounds on the finger DOFs and the 21
-#: keypoints against the truth. The tracked frames are the same image three times.
-RUN_FINGER_MEAN_DEG, RUN_KEYPOINT_MEAN_MM = 2.0, 3.0
+#: keypoints against the truth (measured: finger mean 0.35 deg, max 1.2; MPJPE 0.17 mm; the
+#: fit from a tracking start above is bounded at 1.5 deg). The tracked frames are the same image
+#: three times.
+RUN_FINGER_MEAN_DEG, RUN_KEYPOINT_MEAN_MM = 1.0, 1.0
 
 
 def _write_video(path, frames):
