@@ -3,7 +3,17 @@
 ``bpy`` is imported only for those tests, so the engine tests never load Blender.
 """
 
+import os
+
 import pytest
+
+# The CLI silences OpenCV's and FFmpeg's own log lines before it opens any video
+# (engine.cli.common.quiet_opencv), and FFmpeg reads its level once, when a process first uses
+# it. Tests that write or read videos in-process before they call the CLI would otherwise fix the
+# level at FFmpeg's default for the rest of the run, and a broken video's "moov atom not found"
+# would precede the CLI's one line (tests/test_fuzz.py checks that line is alone).
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+os.environ.setdefault("OPENCV_LOG_LEVEL", "SILENT")
 
 
 @pytest.fixture

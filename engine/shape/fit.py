@@ -376,6 +376,7 @@ def fit_shape(
                 search="never",
                 pyramid=(4, 2, 1),
                 tracking_iters={4: 1, 2: 1, 1: 1},  # every level prepared
+                dip_prior=0.0,  # the shape from the silhouettes alone: a DIP prior would bend lengths
             )
         )
     frames = _Frames(evs, [start[k] for k in used])

@@ -10,10 +10,14 @@ from tests.helpers import ROOT
 
 CODE = "import os, engine; print(os.environ.get('OMP_WAIT_POLICY'), os.environ.get('OPENBLAS_NUM_THREADS'))"
 DEFAULTS = ("OMP_WAIT_POLICY", "OPENBLAS_NUM_THREADS")
+#: Thread-count variables the subprocesses must not inherit: importing dask's distributed (the
+#: ``takes`` tests, earlier in the same run) sets OMP_NUM_THREADS, MKL_NUM_THREADS and
+#: OPENBLAS_NUM_THREADS to 1 in this process (its nanny's pre-spawn environment).
+INHERITED = DEFAULTS + ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "GOTO_NUM_THREADS", "NUMBA_NUM_THREADS")
 
 
 def _policy(env):
-    env = {**{k: v for k, v in os.environ.items() if k not in DEFAULTS}, **env}
+    env = {**{k: v for k, v in os.environ.items() if k not in INHERITED}, **env}
     out = subprocess.run([sys.executable, "-c", CODE], cwd=ROOT, env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     return out.stdout.strip()
@@ -40,7 +44,7 @@ for name in ("openblas_get_num_threads64_", "openblas_get_num_threads"):
 
 
 def _blas_threads(first):
-    env = {k: v for k, v in os.environ.items() if k not in DEFAULTS}
+    env = {k: v for k, v in os.environ.items() if k not in INHERITED}
     code = BLAS_THREADS.format(first=first)
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
@@ -55,11 +59,12 @@ def test_numpy_loaded_after_the_engine_runs_one_blas_thread():
 def test_the_policy_is_in_effect_before_numba_launches_threads():
     code = (
         "import engine, numba, numpy as np\n"
-        "from engine.voxels.sat import summed_area_tables\n"
-        "summed_area_tables([np.ones((8, 8), np.uint8)])\n"  # a parallel kernel: the layer starts
+        "from engine.voxels.contain import contains_parallel\n"
+        "occ = np.ones((4, 4, 4), np.uint8); out = np.zeros(64, bool)\n"
+        "contains_parallel(np.random.default_rng(0).random((64, 3)) * 8, np.zeros(3), 2.0, occ, out)\n"
         "import os; print(numba.threading_layer(), os.environ['OMP_WAIT_POLICY'])"
     )
-    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    env = {k: v for k, v in os.environ.items() if k not in INHERITED}
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     layer, policy = out.stdout.split()

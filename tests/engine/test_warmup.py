@@ -63,7 +63,8 @@ def test_warm_all_leaves_nothing_to_compile(tmp_path):
     assert out.returncode == 0, out.stderr[-3000:]
     res = json.loads(out.stdout.split("RESULT ")[-1])
     assert res["new"] == {}  # fit, track, recovery, hull-only: nothing beyond the warm-up
-    assert res["compiled"] >= 25 and res["kernels"] >= len(KERNEL_MODULES)
+    # 23 signatures at this commit (the carving kernels were merged into fewer in issue 15)
+    assert res["compiled"] >= 20 and res["kernels"] >= len(KERNEL_MODULES)
 
 
 def _on_a_terminal(args, env):
