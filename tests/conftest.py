@@ -31,3 +31,40 @@ def _reset_blender_for_marked(request):
     if request.node.get_closest_marker("blender") is not None:
         request.getfixturevalue("blender_reset")
     yield
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """On bpy 4.2 only: leave Blender clean, then end the process without Python's and Blender's
+    own teardown (:func:`pytest_unconfigure`). The whole add-on suite on bpy 4.2.23 passes and then
+    the process dies in that teardown with SIGSEGV (after the background kernel compile of issue
+    15; each of its parts run alone exits cleanly, and so does every version from 4.5)."""
+    import sys
+
+    bpy = sys.modules.get("bpy")
+    if bpy is None or tuple(bpy.app.version[:2]) >= (4, 3) or "addon" not in sys.modules:
+        return
+    import addon
+    from addon.core import kernels
+    from addon.ui.panels import watch_kernels
+
+    addon.unregister()
+    if bpy.app.timers.is_registered(watch_kernels):
+        bpy.app.timers.unregister(watch_kernels)
+    kernels.stop()
+    thread = kernels.CHILD_STATE.get("thread")
+    if thread is not None:
+        thread.join(600)
+    session.config._handhull_exit = int(exitstatus)
+
+
+def pytest_unconfigure(config):
+    """After pytest's summary: on bpy 4.2 (above), exit with pytest's own status, skipping the
+    teardown that crashes."""
+    code = getattr(config, "_handhull_exit", None)
+    if code is None:
+        return
+    import sys
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
