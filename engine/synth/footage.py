@@ -60,7 +60,9 @@ def _noisy(rgb, rng, noise):
     return cv2.cvtColor(np.clip(np.rint(img), 0, 255).astype(np.uint8), cv2.COLOR_RGB2BGR)
 
 
-def _facing(normal, roll):
+def frame_facing(normal, roll) -> np.ndarray:
+    """A rotation (3, 3) whose z column is ``normal`` (normalised), turned by ``roll`` rad about it:
+    a board frame facing that way (its x and y in the plane, right-handed)."""
     z = np.asarray(normal, np.float64)
     z = z / np.linalg.norm(z)
     helper = np.array([0.3, 0.5, 0.8]) if abs(z @ [0.3, 0.5, 0.8]) < 0.9 else np.array([1.0, 0, 0])
@@ -98,7 +100,7 @@ def board_views(cameras, board, target, seed=0) -> list:
                 math.cos(a) * c.R[0] + math.sin(a) * c.R[1]
             )
             t = c.center - back * dist * rng.uniform(0.8, 1.0) + (c.R[0] * rng.uniform(-1, 1)) * 10
-            cands.append((_facing(n, rng.uniform(0, 2 * math.pi)), t))
+            cands.append((frame_facing(n, rng.uniform(0, 2 * math.pi)), t))
     for i in range(len(cameras)):
         for j in range(i + 1, len(cameras)):
             bi, bj = -cameras[i].R[2], -cameras[j].R[2]
@@ -106,7 +108,7 @@ def board_views(cameras, board, target, seed=0) -> list:
                 continue
             for _ in range(2):
                 n = bi + bj + rng.normal(0, 0.1, 3)
-                cands.append((_facing(n, rng.uniform(0, 2 * math.pi)), target + rng.normal(0, 10, 3)))
+                cands.append((frame_facing(n, rng.uniform(0, 2 * math.pi)), target + rng.normal(0, 10, 3)))
     out = []
     for k, (R, t) in enumerate(cands):
         seen = [c.name for c in cameras if _sees(c, board, R, t)]

@@ -273,17 +273,6 @@ def true_pose(rig):
     return q
 
 
-def _frame_facing(normal, roll):
-    z = np.asarray(normal, dtype=np.float64)
-    z = z / np.linalg.norm(z)
-    helper = np.array([0.3, 0.5, 0.8]) if abs(z @ [0.3, 0.5, 0.8]) < 0.9 else np.array([1.0, 0, 0])
-    x = np.cross(helper, z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    c, s = math.cos(roll), math.sin(roll)
-    return np.column_stack([c * x + s * y, -s * x + c * y, z])
-
-
 def _sees(cam, board, Rb, tb):
     """Does ``cam`` see the printed face of the board at pose (Rb, tb) well enough to render it?"""
     to_cam = cam.center - tb
@@ -297,6 +286,7 @@ def _sees(cam, board, Rb, tb):
 
 def board_poses(cams, board, target, seed=0) -> list:
     """[(view id, R (3, 3), t (3,) mm, [camera names])]: board frame -> world (module doc)."""
+    frame_facing = engine_module("synth.footage").frame_facing
     rng = np.random.default_rng(seed)
     target = np.asarray(target, dtype=np.float64)
     cands = [(np.eye(3), target.copy())]
@@ -309,7 +299,7 @@ def board_poses(cams, board, target, seed=0) -> list:
             n = math.cos(tilt) * back + math.sin(tilt) * ax
             d = rng.uniform(0.65, 0.8) * np.linalg.norm(c.center - target)
             t = c.center - back * d + (c.R[0] * rng.uniform(-1, 1) + c.R[1] * rng.uniform(-1, 1)) * 10
-            cands.append((_frame_facing(n, rng.uniform(0, 2 * math.pi)), t))
+            cands.append((frame_facing(n, rng.uniform(0, 2 * math.pi)), t))
     for i in range(len(cams)):  # extrinsics: between pairs of cameras
         for j in range(i + 1, len(cams)):
             bi, bj = -cams[i].R[2], -cams[j].R[2]
@@ -317,7 +307,7 @@ def board_poses(cams, board, target, seed=0) -> list:
                 continue
             for _ in range(2):
                 n = bi + bj + rng.normal(0, 0.15, 3)
-                cands.append((_frame_facing(n, rng.uniform(0, 2 * math.pi)), target + rng.normal(0, 15, 3)))
+                cands.append((frame_facing(n, rng.uniform(0, 2 * math.pi)), target + rng.normal(0, 15, 3)))
     out = []
     for R, t in cands:
         seen = [c.name for c in cams if _sees(c, board, R, t)]
