@@ -159,36 +159,45 @@ def print_table(rows) -> None:
 def run_profile(levels=(8, 9), count: int = 8, size=(640, 480), repeats=21) -> list:
     """Where a carve's time goes, from ``hull.stats["phase_ms"]``: medians per phase.
 
+    The octree (every level and the voxel assembly) is one kernel call, so the split by level is
+    by difference: carves to levels L - 2, L - 1 and L alternate, and ``level_L-1`` is the
+    octree time to L - 1 less that to L - 2 (``level_L`` likewise), ``coarse`` the octree time to
+    L - 2.
+
     Returns
     -------
     list of dict: ``level, total`` (ms, the carve), ``check`` (validation), ``sat``
     (binarise + ``cv2.integral`` + camera packing), ``coarse`` (levels 0 .. L - 2),
-    ``level_L-1``, ``level_L`` (the two finest levels' node tests and bookkeeping),
-    ``output`` (assembling the voxels and node arrays), ``cv2`` (the floor, alternating).
+    ``fine1``, ``fine0`` (levels L - 1 and L, by difference), ``output`` (the node-level
+    array and the hull), ``cv2`` (the floor, alternating).
     """
     warmup()
     cams, masks, _ = hand_scene(count, size)
     floor_fn = cv2_floor(masks)
     rows = []
     for level in levels:
-        rec = {k: [] for k in ("total", "check", "sat", "coarse", "fine1", "fine0", "output", "cv2")}
-        carve(masks, cams, level=level)
+        rec = {k: [] for k in ("total", "check", "sat", "oct2", "oct1", "oct0", "output", "cv2")}
+        for lv in (level - 2, level - 1, level):
+            carve(masks, cams, level=lv)
         for _ in range(repeats):
             t0 = time.perf_counter()
             floor_fn()
             rec["cv2"].append(time.perf_counter() - t0)
+            for key, lv in (("oct2", level - 2), ("oct1", level - 1)):
+                rec[key].append(carve(masks, cams, level=lv).stats["phase_ms"]["octree"] / 1e3)
             t0 = time.perf_counter()
             hull = carve(masks, cams, level=level)
             rec["total"].append(time.perf_counter() - t0)
             ph = hull.stats["phase_ms"]
             rec["check"].append(ph["check"] / 1e3)
             rec["sat"].append(ph["sat"] / 1e3)
-            rec["coarse"].append(sum(ph["levels"][:-2]) / 1e3)
-            rec["fine1"].append(ph["levels"][-2] / 1e3)
-            rec["fine0"].append(ph["levels"][-1] / 1e3)
+            rec["oct0"].append(ph["octree"] / 1e3)
             rec["output"].append(ph["output"] / 1e3)
-        row = {k: 1e3 * float(np.median(v)) for k, v in rec.items()}
-        row["level"] = level
+        med = {k: 1e3 * float(np.median(v)) for k, v in rec.items()}
+        row = {k: med[k] for k in ("total", "check", "sat", "output", "cv2")}
+        row.update(
+            coarse=med["oct2"], fine1=med["oct1"] - med["oct2"], fine0=med["oct0"] - med["oct1"], level=level
+        )
         rows.append(row)
     return rows
 
@@ -196,7 +205,7 @@ def run_profile(levels=(8, 9), count: int = 8, size=(640, 480), repeats=21) -> l
 def print_profile(rows) -> None:
     """Print :func:`run_profile` rows (ms, and each phase as a multiple of the cv2 floor)."""
     cols = ("total", "check", "sat", "coarse", "fine1", "fine0", "output")
-    names = ("carve", "check", "SAT", "levels<L-1", "level L-1", "level L", "output")
+    names = ("carve", "check", "SAT", "levels<L-1", "level L-1", "level L", "output")  # levels: octree
     head = f"{'lvl':>3} " + " ".join(f"{n:>10}" for n in names) + f" {'cv2':>6}"
     print(head)
     print("-" * len(head))

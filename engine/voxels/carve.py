@@ -91,9 +91,8 @@ from ..cameras.camera import Camera
 from ..cameras.projection import NEAR_MM
 from ..capture.masks import validate_masks
 from ..errors import CameraError, MaskError
-from .carve_kernels import _classify_children, _classify_children_serial, _classify_root
+from .carve_kernels import carve_octree
 from .hull import Hull, HullError
-from .octree_kernels import assemble_voxels, count_states, next_level
 from .sat import summed_area_tables
 
 #: Finest levels accepted by :func:`carve`: 1 (256 mm) to 10 (0.5 mm for a 512 mm root).
@@ -219,60 +218,11 @@ def default_origin(cameras, root_edge_mm: float = DEFAULT_ROOT_EDGE_MM) -> np.nd
     return np.linalg.solve(A, b) - 0.5 * root_edge_mm
 
 
-def _carve_levels(cams, sats, level, root_edge_mm, pad, chunk, parallel_min):
-    """Classify the octree level by level -> ((node_ijk, node_state, node_child, level_start),
-    stats dict of per-level lists: tests, camera_tests, full, partial, empty, level_ms)."""
-    pad_full = max(pad, FULL_PAD_PX)
-    # edge vectors of every level at once: E[l, c, a] = R_c[:, a] * root_edge / 2^l
+def _edge_vectors(R: np.ndarray, level: int, root_edge_mm: float) -> np.ndarray:
+    """(level + 1, c, 3, 3) float64: ``E[l, c, a]`` = world axis a's node edge (``root_edge /
+    2^l``) in camera c's frame, i.e. column a of R_c times the edge."""
     scale = root_edge_mm / np.left_shift(1, np.arange(level + 1)).astype(np.float64)
-    E_all = np.ascontiguousarray(cams["R"].transpose(0, 2, 1)[None] * scale[:, None, None, None])
-    fixed = (cams["intr"], cams["dist"], cams["dinfo"], cams["sizes"], sats, pad, pad_full, NEAR_MM)
-    levels_ijk, levels_state, levels_child = [], [], []
-    stats = {k: [] for k in ("tests", "camera_tests", "full", "partial", "empty", "level_ms")}
-    ijk = np.zeros((1, 3), np.int32)
-    views = np.empty(1, np.int64)
-    state = np.empty(1, np.int8)
-    ntests = np.empty(1, np.int32)
-    start = 1
-    for lev in range(level + 1):
-        t_level = time.perf_counter()
-        if lev == 0:
-            _classify_root(cams["base"], E_all[0], *fixed, state, views, ntests)
-        else:
-            parents, pviews, ijk = next_level(ijk, state, views, start, levels_child[-1])
-            start += ijk.shape[0]
-            n = ijk.shape[0]
-            state = np.empty(n, np.int8)
-            views = np.empty(n, np.int64)
-            ntests = np.empty(n, np.int32)
-            if parents.shape[0] >= parallel_min:
-                _classify_children(
-                    parents, pviews, cams["base"], E_all[lev], *fixed, chunk, state, views, ntests
-                )
-            elif n:
-                _classify_children_serial(
-                    parents, pviews, cams["base"], E_all[lev], *fixed, state, views, ntests
-                )
-        levels_ijk.append(ijk)
-        levels_state.append(state)
-        levels_child.append(np.empty(ijk.shape[0], np.int32))  # filled by next_level
-        n_empty, n_full, n_part, n_view = count_states(state, ntests)
-        stats["tests"].append(int(ijk.shape[0]))
-        stats["camera_tests"].append(int(n_view))
-        stats["empty"].append(int(n_empty))
-        stats["full"].append(int(n_full))
-        stats["partial"].append(int(n_part))
-        stats["level_ms"].append(1e3 * (time.perf_counter() - t_level))
-    levels_child[-1][:] = -1  # the finest level has no children
-    level_start = np.zeros(level + 2, np.int64)
-    np.cumsum(stats["tests"], out=level_start[1:])
-    nodes = (
-        np.concatenate(levels_ijk),
-        np.concatenate(levels_state),
-        np.concatenate(levels_child),
-        level_start,
-    )
-    return nodes, stats
+    return np.ascontiguousarray(R.transpose(0, 2, 1)[None] * scale[:, None, None, None])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -383,13 +333,27 @@ def carve(
     sats = summed_area_tables(masks)
     cams = _pack_cameras(cameras, origin, float(pad_px))
     t_levels = time.perf_counter()
-    nodes, stats = _carve_levels(
-        cams, sats, level, root_edge_mm, float(pad_px), int(chunk), int(parallel_min)
+    node_ijk, node_state, node_child, level_start, voxels, counts = carve_octree(
+        cams["base"],
+        _edge_vectors(cams["R"], level, root_edge_mm),
+        cams["intr"],
+        cams["dist"],
+        cams["dinfo"],
+        cams["sizes"],
+        sats,
+        float(pad_px),
+        max(float(pad_px), FULL_PAD_PX),
+        NEAR_MM,
+        level,
+        int(chunk),
+        int(parallel_min),
+        partial == "keep",
     )
     t_out = time.perf_counter()
-    node_ijk, node_state, node_child, level_start = nodes
-    voxels = assemble_voxels(node_ijk, node_state, level_start, partial == "keep")
     node_level = np.repeat(np.arange(level + 1, dtype=np.int8), np.diff(level_start))
+    stats = {
+        k: counts[:, j].tolist() for j, k in enumerate(("tests", "camera_tests", "full", "partial", "empty"))
+    }
     t_end = time.perf_counter()
     stats.update(
         n_cameras=len(cameras),
@@ -398,7 +362,7 @@ def carve(
         phase_ms={
             "check": 1e3 * (t_sat - t_start),
             "sat": 1e3 * (t_levels - t_sat),
-            "levels": stats.pop("level_ms"),
+            "octree": 1e3 * (t_out - t_levels),
             "output": 1e3 * (t_end - t_out),
         },
     )

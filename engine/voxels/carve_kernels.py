@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..cameras.projection import normalised_to_pixel
+from .octree_kernels import assemble_voxels, count_states, next_level
 
 EMPTY, FULL, PARTIAL = 0, 1, 2  # as engine.hull (kept literal here: numba globals are frozen)
 
@@ -211,6 +212,56 @@ CORNER_STEP = CHILD_BASE.copy()
 CHILD_POINTS = np.array([sum(1 << int(b + o) for o in CORNER_STEP) for b in CHILD_BASE], np.int64)
 
 
+@njit(cache=True, inline="always")
+def _pinhole_lattice(x0, y0, z0, e00, e01, e02, e10, e11, e12, e20, e21, e22, fx, fy, cx, cy, scratch):
+    """Pixels of the 27 lattice points of a parent's children in a camera without distortion
+    into scratch rows 2 (u) and 3 (v), then the children's pixel boxes: umin, umax, vmin, vmax
+    of child k in rows 10, 11, 4, 5 at column k (the other rows are work space). Returns the
+    smallest lattice depth (mm); the boxes are only meaningful when it exceeds the near plane.
+    Same arithmetic, point by point, as the general loop of :func:`_classify_block`, so the
+    same boxes bit for bit."""
+    us = scratch[2]
+    vs = scratch[3]
+    zmin = np.inf
+    for lz in range(3):
+        for ly in range(3):
+            for lx in range(3):
+                n = lx + 3 * ly + 9 * lz
+                z = z0 + lx * e02 + ly * e12 + lz * e22
+                zmin = min(zmin, z)
+                iz = 1.0 / z
+                xn = (x0 + lx * e00 + ly * e10 + lz * e20) * iz
+                yn = (y0 + lx * e01 + ly * e11 + lz * e21) * iz
+                us[n] = fx * xn + cx
+                vs[n] = fy * yn + cy
+    # the boxes of the 8 children as separable min / max: along x (27 -> 18 points), y (-> 12),
+    # z (-> 8); a min or max is exact, so the order does not change the result
+    for lz in range(3):
+        for ly in range(3):
+            for a in range(2):
+                n = a + 3 * ly + 9 * lz
+                m = a + 2 * ly + 6 * lz
+                scratch[4, m] = min(us[n], us[n + 1])
+                scratch[5, m] = max(us[n], us[n + 1])
+                scratch[6, m] = min(vs[n], vs[n + 1])
+                scratch[7, m] = max(vs[n], vs[n + 1])
+    for lz in range(3):
+        for b in range(2):
+            for a in range(2):
+                m = a + 2 * b + 6 * lz
+                o = a + 2 * b + 4 * lz
+                scratch[0, o] = min(scratch[4, m], scratch[4, m + 2])
+                scratch[1, o] = max(scratch[5, m], scratch[5, m + 2])
+                scratch[8, o] = min(scratch[6, m], scratch[6, m + 2])
+                scratch[9, o] = max(scratch[7, m], scratch[7, m + 2])
+    for k in range(8):
+        scratch[10, k] = min(scratch[0, k], scratch[0, k + 4])
+        scratch[11, k] = max(scratch[1, k], scratch[1, k + 4])
+        scratch[4, k] = min(scratch[8, k], scratch[8, k + 4])
+        scratch[5, k] = max(scratch[9, k], scratch[9, k + 4])
+    return zmin
+
+
 @njit(cache=True)
 def _classify_block(
     p_lo,
@@ -275,6 +326,35 @@ def _classify_block(
             x0 = base[c, 0] + fi * e00 + fj * e10 + fk * e20
             y0 = base[c, 1] + fi * e01 + fj * e11 + fk * e21
             z0 = base[c, 2] + fi * e02 + fj * e12 + fk * e22
+            if not has_dist:
+                zmin = _pinhole_lattice(
+                    x0, y0, z0, e00, e01, e02, e10, e11, e12, e20, e21, e22, fx, fy, cx, cy, scratch
+                )
+                if zmin > near:  # every lattice point in front: the fast path
+                    for k in range(8):
+                        q = q0 + k
+                        if state[q] == EMPTY:
+                            continue
+                        ntests[q] += 1
+                        r = _rect_state(
+                            scratch[10, k],
+                            scratch[11, k],
+                            scratch[4, k],
+                            scratch[5, k],
+                            pad,
+                            c,
+                            sizes,
+                            sats,
+                            pad,
+                            pad_full,
+                        )
+                        if r == EMPTY:
+                            state[q] = EMPTY
+                            views_out[q] = 0
+                        elif r == PARTIAL:
+                            state[q] = PARTIAL
+                            views_out[q] |= bit
+                    continue
             behind = np.int64(0)
             for lz in range(3):
                 for ly in range(3):
@@ -384,7 +464,7 @@ def _classify_children(
     npar = pijk.shape[0]
     nchunk = (npar + chunk - 1) // chunk
     for ch in prange(nchunk):
-        scratch = np.empty((4, 27))
+        scratch = np.empty((12, 27))
         _classify_block(
             ch * chunk,
             min(npar, (ch + 1) * chunk),
@@ -412,7 +492,7 @@ def _classify_children_serial(
     pijk, pviews, base, E, intr, dist, dinfo, sizes, sats, pad, pad_full, near, state, views_out, ntests
 ):
     """:func:`_classify_children` on one thread (small levels: no parallel launch)."""
-    scratch = np.empty((4, 27))
+    scratch = np.empty((12, 27))
     _classify_block(
         0,
         pijk.shape[0],
@@ -433,3 +513,116 @@ def _classify_children_serial(
         views_out,
         ntests,
     )
+
+
+@njit(cache=True)
+def carve_octree(
+    base, E_all, intr, dist, dinfo, sizes, sats, pad, pad_full, near, level, chunk, parallel_min, keep_partial
+):
+    """Every level of the octree in one call (no interpreter between levels), then the output.
+
+    E_all : (level + 1, c, 3, 3) edge vectors of every level; other per-camera arrays as the
+    module doc. Levels with at least ``parallel_min`` partial parents run
+    :func:`_classify_children` (chunks of ``chunk`` parents), smaller ones on this thread.
+
+    Returns
+    -------
+    node_ijk (M, 3) int32, node_state (M,) int8, node_child (M,) int32, level_start
+    (level + 2,) int64 : the nodes of every level, level by level (:class:`engine.voxels.hull.Hull`);
+    voxels (N, 3) int32 : :func:`engine.voxels.octree_kernels.assemble_voxels`;
+    counts (level + 1, 5) int64 : per level nodes tested, node-view tests, full, partial, empty.
+    """
+    counts = np.zeros((level + 1, 5), np.int64)
+    ijk = np.zeros((1, 3), np.int32)
+    state = np.empty(1, np.int8)
+    views = np.empty(1, np.int64)
+    ntests = np.empty(1, np.int32)
+    _classify_root(base, E_all[0], intr, dist, dinfo, sizes, sats, pad, pad_full, near, state, views, ntests)
+    ijks = [ijk]
+    states = [state]
+    childs = []
+    ne, nf, npart, nv = count_states(state, ntests)
+    counts[0, 0] = 1
+    counts[0, 1] = nv
+    counts[0, 2] = nf
+    counts[0, 3] = npart
+    counts[0, 4] = ne
+    start = 1
+    for lev in range(1, level + 1):
+        child = np.empty(ijk.shape[0], np.int32)
+        parents, pviews, ijk = next_level(ijk, state, views, start, child)
+        childs.append(child)
+        n = ijk.shape[0]
+        start += n
+        state = np.empty(n, np.int8)
+        views = np.empty(n, np.int64)
+        ntests = np.empty(n, np.int32)
+        E = E_all[lev]
+        if parents.shape[0] >= parallel_min:
+            _classify_children(
+                parents,
+                pviews,
+                base,
+                E,
+                intr,
+                dist,
+                dinfo,
+                sizes,
+                sats,
+                pad,
+                pad_full,
+                near,
+                chunk,
+                state,
+                views,
+                ntests,
+            )
+        elif n:
+            _classify_children_serial(
+                parents,
+                pviews,
+                base,
+                E,
+                intr,
+                dist,
+                dinfo,
+                sizes,
+                sats,
+                pad,
+                pad_full,
+                near,
+                state,
+                views,
+                ntests,
+            )
+        ijks.append(ijk)
+        states.append(state)
+        ne, nf, npart, nv = count_states(state, ntests)
+        counts[lev, 0] = n
+        counts[lev, 1] = nv
+        counts[lev, 2] = nf
+        counts[lev, 3] = npart
+        counts[lev, 4] = ne
+    last = np.empty(ijk.shape[0], np.int32)
+    last[:] = -1  # the finest level has no children
+    childs.append(last)
+    level_start = np.zeros(level + 2, np.int64)
+    for lev in range(level + 1):
+        level_start[lev + 1] = level_start[lev] + counts[lev, 0]
+    m = level_start[level + 1]
+    node_ijk = np.empty((m, 3), np.int32)
+    node_state = np.empty(m, np.int8)
+    node_child = np.empty(m, np.int32)
+    for lev in range(level + 1):
+        o = level_start[lev]
+        a = ijks[lev]
+        s = states[lev]
+        ch = childs[lev]
+        for q in range(a.shape[0]):
+            node_ijk[o + q, 0] = a[q, 0]
+            node_ijk[o + q, 1] = a[q, 1]
+            node_ijk[o + q, 2] = a[q, 2]
+            node_state[o + q] = s[q]
+            node_child[o + q] = ch[q]
+    voxels = assemble_voxels(node_ijk, node_state, level_start, keep_partial)
+    return node_ijk, node_state, node_child, level_start, voxels, counts
