@@ -93,7 +93,7 @@ from ..capture.masks import validate_masks
 from ..errors import CameraError, MaskError
 from .carve_kernels import carve_octree
 from .hull import Hull, HullError
-from .sat import summed_area_tables
+from .sat import cropped_tables
 
 #: Finest levels accepted by :func:`carve`: 1 (256 mm) to 10 (0.5 mm for a 512 mm root).
 MIN_LEVEL, MAX_LEVEL = 1, 10
@@ -330,8 +330,9 @@ def carve(
     t_start = time.perf_counter()
     masks = validate_masks(masks, cameras)
     t_sat = time.perf_counter()
-    sats = summed_area_tables(masks)
+    sats, boxes = cropped_tables(masks)
     cams = _pack_cameras(cameras, origin, float(pad_px))
+    sizes = np.ascontiguousarray(np.concatenate([cams["sizes"], boxes], axis=1))
     t_levels = time.perf_counter()
     node_ijk, node_state, node_child, level_start, voxels, counts = carve_octree(
         cams["base"],
@@ -339,7 +340,7 @@ def carve(
         cams["intr"],
         cams["dist"],
         cams["dinfo"],
-        cams["sizes"],
+        sizes,
         sats,
         float(pad_px),
         max(float(pad_px), FULL_PAD_PX),

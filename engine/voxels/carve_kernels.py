@@ -9,9 +9,11 @@ distortion kernel and the near plane, passed in as ``near``); summed-area tables
 Per-camera arrays (c cameras): base (c, 3) camera-frame position of the root min corner;
 E (c, 3, 3) with E[c, a] the camera-frame vector of one node edge along world axis a at the
 level being tested; intr (c, 4) fx, fy, cx, cy; dist (c, 5) k1, k2, p1, p2, k3; dinfo (c, 6)
-has_dist, undistorted image box x0, x1, y0, y1 (normalised), r_max^2; sizes (c, 2) int64
-(h, w); sats (c, H + 1, W + 1) int32. Arrays are indexed, never sliced, inside the loops (a
-slice costs two reference-count updates). Views still to test are bits of an int64.
+has_dist, undistorted image box x0, x1, y0, y1 (normalised), r_max^2; sizes (c, 6) int64
+(h, w, then the foreground box's first row and column, height and width); sats (c, H + 1,
+W + 1) int32, the tables of the foreground boxes (:func:`engine.voxels.sat.cropped_tables`).
+Arrays are indexed, never sliced, inside the loops (a slice costs two reference-count updates).
+Views still to test are bits of an int64.
 """
 
 from __future__ import annotations
@@ -25,6 +27,20 @@ from ..cameras.projection import normalised_to_pixel
 from .octree_kernels import assemble_voxels, count_states, next_level
 
 EMPTY, FULL, PARTIAL = 0, 1, 2  # as engine.hull (kept literal here: numba globals are frozen)
+
+
+@njit(cache=True, inline="always")
+def _count(c, r0, r1, c0, c1, sizes, sats):
+    """Foreground pixels of view c in rows r0..r1, columns c0..c1 (inclusive, inside the image)
+    from its table of the foreground box (engine.voxels.sat.cropped_tables): the rectangle is
+    clipped to the box, outside which there is no foreground."""
+    a0 = max(r0 - sizes[c, 2], 0)
+    a1 = min(r1 - sizes[c, 2], sizes[c, 4] - 1)
+    b0 = max(c0 - sizes[c, 3], 0)
+    b1 = min(c1 - sizes[c, 3], sizes[c, 5] - 1)
+    if a1 < a0 or b1 < b0:
+        return 0
+    return sats[c, a1 + 1, b1 + 1] - sats[c, a0, b1 + 1] - sats[c, a1 + 1, b0] + sats[c, a0, b0]
 
 
 @njit(cache=True, inline="always")
@@ -44,7 +60,7 @@ def _rect_state(umin, umax, vmin, vmax, padt, c, sizes, sats, pad, pad_full):
         c1 = int(math.floor(hi_x)) + 1
         r0 = int(math.ceil(lo_y))
         r1 = int(math.floor(hi_y)) + 1
-        count = sats[c, r1, c1] - sats[c, r0, c1] - sats[c, r1, c0] + sats[c, r0, c0]
+        count = _count(c, r0, r1 - 1, c0, c1 - 1, sizes, sats)
         if count == (c1 - c0) * (r1 - r0):
             return FULL
         if count == 0:
@@ -64,8 +80,7 @@ def _rect_state(umin, umax, vmin, vmax, padt, c, sizes, sats, pad, pad_full):
     r1 = min(int(math.floor(min(hi_y, float(h)))), h - 1)
     if c1 < c0 or r1 < r0:
         return EMPTY
-    count = sats[c, r1 + 1, c1 + 1] - sats[c, r0, c1 + 1] - sats[c, r1 + 1, c0] + sats[c, r0, c0]
-    if count == 0:
+    if _count(c, r0, r1, c0, c1, sizes, sats) == 0:
         return EMPTY
     return PARTIAL
 

@@ -8,6 +8,12 @@ is ``T[r1+1, c1+1] - T[r0, c1+1] - T[r1+1, c0] + T[r0, c0]``. int32 holds any im
 (c, H + 1, W + 1) array sized for the largest image; a smaller camera uses the top-left corner of
 its slice (the rest is never read).
 
+The carving uses :func:`cropped_tables`: the table of each mask's foreground box only (found
+by one pass over the mask's rows as 64-bit words), a rectangle clipped to the box before the
+four reads; a hand's box is a fifth of a 640 x 480 image, so the tables cost 0.6 times
+``cv2.integral`` over the whole masks instead of 1.3 times (8 masks of the carving benchmark, one
+thread's CPU time). :func:`summed_area_tables` keeps the whole-image layout (the tests' reference).
+
 The tables are built by ``cv2.integral`` (the floor the carving benchmark compares against)
 from masks binarised to 0 / 1 (``> 0``) in one stacked buffer, each written in place into its
 slice of the stacked array (OpenCV fills a given output of the right size and type instead of
@@ -18,6 +24,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from numba import njit
 
 
 def _binary(m: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -66,3 +73,102 @@ def summed_area_tables(masks) -> np.ndarray:
 def rect_count(table: np.ndarray, r0: int, r1: int, c0: int, c1: int) -> int:
     """Foreground pixels in rows r0..r1, columns c0..c1 (inclusive, inside the image)."""
     return int(table[r1 + 1, c1 + 1] - table[r0, c1 + 1] - table[r1 + 1, c0] + table[r0, c0])
+
+
+@njit(cache=True)
+def _foreground_box(m, words):
+    """(r0, r1, c0, c1) of the non-zero pixels of a (h, w) uint8 array m: rows r0..r1 - 1,
+    columns c0..c1 - 1; (0, 0, 0, 0) when there are none.
+
+    ``words`` is m's rows as (h, w / 8) uint64 (w a multiple of 8): one pass ORs each row's
+    words (its rows) and ORs the rows together word by word (its columns: byte b of word j is
+    column 8 j + b on a little-endian machine, as numpy's view). Otherwise (an empty ``words``)
+    the bytes are read one by one."""
+    h, w = m.shape
+    r0 = h
+    r1 = 0
+    c0 = w
+    c1 = 0
+    if words.shape[0] == h and words.shape[1] * 8 == w:
+        nw = words.shape[1]
+        cols = np.zeros(nw, np.uint64)
+        for r in range(h):
+            acc = np.uint64(0)
+            for j in range(nw):
+                x = words[r, j]
+                acc |= x
+                cols[j] |= x
+            if acc != 0:
+                if r0 == h:
+                    r0 = r
+                r1 = r + 1
+        for j in range(nw):
+            x = cols[j]
+            for b in range(8):
+                if (x >> np.uint64(8 * b)) & np.uint64(255):
+                    c0 = min(c0, 8 * j + b)
+                    c1 = max(c1, 8 * j + b + 1)
+    else:
+        for r in range(h):
+            for c in range(w):
+                if m[r, c] != 0:
+                    if r0 == h:
+                        r0 = r
+                    r1 = r + 1
+                    c0 = min(c0, c)
+                    c1 = max(c1, c + 1)
+    if r1 == 0:
+        return 0, 0, 0, 0
+    return r0, r1, c0, c1
+
+
+def cropped_tables(masks):
+    """Summed-area tables of the masks' foreground boxes (the carving's tables).
+
+    Outside the box of its foreground pixels a mask is background, so a count over any
+    rectangle is the count over its part inside the box: the table of the box alone answers it
+    (clip the rectangle to the box). A hand fills a small part of each image, so this sums a
+    few times fewer pixels than :func:`summed_area_tables` and the tables stay in cache.
+
+    Parameters
+    ----------
+    masks : list of (h_k, w_k) bool or numeric arrays, validated; values > 0 are foreground.
+
+    Returns
+    -------
+    tables : (c, Hb + 1, Wb + 1) int32
+        Table k of mask k's box in ``[k, :hb_k + 1, :wb_k + 1]`` (layout of the module doc,
+        rows and columns counted from the box's first), Hb and Wb the largest box's sides.
+    boxes : (c, 4) int64
+        First row, first column, height and width of each box (height and width 0 for a mask
+        with no foreground).
+    """
+    bins = []  # (0 / 1 or 0 / non-zero uint8 array, whether its values still need binarising)
+    boxes = np.zeros((len(masks), 4), np.int64)
+    for k, m in enumerate(masks):
+        m = np.asarray(m)
+        raw = m.dtype == np.uint8  # non-zero is > 0: binarised in the box only
+        if m.dtype == np.bool_ or raw:
+            u8 = np.ascontiguousarray(m).view(np.uint8)
+        else:
+            u8 = np.ascontiguousarray(m > 0).view(np.uint8)
+        words = u8.view(np.uint64) if u8.shape[1] % 8 == 0 else np.empty((0, 0), np.uint64)
+        r0, r1, c0, c1 = _foreground_box(u8, words) if u8.size else (0, 0, 0, 0)
+        boxes[k] = (r0, c0, r1 - r0, c1 - c0)
+        bins.append((u8, raw))
+    hb = int(boxes[:, 2].max(initial=0))
+    wb = int(boxes[:, 3].max(initial=0))
+    out = np.empty((len(masks), hb + 1, wb + 1), np.int32)
+    scratch = np.empty((hb, wb), np.uint8)
+    for k, (u8, raw) in enumerate(bins):
+        r0, c0, h, w = (int(v) for v in boxes[k])
+        if h == 0:
+            out[k, 0, 0] = 0
+            continue
+        crop = u8[r0 : r0 + h, c0 : c0 + w]
+        if raw:
+            crop = np.greater(crop, 0, out=scratch[:h, :w].view(np.bool_)).view(np.uint8)
+        res = cv2.integral(crop, out[k, : h + 1, : w + 1], cv2.CV_32S)
+        if not np.shares_memory(res, out):  # OpenCV reallocated: copy (never seen)
+            out[k, : h + 1, : w + 1] = res
+    return out, boxes

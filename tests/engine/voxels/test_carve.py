@@ -21,7 +21,7 @@ from engine.voxels import carve_kernels
 from engine.voxels.carve import carve, carve_files
 from engine.voxels.edt import edt_nearest
 from engine.voxels.hull import EMPTY, FULL, PARTIAL, Hull, HullError, load_hull
-from engine.voxels.sat import summed_area_tables
+from engine.voxels.sat import cropped_tables, rect_count, summed_area_tables
 from tests.helpers import ROOT
 from tests.helpers.naive_carve import (
     OFFSETS,
@@ -386,6 +386,33 @@ def test_summed_area_tables():
         ref = np.zeros((m.shape[0] + 1, m.shape[1] + 1), np.int64)
         ref[1:, 1:] = (m > 0).cumsum(0).cumsum(1)
         assert np.array_equal(tables[k, : m.shape[0] + 1, : m.shape[1] + 1], ref)
+
+
+@pytest.mark.parametrize("width", [64, 61])  # rows as uint64 words, and byte by byte
+def test_cropped_tables_count_as_the_full_tables(width):
+    rng = np.random.default_rng(5)
+    blob = np.zeros((48, width), np.uint8)
+    blob[9:30, 13:40] = (rng.random((21, 27)) > 0.4) * rng.integers(1, 256, (21, 27))
+    corner = np.zeros((30, 20), bool)
+    corner[29, 19] = True  # one pixel in the last row and column
+    masks = [blob, blob > 0, corner, np.zeros((48, width), np.uint8), blob.astype(np.float32) - 1.0]
+    tables, boxes = cropped_tables(masks)
+    full = summed_area_tables(masks)
+    assert tables.dtype == np.int32 and boxes.shape == (5, 4)
+    assert boxes[0].tolist() == boxes[1].tolist() and boxes[3, 2:].tolist() == [0, 0]
+    assert boxes[2].tolist() == [29, 19, 1, 1]
+    sizes = np.concatenate([[m.shape for m in masks], boxes], axis=1).astype(np.int64)
+    for k, m in enumerate(masks):
+        h, w = m.shape
+        r0, c0, bh, bw = (int(v) for v in boxes[k])
+        fg = np.argwhere(m > 0)
+        if fg.size:  # the box is the foreground's bounding box
+            assert [r0, c0, r0 + bh, c0 + bw] == [*fg.min(0), *(fg.max(0) + 1)]
+        for _ in range(200):
+            ra, rb = np.sort(rng.integers(0, h, 2))
+            ca, cb = np.sort(rng.integers(0, w, 2))
+            got = carve_kernels._count(k, ra, rb, ca, cb, sizes, tables)  # the kernels' count
+            assert got == rect_count(full[k], ra, rb, ca, cb)
 
 
 def test_points_are_validated():
