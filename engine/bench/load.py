@@ -41,7 +41,7 @@ SETUPS = (
 )
 #: The chunked rows' parallel chunk size (iterations per chunk; 0 rows: numba's static split).
 CHUNK = 16
-THREADS = (1, 2)
+THREADS = (1, 2, 4)  # 4: twice the cores here (engine.runtime oversubscribes when the cores are shared)
 BUSY = "while True: pass"
 
 

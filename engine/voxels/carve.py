@@ -85,6 +85,7 @@ from __future__ import annotations
 import math
 import time
 
+import numba
 import numpy as np
 
 from ..cameras.camera import Camera
@@ -334,22 +335,29 @@ def carve(
     cams = _pack_cameras(cameras, origin, float(pad_px))
     sizes = np.ascontiguousarray(np.concatenate([cams["sizes"], boxes], axis=1))
     t_levels = time.perf_counter()
-    node_ijk, node_state, node_child, level_start, voxels, counts = carve_octree(
-        cams["base"],
-        _edge_vectors(cams["R"], level, root_edge_mm),
-        cams["intr"],
-        cams["dist"],
-        cams["dinfo"],
-        sizes,
-        sats,
-        float(pad_px),
-        max(float(pad_px), FULL_PAD_PX),
-        NEAR_MM,
-        level,
-        int(chunk),
-        int(parallel_min),
-        partial == "keep",
-    )
+    # one work item (``chunk`` parents) per scheduling chunk: a thread that loses its core holds
+    # the others up by one block, not by the engine's default 16 of them (engine.runtime)
+    outer_chunk = numba.get_parallel_chunksize()
+    numba.set_parallel_chunksize(1)
+    try:
+        node_ijk, node_state, node_child, level_start, voxels, counts = carve_octree(
+            cams["base"],
+            _edge_vectors(cams["R"], level, root_edge_mm),
+            cams["intr"],
+            cams["dist"],
+            cams["dinfo"],
+            sizes,
+            sats,
+            float(pad_px),
+            max(float(pad_px), FULL_PAD_PX),
+            NEAR_MM,
+            level,
+            int(chunk),
+            int(parallel_min),
+            partial == "keep",
+        )
+    finally:
+        numba.set_parallel_chunksize(outer_chunk)
     t_out = time.perf_counter()
     node_level = np.repeat(np.arange(level + 1, dtype=np.int8), np.diff(level_start))
     stats = {

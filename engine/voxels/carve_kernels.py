@@ -503,34 +503,6 @@ def _classify_children(
 
 
 @njit(cache=True)
-def _classify_children_serial(
-    pijk, pviews, base, E, intr, dist, dinfo, sizes, sats, pad, pad_full, near, state, views_out, ntests
-):
-    """:func:`_classify_children` on one thread (small levels: no parallel launch)."""
-    scratch = np.empty((12, 27))
-    _classify_block(
-        0,
-        pijk.shape[0],
-        pijk,
-        pviews,
-        base,
-        E,
-        intr,
-        dist,
-        dinfo,
-        sizes,
-        sats,
-        pad,
-        pad_full,
-        near,
-        scratch,
-        state,
-        views_out,
-        ntests,
-    )
-
-
-@njit(cache=True)
 def carve_octree(
     base, E_all, intr, dist, dinfo, sizes, sats, pad, pad_full, near, level, chunk, parallel_min, keep_partial
 ):
@@ -538,7 +510,8 @@ def carve_octree(
 
     E_all : (level + 1, c, 3, 3) edge vectors of every level; other per-camera arrays as the
     module doc. Levels with at least ``parallel_min`` partial parents run
-    :func:`_classify_children` (chunks of ``chunk`` parents), smaller ones on this thread.
+    :func:`_classify_children` (work items of ``chunk`` parents; the caller sets numba's
+    parallel chunk size, :func:`engine.voxels.carve.carve` 1 item), smaller ones on this thread.
 
     Returns
     -------
@@ -548,6 +521,7 @@ def carve_octree(
     counts (level + 1, 5) int64 : per level nodes tested, node-view tests, full, partial, empty.
     """
     counts = np.zeros((level + 1, 5), np.int64)
+    scratch = np.empty((12, 27))  # of the levels run on this thread
     ijk = np.zeros((1, 3), np.int32)
     state = np.empty(1, np.int8)
     views = np.empty(1, np.int64)
@@ -592,8 +566,10 @@ def carve_octree(
                 views,
                 ntests,
             )
-        elif n:
-            _classify_children_serial(
+        elif n:  # a small level on this thread: no parallel launch
+            _classify_block(
+                0,
+                parents.shape[0],
                 parents,
                 pviews,
                 base,
@@ -606,6 +582,7 @@ def carve_octree(
                 pad,
                 pad_full,
                 near,
+                scratch,
                 state,
                 views,
                 ntests,
