@@ -1,5 +1,4 @@
-"""How the engine's parallel kernels share the cores: numba's threading layer, its wait policy
-and its thread count.
+"""How the engine's parallel kernels share the cores: numba's threading layer and its wait policy.
 
 :func:`configure` runs when this module is imported, which ``engine/__init__.py`` does first:
 no numba or numpy import, only environment defaults that a value already set overrides, in
@@ -33,17 +32,15 @@ a host that runs kernels from threads of its own (a threaded Dask worker) calls 
   competes with numba's. Measured at load average 18: a 31x31 ``np.linalg.solve`` took 11.9 ms
   with OpenBLAS's 2 threads and 27 us with one; a 4x4 inverse 22 us and 9 us. (Inside Blender
   numpy is loaded before the add-on, so this default does not reach it.)
-- **Threads: twice the cores** (``NUMBA_NUM_THREADS`` = 2 x ``os.cpu_count()``; a value you set
-  wins, the add-on's preference lowers the count in use). Beside busy processes the scheduler
-  shares a core among runnable threads, so a kernel with more threads than cores wins a larger
-  share (4 threads beside 2 busy processes on 2 cores: up to 4/6 of the machine instead of
-  2/4), and with the passive policy the extra threads cost little when the cores are free.
-  Issue 15, ``python -m engine bench load`` (one run, the machine shared with other jobs at load
-  average 15-18, ms medians of 7 rounds, chunk 16; loaded / loaded 1-thread): carve 0.98 with 4
-  threads against 1.28 with 2, fit 0.99 against 0.91, raster 0.75 against 0.94; quiet, 4 threads
-  took 0.77 / 0.91 / 0.98 the 2-thread time (carve / fit / raster); with numba's static split
-  the loaded 4-thread kernels took 0.77 / 0.72 / 0.43 the loaded 1-thread time (2 threads: 1.14
-  / 0.79 / 0.66). Results do not depend on the count (tests/engine/tracking/test_track_threads.py).
+- **Threads: all cores** (numba's default; ``NUMBA_NUM_THREADS`` or the add-on's preference
+  lower it). Results do not depend on the count (tests/engine/tracking/test_track_threads.py).
+  Twice the cores would win beside busy processes (issue 15, ``bench load`` with 1, 2 and 4
+  threads, one run at load average 15-18, chunk 16: loaded 4-thread carve / fit / raster 0.98 /
+  0.99 / 0.75 the loaded 1-thread time, 2 threads 1.28 / 0.91 / 0.94, quiet about the same), but
+  a ``NUMBA_NUM_THREADS`` default set here broke 40 tests of tests/engine/voxels and
+  tests/engine/bench in one pytest process ("Cannot set NUMBA_NUM_THREADS to a different value
+  once the threads have been launched": numba re-reads the variable when it compiles, and the
+  value it saw had changed after its pool started), so it stays a lead.
 """
 
 from __future__ import annotations
@@ -56,8 +53,6 @@ WAIT_POLICY = "PASSIVE"
 BLAS_THREADS = "1"
 #: Iterations per chunk of a parallel loop (``numba.set_parallel_chunksize``).
 CHUNKSIZE = 16
-#: numba threads per core (``NUMBA_NUM_THREADS`` = this times ``os.cpu_count()``).
-THREADS_PER_CORE = 2
 
 
 def configure() -> dict:
@@ -68,8 +63,7 @@ def configure() -> dict:
     """
     os.environ.setdefault("OMP_WAIT_POLICY", WAIT_POLICY)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", BLAS_THREADS)
-    os.environ.setdefault("NUMBA_NUM_THREADS", str(THREADS_PER_CORE * (os.cpu_count() or 1)))
-    return {k: os.environ[k] for k in ("OMP_WAIT_POLICY", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS")}
+    return {k: os.environ[k] for k in ("OMP_WAIT_POLICY", "OPENBLAS_NUM_THREADS")}
 
 
 configure()

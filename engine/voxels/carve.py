@@ -70,14 +70,20 @@ with the old 0.5 px empty test, which lost a few); drop holds 10 / 28 / 43 / 53 
 56 / 128 / 184 / 218 cm^3 (the full test is unchanged).
 
 Speed (issue 15; ``python -m engine bench carve`` prints the profile of ``stats["phase_ms"]``).
-Validation and the tables cost about 1.4 times ``cv2.integral`` over the same masks (the masks
-binarised by numpy into one buffer, then ``cv2.integral`` in place: :mod:`engine.voxels.sat`);
-the level tests take the rest, almost all of it in the two finest levels (level 8: 70 % of the
-node-view tests are at level 8 itself, 22 % at level 7), and the output (node arrays and
-voxels, :mod:`engine.voxels.octree_kernels`) a few per cent. Per parent block and view the
-kernel projects only the lattice points of children still alive and tests them with one
-rectangle count when ``pad_px`` is 1. Levels with fewer than ``PARALLEL_MIN_PARENTS`` partial
-parents run on one thread, so coarse levels never pay a parallel launch.
+The tables are those of each mask's foreground box (:func:`engine.voxels.sat.cropped_tables`):
+0.6 times ``cv2.integral`` over the whole masks (8 views at 640 x 480, one thread's CPU time),
+1.3 times before. Every level and the voxel assembly then run in one kernel call
+(:func:`engine.voxels.carve_kernels.carve_octree`: before, the interpreter between the levels
+took about a tenth of a level-8 carve). Almost all of the node tests are in the two finest
+levels (level 8: 70 % of the 187,000 node-view tests at level 8 itself, 22 % at level 7). Per
+parent and view the kernel projects the 27 points of its children's corner lattice (for a
+camera without distortion in one straight pass, the 8 children's boxes as separable minima and
+maxima) and tests each child still alive with one rectangle count when ``pad_px`` is 1; at the
+finest level of a level-8 carve the projection is about 45 % of the level and the counts and
+state updates the rest (34 ns a node-view test, one thread, on the shared machine). Levels with
+fewer than ``PARALLEL_MIN_PARENTS`` partial parents run on one thread, so coarse levels never
+pay a parallel launch; the larger ones schedule one block of ``CHUNK_PARENTS`` parents per
+chunk, so a thread that loses its core holds the others up by one block.
 """
 
 from __future__ import annotations

@@ -30,17 +30,6 @@ def test_importing_the_engine_sets_a_passive_wait_policy_and_one_blas_thread():
     )  # the user's wins
 
 
-def test_importing_the_engine_gives_numba_twice_the_cores_unless_set():
-    code = "import engine, numba; print(numba.config.NUMBA_NUM_THREADS, numba.get_num_threads())"
-    env = {k: v for k, v in os.environ.items() if k not in INHERITED}
-    for extra, want in (({}, 2 * os.cpu_count()), ({"NUMBA_NUM_THREADS": "1"}, 1)):  # the user's wins
-        out = subprocess.run(
-            [sys.executable, "-c", code], cwd=ROOT, env={**env, **extra}, capture_output=True, text=True
-        )
-        assert out.returncode == 0, out.stderr
-        assert out.stdout.split() == [str(want), str(want)]
-
-
 BLAS_THREADS = """
 import ctypes, glob, os
 {first}
