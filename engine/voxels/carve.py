@@ -79,7 +79,7 @@ levels (level 8: 70 % of the 187,000 node-view tests at level 8 itself, 22 % at 
 parent and view the kernel projects the 27 points of its children's corner lattice (for a
 camera without distortion in one straight pass, the 8 children's boxes as separable minima and
 maxima) and tests each child still alive with one rectangle count when ``pad_px`` is 1; at the
-finest level of a level-8 carve the projection is about 45 % of the level and the counts and
+finest level of a level-8 carve the projection is about 40 % of the level and the counts and
 state updates the rest (34 ns a node-view test, one thread, on the shared machine). Levels with
 fewer than ``PARALLEL_MIN_PARENTS`` partial parents run on one thread, so coarse levels never
 pay a parallel launch; the larger ones schedule one block of ``CHUNK_PARENTS`` parents per
