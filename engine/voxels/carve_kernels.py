@@ -225,6 +225,9 @@ def _classify_root(base, E, intr, dist, dinfo, sizes, sats, pad, pad_full, near,
 CHILD_BASE = np.array([(k & 1) + 3 * ((k >> 1) & 1) + 9 * ((k >> 2) & 1) for k in range(8)], np.int64)
 CORNER_STEP = CHILD_BASE.copy()
 CHILD_POINTS = np.array([sum(1 << int(b + o) for o in CORNER_STEP) for b in CHILD_BASE], np.int64)
+#: Children still alive for the straight projection of all 27 lattice points (fewer: only the
+#: points they need, one by one).
+FAST_MIN_ALIVE = 4
 
 
 @njit(cache=True, inline="always")
@@ -330,9 +333,11 @@ def _classify_block(
                 continue
             q0 = 8 * p
             need = np.int64(0)  # lattice points of the children still alive
+            alive = 0
             for k in range(8):
                 if state[q0 + k] != EMPTY:
                     need |= CHILD_POINTS[k]
+                    alive += 1
             if need == 0:
                 continue
             fi = 2.0 * pijk[p, 0]
@@ -341,7 +346,7 @@ def _classify_block(
             x0 = base[c, 0] + fi * e00 + fj * e10 + fk * e20
             y0 = base[c, 1] + fi * e01 + fj * e11 + fk * e21
             z0 = base[c, 2] + fi * e02 + fj * e12 + fk * e22
-            if not has_dist:
+            if not has_dist and alive >= FAST_MIN_ALIVE:  # else only the points needed
                 zmin = _pinhole_lattice(
                     x0, y0, z0, e00, e01, e02, e10, e11, e12, e20, e21, e22, fx, fy, cx, cy, scratch
                 )
