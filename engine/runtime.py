@@ -34,6 +34,13 @@ a host that runs kernels from threads of its own (a threaded Dask worker) calls 
   numpy is loaded before the add-on, so this default does not reach it.)
 - **Threads: all cores** (numba's default; ``NUMBA_NUM_THREADS`` or the add-on's preference
   lower it). Results do not depend on the count (tests/engine/tracking/test_track_threads.py).
+  Twice the cores would win beside busy processes (issue 15, ``bench load`` with 1, 2 and 4
+  threads, one run at load average 15-18, chunk 16: loaded 4-thread carve / fit / raster 0.98 /
+  0.99 / 0.75 the loaded 1-thread time, 2 threads 1.28 / 0.91 / 0.94, quiet about the same), but
+  a ``NUMBA_NUM_THREADS`` default set here broke 40 tests of tests/engine/voxels and
+  tests/engine/bench in one pytest process ("Cannot set NUMBA_NUM_THREADS to a different value
+  once the threads have been launched": numba re-reads the variable when it compiles, and the
+  value it saw had changed after its pool started), so it stays a lead.
 """
 
 from __future__ import annotations

@@ -70,14 +70,20 @@ with the old 0.5 px empty test, which lost a few); drop holds 10 / 28 / 43 / 53 
 56 / 128 / 184 / 218 cm^3 (the full test is unchanged).
 
 Speed (issue 15; ``python -m engine bench carve`` prints the profile of ``stats["phase_ms"]``).
-Validation and the tables cost about 1.4 times ``cv2.integral`` over the same masks (the masks
-binarised by numpy into one buffer, then ``cv2.integral`` in place: :mod:`engine.voxels.sat`);
-the level tests take the rest, almost all of it in the two finest levels (level 8: 70 % of the
-node-view tests are at level 8 itself, 22 % at level 7), and the output (node arrays and
-voxels, :mod:`engine.voxels.octree_kernels`) a few per cent. Per parent block and view the
-kernel projects only the lattice points of children still alive and tests them with one
-rectangle count when ``pad_px`` is 1. Levels with fewer than ``PARALLEL_MIN_PARENTS`` partial
-parents run on one thread, so coarse levels never pay a parallel launch.
+The tables are those of each mask's foreground box (:func:`engine.voxels.sat.cropped_tables`):
+0.6 times ``cv2.integral`` over the whole masks (8 views at 640 x 480, one thread's CPU time),
+1.3 times before. Every level and the voxel assembly then run in one kernel call
+(:func:`engine.voxels.carve_kernels.carve_octree`: before, the interpreter between the levels
+took about a tenth of a level-8 carve). Almost all of the node tests are in the two finest
+levels (level 8: 70 % of the 187,000 node-view tests at level 8 itself, 22 % at level 7). Per
+parent and view the kernel projects the 27 points of its children's corner lattice (for a
+camera without distortion in one straight pass, the 8 children's boxes as separable minima and
+maxima) and tests each child still alive with one rectangle count when ``pad_px`` is 1; at the
+finest level of a level-8 carve the projection is about 40 % of the level and the counts and
+state updates the rest (34 ns a node-view test, one thread, on the shared machine). Levels with
+fewer than ``PARALLEL_MIN_PARENTS`` partial parents run on one thread, so coarse levels never
+pay a parallel launch; the larger ones schedule one block of ``CHUNK_PARENTS`` parents per
+chunk, so a thread that loses its core holds the others up by one block.
 """
 
 from __future__ import annotations
@@ -85,16 +91,16 @@ from __future__ import annotations
 import math
 import time
 
+import numba
 import numpy as np
 
 from ..cameras.camera import Camera
 from ..cameras.projection import NEAR_MM
 from ..capture.masks import validate_masks
 from ..errors import CameraError, MaskError
-from .carve_kernels import _classify_children, _classify_children_serial, _classify_root
+from .carve_kernels import carve_octree
 from .hull import Hull, HullError
-from .octree_kernels import assemble_voxels, count_states, next_level
-from .sat import summed_area_tables
+from .sat import cropped_tables
 
 #: Finest levels accepted by :func:`carve`: 1 (256 mm) to 10 (0.5 mm for a 512 mm root).
 MIN_LEVEL, MAX_LEVEL = 1, 10
@@ -219,60 +225,11 @@ def default_origin(cameras, root_edge_mm: float = DEFAULT_ROOT_EDGE_MM) -> np.nd
     return np.linalg.solve(A, b) - 0.5 * root_edge_mm
 
 
-def _carve_levels(cams, sats, level, root_edge_mm, pad, chunk, parallel_min):
-    """Classify the octree level by level -> ((node_ijk, node_state, node_child, level_start),
-    stats dict of per-level lists: tests, camera_tests, full, partial, empty, level_ms)."""
-    pad_full = max(pad, FULL_PAD_PX)
-    # edge vectors of every level at once: E[l, c, a] = R_c[:, a] * root_edge / 2^l
+def _edge_vectors(R: np.ndarray, level: int, root_edge_mm: float) -> np.ndarray:
+    """(level + 1, c, 3, 3) float64: ``E[l, c, a]`` = world axis a's node edge (``root_edge /
+    2^l``) in camera c's frame, i.e. column a of R_c times the edge."""
     scale = root_edge_mm / np.left_shift(1, np.arange(level + 1)).astype(np.float64)
-    E_all = np.ascontiguousarray(cams["R"].transpose(0, 2, 1)[None] * scale[:, None, None, None])
-    fixed = (cams["intr"], cams["dist"], cams["dinfo"], cams["sizes"], sats, pad, pad_full, NEAR_MM)
-    levels_ijk, levels_state, levels_child = [], [], []
-    stats = {k: [] for k in ("tests", "camera_tests", "full", "partial", "empty", "level_ms")}
-    ijk = np.zeros((1, 3), np.int32)
-    views = np.empty(1, np.int64)
-    state = np.empty(1, np.int8)
-    ntests = np.empty(1, np.int32)
-    start = 1
-    for lev in range(level + 1):
-        t_level = time.perf_counter()
-        if lev == 0:
-            _classify_root(cams["base"], E_all[0], *fixed, state, views, ntests)
-        else:
-            parents, pviews, ijk = next_level(ijk, state, views, start, levels_child[-1])
-            start += ijk.shape[0]
-            n = ijk.shape[0]
-            state = np.empty(n, np.int8)
-            views = np.empty(n, np.int64)
-            ntests = np.empty(n, np.int32)
-            if parents.shape[0] >= parallel_min:
-                _classify_children(
-                    parents, pviews, cams["base"], E_all[lev], *fixed, chunk, state, views, ntests
-                )
-            elif n:
-                _classify_children_serial(
-                    parents, pviews, cams["base"], E_all[lev], *fixed, state, views, ntests
-                )
-        levels_ijk.append(ijk)
-        levels_state.append(state)
-        levels_child.append(np.empty(ijk.shape[0], np.int32))  # filled by next_level
-        n_empty, n_full, n_part, n_view = count_states(state, ntests)
-        stats["tests"].append(int(ijk.shape[0]))
-        stats["camera_tests"].append(int(n_view))
-        stats["empty"].append(int(n_empty))
-        stats["full"].append(int(n_full))
-        stats["partial"].append(int(n_part))
-        stats["level_ms"].append(1e3 * (time.perf_counter() - t_level))
-    levels_child[-1][:] = -1  # the finest level has no children
-    level_start = np.zeros(level + 2, np.int64)
-    np.cumsum(stats["tests"], out=level_start[1:])
-    nodes = (
-        np.concatenate(levels_ijk),
-        np.concatenate(levels_state),
-        np.concatenate(levels_child),
-        level_start,
-    )
-    return nodes, stats
+    return np.ascontiguousarray(R.transpose(0, 2, 1)[None] * scale[:, None, None, None])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -380,16 +337,38 @@ def carve(
     t_start = time.perf_counter()
     masks = validate_masks(masks, cameras)
     t_sat = time.perf_counter()
-    sats = summed_area_tables(masks)
+    sats, boxes = cropped_tables(masks)
     cams = _pack_cameras(cameras, origin, float(pad_px))
+    sizes = np.ascontiguousarray(np.concatenate([cams["sizes"], boxes], axis=1))
     t_levels = time.perf_counter()
-    nodes, stats = _carve_levels(
-        cams, sats, level, root_edge_mm, float(pad_px), int(chunk), int(parallel_min)
-    )
+    # one work item (``chunk`` parents) per scheduling chunk: a thread that loses its core holds
+    # the others up by one block, not by the engine's default 16 of them (engine.runtime)
+    outer_chunk = numba.get_parallel_chunksize()
+    numba.set_parallel_chunksize(1)
+    try:
+        node_ijk, node_state, node_child, level_start, voxels, counts = carve_octree(
+            cams["base"],
+            _edge_vectors(cams["R"], level, root_edge_mm),
+            cams["intr"],
+            cams["dist"],
+            cams["dinfo"],
+            sizes,
+            sats,
+            float(pad_px),
+            max(float(pad_px), FULL_PAD_PX),
+            NEAR_MM,
+            level,
+            int(chunk),
+            int(parallel_min),
+            partial == "keep",
+        )
+    finally:
+        numba.set_parallel_chunksize(outer_chunk)
     t_out = time.perf_counter()
-    node_ijk, node_state, node_child, level_start = nodes
-    voxels = assemble_voxels(node_ijk, node_state, level_start, partial == "keep")
     node_level = np.repeat(np.arange(level + 1, dtype=np.int8), np.diff(level_start))
+    stats = {
+        k: counts[:, j].tolist() for j, k in enumerate(("tests", "camera_tests", "full", "partial", "empty"))
+    }
     t_end = time.perf_counter()
     stats.update(
         n_cameras=len(cameras),
@@ -398,7 +377,7 @@ def carve(
         phase_ms={
             "check": 1e3 * (t_sat - t_start),
             "sat": 1e3 * (t_levels - t_sat),
-            "levels": stats.pop("level_ms"),
+            "octree": 1e3 * (t_out - t_levels),
             "output": 1e3 * (t_end - t_out),
         },
     )

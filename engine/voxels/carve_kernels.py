@@ -9,9 +9,11 @@ distortion kernel and the near plane, passed in as ``near``); summed-area tables
 Per-camera arrays (c cameras): base (c, 3) camera-frame position of the root min corner;
 E (c, 3, 3) with E[c, a] the camera-frame vector of one node edge along world axis a at the
 level being tested; intr (c, 4) fx, fy, cx, cy; dist (c, 5) k1, k2, p1, p2, k3; dinfo (c, 6)
-has_dist, undistorted image box x0, x1, y0, y1 (normalised), r_max^2; sizes (c, 2) int64
-(h, w); sats (c, H + 1, W + 1) int32. Arrays are indexed, never sliced, inside the loops (a
-slice costs two reference-count updates). Views still to test are bits of an int64.
+has_dist, undistorted image box x0, x1, y0, y1 (normalised), r_max^2; sizes (c, 6) int64
+(h, w, then the foreground box's first row and column, height and width); sats (c, H + 1,
+W + 1) int32, the tables of the foreground boxes (:func:`engine.voxels.sat.cropped_tables`).
+Arrays are indexed, never sliced, inside the loops (a slice costs two reference-count updates).
+Views still to test are bits of an int64.
 """
 
 from __future__ import annotations
@@ -22,8 +24,23 @@ import numpy as np
 from numba import njit, prange
 
 from ..cameras.projection import normalised_to_pixel
+from .octree_kernels import assemble_voxels, count_states, next_level
 
 EMPTY, FULL, PARTIAL = 0, 1, 2  # as engine.hull (kept literal here: numba globals are frozen)
+
+
+@njit(cache=True, inline="always")
+def _count(c, r0, r1, c0, c1, sizes, sats):
+    """Foreground pixels of view c in rows r0..r1, columns c0..c1 (inclusive, inside the image)
+    from its table of the foreground box (engine.voxels.sat.cropped_tables): the rectangle is
+    clipped to the box, outside which there is no foreground."""
+    a0 = max(r0 - sizes[c, 2], 0)
+    a1 = min(r1 - sizes[c, 2], sizes[c, 4] - 1)
+    b0 = max(c0 - sizes[c, 3], 0)
+    b1 = min(c1 - sizes[c, 3], sizes[c, 5] - 1)
+    if a1 < a0 or b1 < b0:
+        return 0
+    return sats[c, a1 + 1, b1 + 1] - sats[c, a0, b1 + 1] - sats[c, a1 + 1, b0] + sats[c, a0, b0]
 
 
 @njit(cache=True, inline="always")
@@ -43,7 +60,7 @@ def _rect_state(umin, umax, vmin, vmax, padt, c, sizes, sats, pad, pad_full):
         c1 = int(math.floor(hi_x)) + 1
         r0 = int(math.ceil(lo_y))
         r1 = int(math.floor(hi_y)) + 1
-        count = sats[c, r1, c1] - sats[c, r0, c1] - sats[c, r1, c0] + sats[c, r0, c0]
+        count = _count(c, r0, r1 - 1, c0, c1 - 1, sizes, sats)
         if count == (c1 - c0) * (r1 - r0):
             return FULL
         if count == 0:
@@ -63,8 +80,7 @@ def _rect_state(umin, umax, vmin, vmax, padt, c, sizes, sats, pad, pad_full):
     r1 = min(int(math.floor(min(hi_y, float(h)))), h - 1)
     if c1 < c0 or r1 < r0:
         return EMPTY
-    count = sats[c, r1 + 1, c1 + 1] - sats[c, r0, c1 + 1] - sats[c, r1 + 1, c0] + sats[c, r0, c0]
-    if count == 0:
+    if _count(c, r0, r1, c0, c1, sizes, sats) == 0:
         return EMPTY
     return PARTIAL
 
@@ -209,6 +225,59 @@ def _classify_root(base, E, intr, dist, dinfo, sizes, sats, pad, pad_full, near,
 CHILD_BASE = np.array([(k & 1) + 3 * ((k >> 1) & 1) + 9 * ((k >> 2) & 1) for k in range(8)], np.int64)
 CORNER_STEP = CHILD_BASE.copy()
 CHILD_POINTS = np.array([sum(1 << int(b + o) for o in CORNER_STEP) for b in CHILD_BASE], np.int64)
+#: Children still alive for the straight projection of all 27 lattice points (fewer: only the
+#: points they need, one by one).
+FAST_MIN_ALIVE = 4
+
+
+@njit(cache=True, inline="always")
+def _pinhole_lattice(x0, y0, z0, e00, e01, e02, e10, e11, e12, e20, e21, e22, fx, fy, cx, cy, scratch):
+    """Pixels of the 27 lattice points of a parent's children in a camera without distortion
+    into scratch rows 2 (u) and 3 (v), then the children's pixel boxes: umin, umax, vmin, vmax
+    of child k in rows 10, 11, 4, 5 at column k (the other rows are work space). Returns the
+    smallest lattice depth (mm); the boxes are only meaningful when it exceeds the near plane.
+    Same arithmetic, point by point, as the general loop of :func:`_classify_block`, so the
+    same boxes bit for bit."""
+    us = scratch[2]
+    vs = scratch[3]
+    zmin = np.inf
+    for lz in range(3):
+        for ly in range(3):
+            for lx in range(3):
+                n = lx + 3 * ly + 9 * lz
+                z = z0 + lx * e02 + ly * e12 + lz * e22
+                zmin = min(zmin, z)
+                iz = 1.0 / z
+                xn = (x0 + lx * e00 + ly * e10 + lz * e20) * iz
+                yn = (y0 + lx * e01 + ly * e11 + lz * e21) * iz
+                us[n] = fx * xn + cx
+                vs[n] = fy * yn + cy
+    # the boxes of the 8 children as separable min / max: along x (27 -> 18 points), y (-> 12),
+    # z (-> 8); a min or max is exact, so the order does not change the result
+    for lz in range(3):
+        for ly in range(3):
+            for a in range(2):
+                n = a + 3 * ly + 9 * lz
+                m = a + 2 * ly + 6 * lz
+                scratch[4, m] = min(us[n], us[n + 1])
+                scratch[5, m] = max(us[n], us[n + 1])
+                scratch[6, m] = min(vs[n], vs[n + 1])
+                scratch[7, m] = max(vs[n], vs[n + 1])
+    for lz in range(3):
+        for b in range(2):
+            for a in range(2):
+                m = a + 2 * b + 6 * lz
+                o = a + 2 * b + 4 * lz
+                scratch[0, o] = min(scratch[4, m], scratch[4, m + 2])
+                scratch[1, o] = max(scratch[5, m], scratch[5, m + 2])
+                scratch[8, o] = min(scratch[6, m], scratch[6, m + 2])
+                scratch[9, o] = max(scratch[7, m], scratch[7, m + 2])
+    for k in range(8):
+        scratch[10, k] = min(scratch[0, k], scratch[0, k + 4])
+        scratch[11, k] = max(scratch[1, k], scratch[1, k + 4])
+        scratch[4, k] = min(scratch[8, k], scratch[8, k + 4])
+        scratch[5, k] = max(scratch[9, k], scratch[9, k + 4])
+    return zmin
 
 
 @njit(cache=True)
@@ -264,9 +333,11 @@ def _classify_block(
                 continue
             q0 = 8 * p
             need = np.int64(0)  # lattice points of the children still alive
+            alive = 0
             for k in range(8):
                 if state[q0 + k] != EMPTY:
                     need |= CHILD_POINTS[k]
+                    alive += 1
             if need == 0:
                 continue
             fi = 2.0 * pijk[p, 0]
@@ -275,6 +346,35 @@ def _classify_block(
             x0 = base[c, 0] + fi * e00 + fj * e10 + fk * e20
             y0 = base[c, 1] + fi * e01 + fj * e11 + fk * e21
             z0 = base[c, 2] + fi * e02 + fj * e12 + fk * e22
+            if not has_dist and alive >= FAST_MIN_ALIVE:  # else only the points needed
+                zmin = _pinhole_lattice(
+                    x0, y0, z0, e00, e01, e02, e10, e11, e12, e20, e21, e22, fx, fy, cx, cy, scratch
+                )
+                if zmin > near:  # every lattice point in front: the fast path
+                    for k in range(8):
+                        q = q0 + k
+                        if state[q] == EMPTY:
+                            continue
+                        ntests[q] += 1
+                        r = _rect_state(
+                            scratch[10, k],
+                            scratch[11, k],
+                            scratch[4, k],
+                            scratch[5, k],
+                            pad,
+                            c,
+                            sizes,
+                            sats,
+                            pad,
+                            pad_full,
+                        )
+                        if r == EMPTY:
+                            state[q] = EMPTY
+                            views_out[q] = 0
+                        elif r == PARTIAL:
+                            state[q] = PARTIAL
+                            views_out[q] |= bit
+                    continue
             behind = np.int64(0)
             for lz in range(3):
                 for ly in range(3):
@@ -384,7 +484,7 @@ def _classify_children(
     npar = pijk.shape[0]
     nchunk = (npar + chunk - 1) // chunk
     for ch in prange(nchunk):
-        scratch = np.empty((4, 27))
+        scratch = np.empty((12, 27))
         _classify_block(
             ch * chunk,
             min(npar, (ch + 1) * chunk),
@@ -408,28 +508,118 @@ def _classify_children(
 
 
 @njit(cache=True)
-def _classify_children_serial(
-    pijk, pviews, base, E, intr, dist, dinfo, sizes, sats, pad, pad_full, near, state, views_out, ntests
+def carve_octree(
+    base, E_all, intr, dist, dinfo, sizes, sats, pad, pad_full, near, level, chunk, parallel_min, keep_partial
 ):
-    """:func:`_classify_children` on one thread (small levels: no parallel launch)."""
-    scratch = np.empty((4, 27))
-    _classify_block(
-        0,
-        pijk.shape[0],
-        pijk,
-        pviews,
-        base,
-        E,
-        intr,
-        dist,
-        dinfo,
-        sizes,
-        sats,
-        pad,
-        pad_full,
-        near,
-        scratch,
-        state,
-        views_out,
-        ntests,
-    )
+    """Every level of the octree in one call (no interpreter between levels), then the output.
+
+    E_all : (level + 1, c, 3, 3) edge vectors of every level; other per-camera arrays as the
+    module doc. Levels with at least ``parallel_min`` partial parents run
+    :func:`_classify_children` (work items of ``chunk`` parents; the caller sets numba's
+    parallel chunk size, :func:`engine.voxels.carve.carve` 1 item), smaller ones on this thread.
+
+    Returns
+    -------
+    node_ijk (M, 3) int32, node_state (M,) int8, node_child (M,) int32, level_start
+    (level + 2,) int64 : the nodes of every level, level by level (:class:`engine.voxels.hull.Hull`);
+    voxels (N, 3) int32 : :func:`engine.voxels.octree_kernels.assemble_voxels`;
+    counts (level + 1, 5) int64 : per level nodes tested, node-view tests, full, partial, empty.
+    """
+    counts = np.zeros((level + 1, 5), np.int64)
+    scratch = np.empty((12, 27))  # of the levels run on this thread
+    ijk = np.zeros((1, 3), np.int32)
+    state = np.empty(1, np.int8)
+    views = np.empty(1, np.int64)
+    ntests = np.empty(1, np.int32)
+    _classify_root(base, E_all[0], intr, dist, dinfo, sizes, sats, pad, pad_full, near, state, views, ntests)
+    ijks = [ijk]
+    states = [state]
+    childs = []
+    ne, nf, npart, nv = count_states(state, ntests)
+    counts[0, 0] = 1
+    counts[0, 1] = nv
+    counts[0, 2] = nf
+    counts[0, 3] = npart
+    counts[0, 4] = ne
+    start = 1
+    for lev in range(1, level + 1):
+        child = np.empty(ijk.shape[0], np.int32)
+        parents, pviews, ijk = next_level(ijk, state, views, start, child)
+        childs.append(child)
+        n = ijk.shape[0]
+        start += n
+        state = np.empty(n, np.int8)
+        views = np.empty(n, np.int64)
+        ntests = np.empty(n, np.int32)
+        E = E_all[lev]
+        if parents.shape[0] >= parallel_min:
+            _classify_children(
+                parents,
+                pviews,
+                base,
+                E,
+                intr,
+                dist,
+                dinfo,
+                sizes,
+                sats,
+                pad,
+                pad_full,
+                near,
+                chunk,
+                state,
+                views,
+                ntests,
+            )
+        elif n:  # a small level on this thread: no parallel launch
+            _classify_block(
+                0,
+                parents.shape[0],
+                parents,
+                pviews,
+                base,
+                E,
+                intr,
+                dist,
+                dinfo,
+                sizes,
+                sats,
+                pad,
+                pad_full,
+                near,
+                scratch,
+                state,
+                views,
+                ntests,
+            )
+        ijks.append(ijk)
+        states.append(state)
+        ne, nf, npart, nv = count_states(state, ntests)
+        counts[lev, 0] = n
+        counts[lev, 1] = nv
+        counts[lev, 2] = nf
+        counts[lev, 3] = npart
+        counts[lev, 4] = ne
+    last = np.empty(ijk.shape[0], np.int32)
+    last[:] = -1  # the finest level has no children
+    childs.append(last)
+    level_start = np.zeros(level + 2, np.int64)
+    for lev in range(level + 1):
+        level_start[lev + 1] = level_start[lev] + counts[lev, 0]
+    m = level_start[level + 1]
+    node_ijk = np.empty((m, 3), np.int32)
+    node_state = np.empty(m, np.int8)
+    node_child = np.empty(m, np.int32)
+    for lev in range(level + 1):
+        o = level_start[lev]
+        a = ijks[lev]
+        s = states[lev]
+        ch = childs[lev]
+        for q in range(a.shape[0]):
+            node_ijk[o + q, 0] = a[q, 0]
+            node_ijk[o + q, 1] = a[q, 1]
+            node_ijk[o + q, 2] = a[q, 2]
+            node_state[o + q] = s[q]
+            node_child[o + q] = ch[q]
+    voxels = assemble_voxels(node_ijk, node_state, level_start, keep_partial)
+    return node_ijk, node_state, node_child, level_start, voxels, counts
