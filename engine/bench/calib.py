@@ -30,6 +30,14 @@ from .common import print_table
 TARGETS = {"focal %": 0.2, "principal % w": 0.3, "centre mm": 0.7, "rotation deg": 0.08}
 
 
+def rotation_deg(dR):
+    """The angle of a rotation matrix (3, 3), deg: ``atan2(sin, cos)`` of its skew and symmetric
+    parts, accurate near 0 too (``arccos`` of the trace turns a rounding error of 1e-16 into
+    1e-6 deg)."""
+    s = np.linalg.norm([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]]) / 2
+    return float(np.degrees(np.arctan2(s, (np.trace(dR) - 1) / 2)))
+
+
 def rig_errors(true, est):
     """(n_cameras, 4) errors: focal %, principal point % of width, centre mm, rotation deg,
     after the best rigid alignment of ``est``'s centres onto ``true``'s (module doc)."""
@@ -40,8 +48,7 @@ def rig_errors(true, est):
     A = U @ np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))]) @ Vt  # est -> true
     out = []
     for c, e in zip(true, est):
-        dR = c.R @ (e.R @ A.T).T
-        ang = np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1)))
+        ang = rotation_deg(c.R @ (e.R @ A.T).T)
         f = 100 * max(abs(e.K[0, 0] / c.K[0, 0] - 1), abs(e.K[1, 1] / c.K[1, 1] - 1))
         pp = 100 * max(abs(e.K[0, 2] - c.K[0, 2]), abs(e.K[1, 2] - c.K[1, 2])) / c.width
         out.append((f, pp, float(np.linalg.norm(A @ (e.center - qm) + pm - c.center)), ang))
