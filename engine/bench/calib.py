@@ -10,10 +10,11 @@ printed size fixes the scale, so a scale error is an error to see, not to align 
 Rows: the old default (the dense refinement of extrinsics and board poses, intrinsics fixed per
 camera, every view), the old ``--refine-intrinsics``, the per-camera calibration alone (the
 joint solve's start), the joint default; the same for cameras without distortion
-(``--no-distortion``) and for a rig of 4 cameras, and the joint solve with p1 = p2 = 0 held
-(``--no-tangential``: the truth's lenses have none). The scale rows time the default on synthetic
-corners (projected, 0.1 px noise, no renders) of 10,000 camera-views, the joint solve of all
-of them, and the old dense solver against the sparse one on a smaller set.
+(``--no-distortion``) and for a rig of 4 cameras, and the joint solve with p1, p2 free in every
+camera (no significance test, :data:`engine.cameras.calib.joint.TANGENTIAL_ALPHA`) and held at 0
+in every camera (``--no-tangential``: the truth's lenses have none). The scale rows time the
+default on synthetic corners (projected, 0.1 px noise, no renders) of 10,000 camera-views, the
+joint solve of all of them, and the old dense solver against the sparse one on a smaller set.
 """
 
 from __future__ import annotations
@@ -96,6 +97,7 @@ def accuracy_rows(seed=0, progress=print):
             runs.append(("old --refine-intrinsics", dict(method="dense", max_views=None)))
         runs += [("per-camera init", dict(method="init")), ("joint (default)", dict())]
         if distorted:
+            runs.append(("joint, p1 p2 free in every camera", dict(tangential_alpha=None)))
             runs.append(("joint --no-tangential", dict(fix_tangential=True)))
         for name, kw in runs:
             res, s = _timed(calibrate, dets, sizes, board, zero_distortion=zd, **kw)

@@ -18,6 +18,7 @@ from ..cameras.calib import (
     write_board,
 )
 from ..cameras.calib.fisheye import calibrate_fisheye
+from ..cameras.calib.joint import TANGENTIAL_ALPHA
 from ..cameras.calib.solve import DEFAULT_MAX_VIEWS, check_counts
 from ..cameras.calib.sparse import CAUCHY_PX
 from ..cameras.camera import save_cameras
@@ -109,7 +110,13 @@ def add_command(subparsers) -> None:
     s.add_argument(
         "--no-tangential",
         action="store_true",
-        help="keep p1 = p2 = 0 (well-centred lenses; they trade against the principal point)",
+        help="keep p1 = p2 = 0 in every camera (well-centred lenses; they trade against the principal "
+        "point). By default each camera keeps them only if they are significantly non-zero",
+    )
+    s.add_argument(
+        "--keep-tangential",
+        action="store_true",
+        help="keep p1, p2 free in every camera, significant or not",
     )
     s.add_argument(
         "--fix-intrinsics",
@@ -164,11 +171,14 @@ def run_calibration(args) -> None:
         raise CalibrationError(f"--max-views must be 0 (every view) or more, got {args.max_views}")
     if args.fix_intrinsics and args.refine_intrinsics:
         raise CalibrationError("--fix-intrinsics and --refine-intrinsics contradict each other")
+    if args.keep_tangential and args.no_tangential:
+        raise CalibrationError("--keep-tangential and --no-tangential contradict each other")
     if args.world != "board" and not (args.world.startswith("camera:") and len(args.world) > 7):
         raise CalibrationError(f"--world must be 'board' or 'camera:NAME', got {args.world!r}")
-    if args.fisheye and (args.k3 or args.no_distortion or args.refine_intrinsics):
+    if args.fisheye and (args.k3 or args.no_distortion or args.refine_intrinsics or args.keep_tangential):
         raise CalibrationError(
-            "--fisheye fits k1..k4 per camera: drop --k3, --no-distortion, --refine-intrinsics"
+            "--fisheye fits k1..k4 per camera: drop --k3, --no-distortion, --refine-intrinsics, "
+            "--keep-tangential"
         )
     offsets = given_offsets(args)
     if args.estimate_offsets and offsets:
@@ -226,6 +236,7 @@ def _solve(args, board, dets, sizes, bars):
         min_views=args.min_views,
         fix_k3=not args.k3,
         fix_tangential=args.no_tangential,
+        tangential_alpha=None if args.keep_tangential else TANGENTIAL_ALPHA,
         zero_distortion=args.no_distortion,
         refine_intrinsics=not args.fix_intrinsics,
         max_views=args.max_views or None,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 
@@ -20,6 +21,10 @@ class CameraReport:
     usable: int = 0
     #: the joint solve's diagnostics (:func:`.quality.camera_quality`); arrays for the plots
     quality: dict = field(default_factory=dict)
+    #: the joint solve's choice of lens model (:func:`.joint.joint_refine`): the Wald statistic
+    #: of p1, p2 after the first solve (NaN where they were held from the start) and whether
+    #: they stayed free; empty for the other methods
+    tangential: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {
@@ -32,7 +37,15 @@ class CameraReport:
             "dropped_views": list(self.dropped),
             "usable_views": self.usable,
             **_quality_json(self.quality),
+            **_tangential_json(self.tangential),
         }
+
+
+def _tangential_json(t: dict) -> dict:
+    if not t:
+        return {}
+    z = t["statistic"]
+    return {"tangential": {"statistic": round(z, 3) if math.isfinite(z) else None, "kept": t["kept"]}}
 
 
 def _quality_json(q: dict) -> dict:
@@ -116,5 +129,12 @@ def format_report(result: CalibrationResult) -> str:
     lines.append(
         f"world: {result.world}; {len(result.board_poses)} board poses; joint RMS {result.rms_px:.3f} px"
     )
+    held = [
+        r.name
+        for r in result.reports
+        if r.tangential and math.isfinite(r.tangential["statistic"]) and not r.tangential["kept"]
+    ]
+    if held:
+        lines.append(f"p1, p2 not significant, held at 0: {', '.join(held)}")
     lines += [f"warning: {w['message']}" for w in result.warnings]
     return "\n".join(lines)

@@ -12,7 +12,7 @@ from ...errors import CalibrationError
 from ..camera import make_camera
 from .board import Board
 from .bundle import _bundle, _project
-from .joint import joint_refine
+from .joint import TANGENTIAL_ALPHA, joint_refine
 from .percam import DEFAULT_INIT_VIEWS, _intrinsics, _pose_views, _spans
 from .quality import camera_quality, shared_counts
 from .report import CalibrationResult, CameraReport
@@ -108,6 +108,7 @@ def calibrate(
     max_views: int | None = DEFAULT_MAX_VIEWS,
     init_views: int | None = DEFAULT_INIT_VIEWS,
     loss_px: float = CAUCHY_PX,
+    tangential_alpha: float | None = TANGENTIAL_ALPHA,
     progress=None,
 ) -> CalibrationResult:
     """Intrinsics per camera, then every camera in one world frame, then one joint solve.
@@ -126,7 +127,11 @@ def calibrate(
     fix_k3 : bool
         Keep k3 = 0 (webcams and phones rarely need it; it overfits with few views).
     fix_tangential : bool
-        Keep p1 = p2 = 0 (a well-centred lens): they trade against the principal point.
+        Keep p1 = p2 = 0 in every camera (well-centred lenses): they trade against the principal
+        point. By default each camera keeps them only if its corners ask for them.
+    tangential_alpha : float or None
+        Significance level of that test (:data:`.joint.TANGENTIAL_ALPHA`: after a first joint
+        solve, p1, p2 not significantly non-zero are held at 0); None keeps them free everywhere.
     zero_distortion : bool
         Assume distortion-free cameras (undistorted or synthetic images).
     refine_intrinsics : bool
@@ -160,6 +165,13 @@ def calibrate(
         raise CalibrationError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     if not (isinstance(loss_px, (int, float)) and np.isfinite(loss_px) and loss_px > 0):
         raise CalibrationError(f"loss scale must be a positive number of px, got {loss_px!r}")
+    if tangential_alpha is not None and not (
+        isinstance(tangential_alpha, (int, float)) and 0 < tangential_alpha < 1
+    ):
+        raise CalibrationError(
+            "the tangential terms' significance level must be between 0 and 1 (or None), "
+            f"got {tangential_alpha!r}"
+        )
     _check_detections(detections, sizes, board)
     obj = board.object_points()
     flags = (cv2.CALIB_FIX_K3 if fix_k3 else 0) | (cv2.CALIB_ZERO_TANGENT_DIST if fix_tangential else 0)
@@ -229,7 +241,7 @@ def calibrate(
     iterations = 0
     if method == "joint":
         step = None if progress is None else (lambda i, n, _cost: progress("joint", i, n))
-        cam_pose, view_pose, intr, res, weights, iterations = joint_refine(
+        cam_pose, view_pose, intr, res, weights, iterations, tangential = joint_refine(
             cams,
             obs,
             cam_pose,
@@ -240,9 +252,12 @@ def calibrate(
             distortion=not zero_distortion,
             k3=not fix_k3,
             tangential=not fix_tangential,
+            tangential_alpha=tangential_alpha,
             loss_px=loss_px,
             progress=step,
         )
+        for c in cams:
+            reports[c].tangential = {"statistic": tangential[c][0], "kept": tangential[c][1]}
     else:
         if method == "dense":
             cam_pose, view_pose, intr, _ = _bundle(

@@ -38,15 +38,9 @@ MAX_ITERATIONS = 100
 LAMBDA0 = 1e-4
 TOLERANCE = 1e-10
 N_CAM = 15
-#: A weak prior on the tangential terms p1, p2 (zero-mean; the deviation in the corners' own
-#: units, squared px at unit weight: at 0.1 px of corner noise it is a deviation of 1e-3). They
-#: trade against the principal point (2 px of cx at f = 1100 px turns the camera 0.1 deg), and a
-#: lens whose corners do not ask for them should not get them. Measured (`bench calib`, 6 and 4
-#: cameras without tangential distortion): worst rotation 0.091 -> 0.086 and 0.115 -> 0.076 deg;
-#: a deviation of 3e-3 or 1e-3 would do more there (1e-3: 0.022 deg) but pulls the real 2e-3 of
-#: tests/engine/cameras/test_calib.py's tangential camera to 0 (``--no-tangential`` holds them at 0).
-TANGENTIAL_SIGMA = 1e-2
-_TAN = (6, 7)
+#: Indices of the tangential terms p1, p2 among a camera's parameters (the lens model is chosen
+#: per camera by their significance: :meth:`JointProblem.tangential_statistics`).
+TANGENTIAL = (6, 7)
 
 
 def rodrigues(w):
@@ -174,12 +168,7 @@ class JointProblem:
         return 1.0 / (1.0 + s), float(self.loss_px**2 * np.sum(np.log1p(s)))
 
     def cost(self, params):
-        return self.weights(self.project(params))[1] + self._prior_cost(params[0])
-
-    def _prior_cost(self, intr):
-        """The tangential prior's cost (squares, as the corners'): only where p1, p2 are free."""
-        tan = intr[:, list(_TAN)] / TANGENTIAL_SIGMA
-        return float(np.sum(self.cam_mask[:, list(_TAN)] * tan**2))
+        return self.weights(self.project(params))[1]
 
     # -- the normal equations -----------------------------------------------------------------
 
@@ -206,16 +195,11 @@ class JointProblem:
         np.add.at(gc, self.pair_cam, np.einsum("pki,pk->pi", wJc, r))
         gv = np.zeros((nv, 6))
         np.add.at(gv, self.pair_view, np.einsum("pki,pk->pi", wJv, r))
-        intr = params[0]
-        for j in _TAN:  # the tangential prior: rows p / sigma, Jacobian 1 / sigma where free
-            free = self.cam_mask[:, j]
-            U[:, j, j] += free / TANGENTIAL_SIGMA**2
-            gc[:, j] += free * intr[:, j] / TANGENTIAL_SIGMA**2
-        return U, V, W, gc, gv, cost + self._prior_cost(intr)
+        return U, V, W, gc, gv, cost
 
-    def schur_step(self, blocks, lam):
-        """The damped Gauss-Newton step ``(H + lam diag(H)) d = -g`` by the Schur complement over
-        the board poses -> (d_cam (nc, 15), d_view (nv, 6))."""
+    def reduced_system(self, blocks, lam):
+        """The damped reduced camera system: ``S`` (15 nc, 15 nc), its right-hand side
+        (nc, 15) and the damped board blocks' inverses (nv, 6, 6)."""
         U, V, W, gc, gv, _ = blocks
         nc, nv = len(self.cams), len(self.views)
         U = _damp(U, lam)
@@ -230,7 +214,14 @@ class JointProblem:
         for a in range(nc):
             S[a * N_CAM : (a + 1) * N_CAM, a * N_CAM : (a + 1) * N_CAM] += U[a]
         rhs = -gc + np.einsum("vaik,vk->ai", Yf, gv)
-        S = 0.5 * (S + S.T)
+        return 0.5 * (S + S.T), rhs, Vi
+
+    def schur_step(self, blocks, lam):
+        """The damped Gauss-Newton step ``(H + lam diag(H)) d = -g`` by the Schur complement over
+        the board poses -> (d_cam (nc, 15), d_view (nv, 6))."""
+        nc, nv = len(self.cams), len(self.views)
+        W, gv = blocks[2], blocks[4]
+        S, rhs, Vi = self.reduced_system(blocks, lam)
         dc = cholesky_solve(S, rhs.ravel())
         if dc is None:  # not positive definite (cannot happen with damping, but never crash)
             dc = np.linalg.lstsq(S, rhs.ravel(), rcond=None)[0]
@@ -239,6 +230,44 @@ class JointProblem:
         np.add.at(back, self.pair_view, np.einsum("pij,pi->pj", W, dc[self.pair_cam]))
         dv = np.einsum("vij,vj->vi", Vi, -gv - back)
         return dc * self.cam_mask, dv * self.view_mask
+
+    # -- the lens model ------------------------------------------------------------------------
+
+    def tangential_statistics(self, params):
+        """The Wald statistic of each camera's (p1, p2) at a solution: (nc,) float64, NaN where
+        they are held (or the system is singular).
+
+        ``z = p^T C^-1 p / s^2``, with ``C`` the (p1, p2) block of the inverse reduced camera
+        system (undamped: the board poses and every other
+        parameter re-optimised, so ``z s^2`` is the rise of the weighted squares when p1 = p2 = 0
+        is imposed, to second order) and ``s^2`` the weighted squares per degree of freedom.
+        Under p1 = p2 = 0 it follows a chi-square of 2 degrees of freedom.
+        """
+        nc = len(self.cams)
+        out = np.full(nc, np.nan)
+        free = self.cam_mask[:, TANGENTIAL[0]] > 0
+        if not free.any():
+            return out
+        S, _, _ = self.reduced_system(self.normal_equations(params), 0.0)
+        idx = np.array([a * N_CAM + j for a in np.nonzero(free)[0] for j in TANGENTIAL])
+        E = np.zeros((len(S), len(idx)))
+        E[idx, np.arange(len(idx))] = 1.0
+        X = cholesky_solve(S, E)
+        if X is None:
+            return out
+        C = X[idx]
+        res = self.project(params)
+        w, _ = self.weights(res)
+        w = w * self.valid
+        dof = 2.0 * np.sum(w) - np.sum(self.cam_mask) - np.sum(self.view_mask)
+        s2 = float(np.sum(w * np.sum(res**2, axis=-1))) / max(dof, 1.0)
+        for k, a in enumerate(np.nonzero(free)[0]):
+            (c11, c12), (c21, c22) = C[2 * k : 2 * k + 2, 2 * k : 2 * k + 2]
+            p1, p2 = params[0][a, TANGENTIAL[0]], params[0][a, TANGENTIAL[1]]
+            det = c11 * c22 - c12 * c21
+            if det > 0 and s2 > 0:
+                out[a] = (c22 * p1 * p1 - (c12 + c21) * p1 * p2 + c11 * p2 * p2) / det / s2
+        return out
 
     # -- parameters -----------------------------------------------------------------------------
 
@@ -274,10 +303,10 @@ def spd_inverse(V):
 
 
 def cholesky_solve(A, b):
-    """Solve ``A x = b`` for a symmetric positive definite ``A`` ((n, n), n ~ 100) by a Cholesky
-    factorisation in plain numpy, in a fixed order of operations: LAPACK's through a threaded
-    BLAS rounds differently with the thread count, and the solve must not. None if ``A`` is not
-    positive definite."""
+    """Solve ``A x = b`` for a symmetric positive definite ``A`` ((n, n), n ~ 100; ``b`` (n,) or
+    (n, k)) by a Cholesky factorisation in plain numpy, in a fixed order of operations: LAPACK's
+    through a threaded BLAS rounds differently with the thread count, and the solve must not.
+    None if ``A`` is not positive definite."""
     n = len(A)
     L = np.zeros_like(A)
     for j in range(n):
@@ -286,13 +315,15 @@ def cholesky_solve(A, b):
             return None
         L[j, j] = np.sqrt(d)
         L[j + 1 :, j] = (A[j + 1 :, j] - np.sum(L[j + 1 :, :j] * L[j, :j], axis=1)) / L[j, j]
-    y = np.zeros(n)
+    b = np.asarray(b, dtype=np.float64)
+    B = b.reshape(n, -1)
+    y = np.zeros_like(B)
     for i in range(n):
-        y[i] = (b[i] - np.sum(L[i, :i] * y[:i])) / L[i, i]
-    x = np.zeros(n)
+        y[i] = (B[i] - np.sum(L[i, :i, None] * y[:i], axis=0)) / L[i, i]
+    x = np.zeros_like(B)
     for i in range(n - 1, -1, -1):
-        x[i] = (y[i] - np.sum(L[i + 1 :, i] * x[i + 1 :])) / L[i, i]
-    return x
+        x[i] = (y[i] - np.sum(L[i + 1 :, i, None] * x[i + 1 :], axis=0)) / L[i, i]
+    return x.reshape(b.shape)
 
 
 def _damp(H, lam):

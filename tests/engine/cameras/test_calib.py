@@ -493,3 +493,9 @@ def test_cli_errors_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "camera 'cam01': the board was not found" in err and err.count("\n") == 2
     assert main(["calib", "board", "--squares", "7by5", "--out", "x.png"]) == 2
+    capsys.readouterr()
+    images, board_json = str(tmp_path / "imgs"), str(tmp_path / "board.json")
+    both = ["--keep-tangential", "--no-tangential"]
+    assert main(["calib", "run", "--images", images, "--board", board_json, "--out", "x.json", *both]) == 2
+    err = capsys.readouterr().err
+    assert "--keep-tangential and --no-tangential contradict each other" in err and err.count("\n") == 1

@@ -17,7 +17,9 @@ from engine.bench.calib import rig_errors
 from engine.bench.calib_rig import board_poses, rig_cameras, synthetic_views
 from engine.cameras import calib
 from engine.cameras.calib import CalibrationError, Detection
-from engine.cameras.calib.sparse import JointProblem, rodrigues
+from engine.cameras.calib.joint import TANGENTIAL_ALPHA, free_mask
+from engine.cameras.calib.sparse import JointProblem, rodrigues, solve_joint
+from engine.cameras.camera import make_camera
 from engine.cli import main
 from tests.engine.cameras.test_calib import MARGIN_MM, PX_PER_MM, synthetic_rig
 
@@ -97,13 +99,6 @@ def test_schur_step_equals_dense_solve(anchor):
     # the same damped normal equations, assembled and solved densely (fixed parameters: identity)
     w = np.repeat(pr.weights(res)[0].ravel(), 2)
     H, g = Ja.T @ (w[:, None] * Ja), Ja.T @ (w * res.ravel())
-    from engine.cameras.calib.sparse import TANGENTIAL_SIGMA
-
-    for a in range(len(pr.cams)):  # the tangential prior's rows p / sigma, where p1, p2 are free
-        for j in (6, 7):
-            i, free = a * 15 + j, pr.cam_mask[a, j]
-            H[i, i] += free / TANGENTIAL_SIGMA**2
-            g[i] += free * params[0][a, j] / TANGENTIAL_SIGMA**2
     lam = 1e-3
     d = np.diag(H)
     delta = np.linalg.solve(H + np.diag(lam * d + np.where(d > 0, 1e-12 * (1 + d), 1.0)), -g)
@@ -147,11 +142,101 @@ def test_no_distortion_keeps_distortion_zero(board):
 def test_no_tangential_holds_p1_p2_and_frees_the_principal_point(board, rig, joint):
     cams, _, dets, sizes = rig
     res = calib.calibrate(dets, sizes, board, fix_tangential=True)
-    assert all(np.all(c.dist[2:] == 0) for c in res.cameras) and any(c.dist[2] != 0 for c in joint.cameras)
+    free = calib.calibrate(dets, sizes, board, tangential_alpha=None)
+    assert all(np.all(c.dist[2:] == 0) for c in res.cameras) and all(c.dist[2] != 0 for c in free.cameras)
+    assert all(not r.tangential["kept"] and np.isnan(r.tangential["statistic"]) for r in res.reports)
     # the truth has no tangential distortion: without p1, p2 to trade against, the principal
     # point and so the rotations come out better (measured seed 3: 0.24 -> 0.05 %, 0.22 -> 0.03 deg)
-    e_free, e_fixed = rig_errors(cams, joint.cameras).max(0), rig_errors(cams, res.cameras).max(0)
+    e_free, e_fixed = rig_errors(cams, free.cameras).max(0), rig_errors(cams, res.cameras).max(0)
     assert e_fixed[1] < 0.5 * e_free[1] and e_fixed[3] < 0.5 * e_free[3], (e_free, e_fixed)
+    # the default finds that alone: no camera's p1, p2 are significant, the solve holds them at
+    # 0 and ends where --no-tangential does
+    assert all(not r.tangential["kept"] for r in joint.reports), [r.tangential for r in joint.reports]
+    assert all(np.all(c.dist[2:] == 0) for c in joint.cameras)
+    for a, b in zip(joint.cameras, res.cameras):
+        assert np.allclose(a.K, b.K, atol=1e-3) and np.allclose(a.R, b.R, atol=1e-8)
+
+
+#: Decentred lenses (p1, p2) of two of the mixed rig's cameras: 1.5-2.5 px at the image corners.
+DECENTRED = {"cam02": (2e-3, -1.5e-3), "cam05": (-1.5e-3, -2e-3)}
+
+
+def test_lens_model_per_camera_keeps_real_tangential_terms_only(board):
+    """The benchmark's barrel rig with two decentred lenses: those two keep p1, p2 (and recover
+    them), the four radial ones drop them, and dropping them beats keeping them everywhere."""
+    base = rig_cameras(6, seed=1)
+    cams = [
+        make_camera(
+            c.name, c.width, c.height, c.K, c.R, c.t, (*c.dist[:2], *DECENTRED.get(c.name, (0, 0)), 0)
+        )
+        for c in base
+    ]
+    dets, sizes = synthetic_views(board, cams, board_poses(cams, board, seed=1), noise_px=NOISE_PX, seed=1)
+    res = calib.calibrate(dets, sizes, board)
+    free = calib.calibrate(dets, sizes, board, tangential_alpha=None)
+    limit = -2 * np.log(TANGENTIAL_ALPHA)
+    radial = [i for i, c in enumerate(cams) if c.name not in DECENTRED]
+    for i, (true, est, rep) in enumerate(zip(cams, res.cameras, res.reports)):
+        z, kept = rep.tangential["statistic"], rep.tangential["kept"]
+        if i in radial:
+            # measured (6-camera rigs of seeds 0-6, 24 radial cameras): z 0.1-6.9
+            assert z < limit and not kept and np.all(est.dist[2:4] == 0), (true.name, z)
+        else:
+            # measured (seeds 0-6): z 31-192 (here 159 and 50), |p - truth| up to 1.0e-3
+            # (typically 3e-4)
+            assert z > 1.5 * limit and kept, (true.name, z)
+            assert np.abs(est.dist[2:4] - true.dist[2:4]).max() < 6e-4, (true.dist, est.dist)
+            assert np.all(np.sign(est.dist[2:4]) == np.sign(true.dist[2:4]))
+    # the radial cameras' rotations: measured (seeds 0-6) worst 0.017-0.056 deg here against
+    # 0.10-0.16 deg with p1, p2 free everywhere
+    rot, rot_free = rig_errors(cams, res.cameras)[radial, 3], rig_errors(cams, free.cameras)[radial, 3]
+    assert rot.max() < 0.6 * rot_free.max() and rot.max() < 0.08, (rot, rot_free)
+    assert "p1, p2 not significant, held at 0: cam01, cam03, cam04, cam06" in calib.format_report(res)
+    out = json.loads(json.dumps(res.to_dict()))["cameras"]
+    assert [c["tangential"]["kept"] for c in out] == [c.name in DECENTRED for c in cams]
+
+
+def test_tangential_statistic_is_the_cost_of_dropping_p1_p2(board):
+    """The Wald statistic of a camera's p1, p2 against the likelihood ratio it approximates:
+    the rise of the squares when p1 = p2 = 0 is imposed and everything else re-solved, over
+    the squares per degree of freedom (least squares here: a Cauchy scale far above the noise)."""
+    cams = rig_cameras(4, seed=2)
+    cams[1] = make_camera(
+        *(getattr(cams[1], k) for k in ("name", "width", "height", "K", "R", "t")),
+        (-0.05, 0.05, *DECENTRED["cam02"], 0),
+    )
+    poses = board_poses(cams, board, seed=2)
+    dets, _ = synthetic_views(board, cams, poses, noise_px=NOISE_PX, seed=2)
+    obj = board.object_points()
+    names = [c.name for c in cams]
+    views = sorted({v for d in dets.values() for v in d})
+    obs = {(c, v): (obj[d.ids], d.corners) for c in names for v, d in dets[c].items()}
+    free = {c: free_mask(pose=c != "cam01") for c in names}
+    pr = JointProblem(names, views, obs, free, loss_px=1e6)
+    start = (
+        np.array([[c.K[0, 0], c.K[1, 1], c.K[0, 2], c.K[1, 2], *c.dist] for c in cams]),
+        np.array([c.R for c in cams]),
+        np.array([c.t for c in cams]),
+        np.array([poses[int(v)][0] for v in views]),
+        np.array([poses[int(v)][1] for v in views]),
+    )
+    params, _ = solve_joint(pr, start)
+    z = pr.tangential_statistics(params)
+    res = pr.project(params)
+    s2 = np.sum(res**2) / (2 * pr.valid.sum() - pr.cam_mask.sum() - pr.view_mask.sum())
+    for a in range(len(cams)):
+        held = {c: m.copy() for c, m in free.items()}
+        held[names[a]][[6, 7]] = False
+        pr0 = JointProblem(names, views, obs, held, loss_px=1e6)
+        p0 = (params[0].copy(), *params[1:])
+        p0[0][a, 6:8] = 0.0
+        p0, _ = solve_joint(pr0, p0)
+        ratio = (pr0.cost(p0) - pr.cost(params)) / s2
+        assert z[a] == pytest.approx(ratio, rel=0.02, abs=0.05), (a, z[a], ratio)
+    # the decentred lens stands out (measured: 19.4 against 1.2-2.0; a rig of 4 cameras
+    # seeing 30 board poses, fewer views each than the 6-camera rig above)
+    assert z[1] > 5 * max(z[0], z[2], z[3]), z
+    assert np.isnan(pr0.tangential_statistics(p0)[-1])  # held: no statistic
 
 
 def test_gauge_world_camera_or_board_same_rig(board, rig, joint):
@@ -300,6 +385,8 @@ def test_refuses_bad_settings(board, rig):
         ({"init_views": 0}, "init_views must be a positive integer or None"),
         ({"method": "magic"}, "method must be one of joint, dense, init"),
         ({"loss_px": -1.0}, "loss scale must be a positive"),
+        ({"tangential_alpha": 1.5}, "significance level must be between 0 and 1"),
+        ({"tangential_alpha": 0}, "significance level must be between 0 and 1"),
     ):
         with pytest.raises(CalibrationError, match=match):
             calib.calibrate(dets, sizes, board, **kw)
