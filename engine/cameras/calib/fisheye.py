@@ -2,10 +2,10 @@
 
 Units mm and px; frames as in :mod:`engine.cameras.calib`. (1) Per camera ``cv2.fisheye.calibrate``
 (fx, fy, cx, cy and k1..k4, no skew) on its board views, with one round of outlier-corner
-rejection (the rule of the pinhole calibration: beyond max(:data:`OUTLIER_MIN_PX`,
-:data:`OUTLIER_FACTOR` x the median error)). (2) The board pose of every view from that
-calibration. (3) A breadth-first walk over views seen by two cameras chains the poses into every
-camera's pose in the world frame. (4) A joint refinement of every camera pose, board pose and
+rejection (the pinhole calibration's rule and code, :func:`.percam.drop_outlier_corners`).
+(2) The board pose of every view from that calibration. (3) A breadth-first walk over views seen
+by two cameras chains the poses into every camera's pose in the world frame (the pinhole
+calibration's :func:`.solve._chain`). (4) A joint refinement of every camera pose, board pose and
 (by default) every camera's intrinsics: Levenberg-Marquardt on the pixel residuals through the fisheye model,
 Huber-weighted (:data:`HUBER_PX`), numeric Jacobians per observation, each step solved by the
 Schur complement over the board poses (dense over the cameras' unknowns, 6 x 6 blocks per board
@@ -21,11 +21,9 @@ from ...errors import CalibrationError
 from ...model.rotations import rotation_vector
 from ..camera import make_camera
 from ..fisheye import project_fisheye
+from .percam import drop_outlier_corners
+from .solve import _chain
 
-#: Outlier corners: beyond this many times the camera's median error ...
-OUTLIER_FACTOR = 4.0
-#: ... and beyond this, px.
-OUTLIER_MIN_PX = 0.3
 #: Residuals over this are down-weighted (Huber), px: well above refined-corner noise.
 HUBER_PX = 1.0
 #: Views a camera keeps (the refinement's cost grows with the views: numeric Jacobians).
@@ -78,8 +76,6 @@ def _check(detections, sizes, board, min_corners, min_views):
 
 def _per_camera(name, views, size, obj, min_views, min_corners):
     """(K, D, {view: (R, t) board -> camera}, {view: Detection kept}, rms px, dropped views)."""
-    from .detect import Detection
-
     views = dict(views)
     dropped = []
     for rnd in range(2):
@@ -103,44 +99,11 @@ def _per_camera(name, views, size, obj, min_views, min_corners):
         rms = float(np.sqrt(np.mean(all_err**2)))
         if rnd == 1:
             break
-        thr = max(OUTLIER_MIN_PX, OUTLIER_FACTOR * float(np.median(all_err)))
-        changed = False
-        for k in keys:
-            keep = errs[k] <= thr
-            if keep.all():
-                continue
-            changed = True
-            if keep.sum() < min_corners:
-                del views[k]
-                dropped.append(k)
-            else:
-                views[k] = Detection(views[k].ids[keep], views[k].corners[keep])
+        views, gone, changed = drop_outlier_corners(views, errs, min_corners)
+        dropped += gone
         if not changed:
             break
     return K, D, {k: poses[k] for k in views}, views, rms, sorted(dropped)
-
-
-def _chain(cams, poses, anchor):
-    cam_pose, view_pose = {}, {}
-    if anchor[0] == "camera":
-        cam_pose[anchor[1]] = (np.eye(3), np.zeros(3))
-    else:
-        view_pose[anchor[1]] = (np.eye(3), np.zeros(3))
-    changed = True
-    while changed:
-        changed = False
-        for c in cams:
-            for v in sorted(poses[c]):
-                Rcv, tcv = poses[c][v]  # board at v -> camera c
-                if c in cam_pose and v not in view_pose:
-                    Rc, tc = cam_pose[c]
-                    view_pose[v] = (Rc.T @ Rcv, Rc.T @ (tcv - tc))
-                    changed = True
-                elif v in view_pose and c not in cam_pose:
-                    Rv, tv = view_pose[v]
-                    cam_pose[c] = (Rcv @ Rv.T, tcv - Rcv @ Rv.T @ tv)
-                    changed = True
-    return cam_pose, view_pose
 
 
 def _refine(obs, cam_pose, view_pose, intr, anchor, refine_intrinsics=True):

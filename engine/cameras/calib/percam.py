@@ -70,18 +70,8 @@ def _intrinsics(name, views, size, obj, flags, min_views, min_corners):
             proj, _ = cv2.projectPoints(o, r, t, K, dist)
             errs[k] = np.linalg.norm((proj - i).reshape(-1, 2), axis=1)
             poses[k] = (_rodrigues(r), np.asarray(t, dtype=np.float64).ravel())
-        thr = max(OUTLIER_MIN_PX, OUTLIER_FACTOR * float(np.median(np.concatenate(list(errs.values())))))
-        changed = False
-        for k in keys:
-            keep = errs[k] <= thr
-            if keep.all():
-                continue
-            changed = True
-            if keep.sum() < min_corners:
-                del views[k]
-                dropped.append(k)
-            else:
-                views[k] = Detection(views[k].ids[keep], views[k].corners[keep])
+        views, gone, changed = drop_outlier_corners(views, errs, min_corners)
+        dropped += gone
         if not changed:
             break
     if not np.isfinite(K).all() or not np.isfinite(dist).all():
@@ -110,12 +100,27 @@ def _pose_views(views, K, dist, obj, min_corners):
         poses[v] = (_rodrigues(rv), np.asarray(tv, dtype=np.float64).ravel())
     if not errs:
         return poses, kept, dropped
+    kept, gone, _ = drop_outlier_corners({v: views[v] for v in errs}, errs, min_corners)
+    return {v: poses[v] for v in kept}, kept, sorted(dropped + gone)
+
+
+def drop_outlier_corners(views, errs, min_corners):
+    """One round of the outlier rule (:func:`_intrinsics`; the fisheye calibration's too): the
+    corners of ``views`` ({view: Detection}) whose error in ``errs`` ({view: (n,) px}, every
+    view) exceeds max(:data:`OUTLIER_MIN_PX`, :data:`OUTLIER_FACTOR` x the median of them all)
+    are dropped, and the views left with fewer than ``min_corners``.
+
+    Returns ({view: Detection} kept (the same object where nothing was dropped from it),
+    [dropped views], whether anything was dropped).
+    """
     thr = max(OUTLIER_MIN_PX, OUTLIER_FACTOR * float(np.median(np.concatenate(list(errs.values())))))
-    for v, e in errs.items():
-        keep = e <= thr
-        if keep.sum() < min_corners:
-            del poses[v]
-            dropped.append(v)
+    kept, dropped = {}, []
+    for k, d in views.items():
+        keep = errs[k] <= thr
+        if keep.all():
+            kept[k] = d
+        elif keep.sum() >= min_corners:
+            kept[k] = Detection(d.ids[keep], d.corners[keep])
         else:
-            kept[v] = Detection(views[v].ids[keep], views[v].corners[keep])
-    return poses, kept, sorted(dropped)
+            dropped.append(k)
+    return kept, dropped, bool(dropped) or any(kept[k] is not views[k] for k in kept)

@@ -56,8 +56,11 @@ def _pose_inv(R, t):
     return R.T, -R.T @ t
 
 
-def _chain(cams, views_by_cam, poses, world):
-    """Breadth-first first guess: {cam: (R, t) world->cam}, {view: (R, t) board->world}."""
+def _chain(cams, poses, world):
+    """Breadth-first first guess from each camera's board poses ``poses`` {cam: {view: (R, t)
+    board -> camera}} and the world anchor ``world`` (("camera", name) or ("board", view)):
+    {cam: (R, t) world->cam}, {view: (R, t) board->world} of those linked to it. Shared by the
+    pinhole and the fisheye calibration (:mod:`.fisheye`)."""
     cam_pose, view_pose = {}, {}
     if world[0] == "camera":
         cam_pose[world[1]] = (np.eye(3), np.zeros(3))
@@ -67,7 +70,7 @@ def _chain(cams, views_by_cam, poses, world):
     while changed:
         changed = False
         for c in cams:
-            for v in sorted(views_by_cam[c]):
+            for v in sorted(poses[c]):
                 Rcv, tcv = poses[c][v]  # board at v -> camera c
                 if c in cam_pose and v not in view_pose:
                     Rc, tc = cam_pose[c]
@@ -223,7 +226,7 @@ def calibrate(
             progress("intrinsics", n + 1, len(cams))
     views_by_cam = {c: set(poses[c]) for c in cams}
     anchor = _anchor(world, world_view, cams, views_by_cam)
-    cam_pose, view_pose = _chain(cams, views_by_cam, poses, anchor)
+    cam_pose, view_pose = _chain(cams, poses, anchor)
     lost = [c for c in cams if c not in cam_pose]
     if lost:
         raise CalibrationError(
