@@ -2,9 +2,10 @@
 the printed ChArUco board with sensor noise and blur, and (for the scale row) projected corners
 with noise instead of renders. Units mm and px; cameras in the engine's OpenCV convention.
 
-The renders follow ``tests/engine/cameras/test_calib.py``: every pixel (``ss`` x ``ss`` samples)
-is traced through the camera's lens distortion to the board plane and the board's printed image
-sampled there (``cv2.remap``), then blurred (a Gaussian of ``BLUR_PX``) and given Gaussian noise.
+The renders (:func:`render_board`, which ``tests/engine/cameras/test_calib.py`` renders with too):
+every pixel (``ss`` x ``ss`` samples) is traced through the camera's lens distortion to the board
+plane and the board's printed image sampled there (``cv2.remap``), then blurred (a Gaussian of
+``BLUR_PX``) and given Gaussian noise.
 """
 
 from __future__ import annotations
@@ -53,7 +54,9 @@ def rig_cameras(count=6, distortion=True, seed=0):
     return out
 
 
-def _facing(normal, roll):
+def facing(normal, roll):
+    """(3, 3) rotation whose z axis is ``normal`` (a board facing that way), turned by ``roll``
+    rad about it."""
     z = np.asarray(normal, float) / np.linalg.norm(normal)
     x = np.cross([0.3, 0.5, 0.8], z)
     x /= np.linalg.norm(x)
@@ -99,13 +102,15 @@ def board_poses(cams, board, count=30, seed=0):
         b = centres[j] - t
         n = a / np.linalg.norm(a) + rng.uniform(0.5, 1.0) * b / np.linalg.norm(b)
         n = n / np.linalg.norm(n) + rng.normal(0, 0.2, 3)
-        R = _facing(n, rng.uniform(0, 2 * math.pi))
+        R = facing(n, rng.uniform(0, 2 * math.pi))
         poses.append((R, t))
         seen += [sees(k, board, R, t) for k in cams]
     return poses
 
 
-def _rays(cam, ss):
+def camera_rays(cam, ss=2):
+    """(h, w * ss * ss, 3) viewing rays (z = 1) of ``ss`` x ``ss`` samples per pixel of ``cam``,
+    its lens distortion undone."""
     h, w = cam.height, cam.width
     off = (np.arange(ss) + 0.5) / ss - 0.5
     u = (np.arange(w)[None, :, None, None] + off[None, None, None, :]) * np.ones((h, 1, ss, 1))
@@ -119,6 +124,22 @@ def _rays(cam, ss):
     return np.stack([x, y, np.ones_like(x)], -1)
 
 
+def render_board(board, tex, cam, R, t, rays):
+    """(h, w) float64 grey image of the board (board -> world: ``X = R @ Xb + t`` mm) seen by
+    ``cam``, neither blurred nor noisy: each of ``rays`` (:func:`camera_rays` of ``cam``) meets
+    the board plane and samples the printed image ``tex`` (:data:`PX_PER_MM`, :data:`MARGIN_MM`)
+    there; the samples of a pixel are averaged, and what is off the board is mid grey."""
+    h, w = cam.height, cam.width
+    Rc, tc = cam.R @ R, cam.R @ t + cam.t
+    s = (Rc[:, 2] @ tc) / (rays @ Rc[:, 2])
+    Xb = (rays * s[..., None] - tc) @ Rc
+    bw, bh = board.size_mm
+    tu = np.where(s > 0, (Xb[..., 0] + bw / 2 + MARGIN_MM) * PX_PER_MM - 0.5, -1e4).astype(np.float32)
+    tv = np.where(s > 0, (bh / 2 - Xb[..., 1] + MARGIN_MM) * PX_PER_MM - 0.5, -1e4).astype(np.float32)
+    img = cv2.remap(tex, tu, tv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=128)
+    return img.astype(np.float64).reshape(h, w, -1).mean(-1)
+
+
 def render_views(board, cams, poses, seed=0, ss=2, progress=None):
     """Render every pose in every camera and detect the board.
 
@@ -127,29 +148,16 @@ def render_views(board, cams, poses, seed=0, ss=2, progress=None):
     """
     rng = np.random.default_rng(seed + 2000)
     tex = cv2.GaussianBlur(board_image(board, PX_PER_MM, MARGIN_MM), (0, 0), 1.5)
-    bw, bh = board.size_mm
     dets = {}
     for c in cams:
-        rays = _rays(c, ss)
+        rays = camera_rays(c, ss)
         h, w = c.height, c.width
         dets[c.name] = {}
         for k, (R, t) in enumerate(poses):
             Rc, tc = c.R @ R, c.R @ t + c.t
             if (Rc[:, 2] @ tc) >= 0:  # the camera sees the board's back
                 continue
-            s = (Rc[:, 2] @ tc) / (rays @ Rc[:, 2])
-            Xb = (rays * s[..., None] - tc) @ Rc
-            tu = np.where(s > 0, (Xb[..., 0] + bw / 2 + MARGIN_MM) * PX_PER_MM - 0.5, -1e4)
-            tv = np.where(s > 0, (bh / 2 - Xb[..., 1] + MARGIN_MM) * PX_PER_MM - 0.5, -1e4)
-            img = cv2.remap(
-                tex,
-                tu.astype(np.float32),
-                tv.astype(np.float32),
-                cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_CONSTANT,
-                borderValue=128,
-            )
-            img = img.astype(np.float64).reshape(h, w, -1).mean(-1)
+            img = render_board(board, tex, c, R, t, rays)
             img = cv2.GaussianBlur(img, (0, 0), BLUR_PX) + rng.normal(0, NOISE, (h, w))
             d = detect(np.clip(np.round(img), 0, 255).astype(np.uint8), board)
             if len(d.ids):

@@ -14,13 +14,15 @@ import cv2
 import numpy as np
 import pytest
 
+from engine.bench import calib_rig
+from engine.bench.calib_rig import facing
 from engine.cameras import calib
 from engine.cameras.calib import CalibrationError, Detection
-from engine.cameras.camera import distort, load_cameras, make_camera, make_layout
+from engine.cameras.camera import load_cameras, make_camera, make_layout
 from engine.cli import main
 
-PX_PER_MM = 8.0
-MARGIN_MM = 10.0
+#: The printed board's texture: px per mm and margin, the benchmark's (its renderer samples it so).
+PX_PER_MM, MARGIN_MM = calib_rig.PX_PER_MM, calib_rig.MARGIN_MM
 SIZE = (320, 240)
 
 
@@ -36,45 +38,20 @@ DISTORTIONS = (
 
 def camera_rays(cam, ss=3):
     """(h, w * ss * ss, 3) viewing rays (z = 1) of ``ss`` x ``ss`` samples per pixel, distortion undone."""
-    h, w = cam.height, cam.width
-    off = (np.arange(ss) + 0.5) / ss - 0.5
-    u = (np.arange(w)[None, :, None, None] + off[None, None, None, :]) * np.ones((h, 1, ss, 1))
-    v = (np.arange(h)[:, None, None, None] + off[None, None, :, None]) * np.ones((1, w, 1, ss))
-    xd = (u.reshape(h, -1) - cam.K[0, 2]) / cam.K[0, 0]
-    yd = (v.reshape(h, -1) - cam.K[1, 2]) / cam.K[1, 1]
-    x, y = xd.copy(), yd.copy()
-    for _ in range(20):  # undistort by fixed-point iteration
-        dx, dy = distort(x, y, cam.dist)
-        x, y = x + xd - dx, y + yd - dy
-    return np.stack([x, y, np.ones_like(x)], -1)
+    return calib_rig.camera_rays(cam, ss)
 
 
 def render_board(board, tex, cam, R, t, rng, noise=1.0, rays=None):
-    """(h, w) uint8 image of the board (board frame -> world: X = R @ Xb + t mm) seen by ``cam``.
+    """(h, w) uint8 image of the board (board frame -> world: X = R @ Xb + t mm) seen by ``cam``
+    (the benchmark's renderer, :func:`engine.bench.calib_rig.render_board`), without blur, with
+    Gaussian noise of ``noise`` grey levels.
 
     ``rays`` are :func:`camera_rays` of ``cam`` (computed when not given; pass them to render
     many views of one camera).
     """
-    h, w = cam.height, cam.width
     rays = camera_rays(cam) if rays is None else rays
-    Rc, tc = cam.R @ R, cam.R @ t + cam.t
-    s = (Rc[:, 2] @ tc) / (rays @ Rc[:, 2])
-    Xb = (rays * s[..., None] - tc) @ Rc
-    bw, bh = board.size_mm
-    tu = np.where(s > 0, (Xb[..., 0] + bw / 2 + MARGIN_MM) * PX_PER_MM - 0.5, -1e4).astype(np.float32)
-    tv = np.where(s > 0, (bh / 2 - Xb[..., 1] + MARGIN_MM) * PX_PER_MM - 0.5, -1e4).astype(np.float32)
-    img = cv2.remap(tex, tu, tv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=128)
-    img = img.astype(np.float64).reshape(h, w, -1).mean(-1) + rng.normal(0, noise, (h, w))
+    img = calib_rig.render_board(board, tex, cam, R, t, rays) + rng.normal(0, noise, (cam.height, cam.width))
     return np.clip(np.round(img), 0, 255).astype(np.uint8)
-
-
-def facing(normal, roll):
-    z = np.asarray(normal, float) / np.linalg.norm(normal)
-    x = np.cross([0.3, 0.5, 0.8], z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    c, s = math.cos(roll), math.sin(roll)
-    return np.column_stack([c * x + s * y, -s * x + c * y, z])
 
 
 def view_poses(cams, rng, per_camera=10, per_pair=3):

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 import pytest
 
+from engine.bench.calib_rig import facing
 from engine.cameras import calib
 from engine.cameras.calib import CalibrationError, Detection
 from engine.cameras.calib.fisheye import calibrate_fisheye
@@ -33,15 +34,6 @@ KB = [
     (0.05, -0.03, 0.01, -0.002),
     (0.0, 0.0, 0.0, 0.0),
 ]
-
-
-def facing(n, roll):
-    z = np.asarray(n, float) / np.linalg.norm(n)
-    x = np.cross([0.3, 0.5, 0.8], z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    c, s = math.cos(roll), math.sin(roll)
-    return np.column_stack([c * x + s * y, -s * x + c * y, z])
 
 
 def fisheye_rig(n=4, seed=2):
