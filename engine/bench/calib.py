@@ -10,10 +10,11 @@ printed size fixes the scale, so a scale error is an error to see, not to align 
 Rows: the old default (the dense refinement of extrinsics and board poses, intrinsics fixed per
 camera, every view), the old ``--refine-intrinsics``, the per-camera calibration alone (the
 joint solve's start), the joint default; the same for cameras without distortion
-(``--no-distortion``) and for a rig of 4 cameras, and the joint solve with p1 = p2 = 0 held
-(``--no-tangential``: the truth's lenses have none). The scale rows time the default on synthetic
-corners (projected, 0.1 px noise, no renders) of 10,000 camera-views, the joint solve of all
-of them, and the old dense solver against the sparse one on a smaller set.
+(``--no-distortion``) and for a rig of 4 cameras, and the joint solve with p1, p2 free in every
+camera (no significance test, :data:`engine.cameras.calib.joint.TANGENTIAL_ALPHA`) and held at 0
+in every camera (``--no-tangential``: the truth's lenses have none). The scale rows time the
+default on synthetic corners (projected, 0.1 px noise, no renders) of 10,000 camera-views, the
+joint solve of all of them, and the old dense solver against the sparse one on a smaller set.
 """
 
 from __future__ import annotations
@@ -30,6 +31,14 @@ from .common import print_table
 TARGETS = {"focal %": 0.2, "principal % w": 0.3, "centre mm": 0.7, "rotation deg": 0.08}
 
 
+def rotation_deg(dR):
+    """The angle of a rotation matrix (3, 3), deg: ``atan2(sin, cos)`` of its skew and symmetric
+    parts, accurate near 0 too (``arccos`` of the trace turns a rounding error of 1e-16 into
+    1e-6 deg)."""
+    s = np.linalg.norm([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]]) / 2
+    return float(np.degrees(np.arctan2(s, (np.trace(dR) - 1) / 2)))
+
+
 def rig_errors(true, est):
     """(n_cameras, 4) errors: focal %, principal point % of width, centre mm, rotation deg,
     after the best rigid alignment of ``est``'s centres onto ``true``'s (module doc)."""
@@ -40,8 +49,7 @@ def rig_errors(true, est):
     A = U @ np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))]) @ Vt  # est -> true
     out = []
     for c, e in zip(true, est):
-        dR = c.R @ (e.R @ A.T).T
-        ang = np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1)))
+        ang = rotation_deg(c.R @ (e.R @ A.T).T)
         f = 100 * max(abs(e.K[0, 0] / c.K[0, 0] - 1), abs(e.K[1, 1] / c.K[1, 1] - 1))
         pp = 100 * max(abs(e.K[0, 2] - c.K[0, 2]), abs(e.K[1, 2] - c.K[1, 2])) / c.width
         out.append((f, pp, float(np.linalg.norm(A @ (e.center - qm) + pm - c.center)), ang))
@@ -89,6 +97,7 @@ def accuracy_rows(seed=0, progress=print):
             runs.append(("old --refine-intrinsics", dict(method="dense", max_views=None)))
         runs += [("per-camera init", dict(method="init")), ("joint (default)", dict())]
         if distorted:
+            runs.append(("joint, p1 p2 free in every camera", dict(tangential_alpha=None)))
             runs.append(("joint --no-tangential", dict(fix_tangential=True)))
         for name, kw in runs:
             res, s = _timed(calibrate, dets, sizes, board, zero_distortion=zd, **kw)
