@@ -1,11 +1,13 @@
 """Benchmark of sequence tracking (``python -m engine bench track``; not a test: it prints a table).
 
 Owns the benchmark scene: the simulated motion of :mod:`engine.motion` (120 frames, open hand ->
-fist -> pointing with mild global motion), 8 "sphere" cameras at 500 mm, 640x480, masks
-simulated in memory before timing (so neither rendering nor PNG decoding is counted). Each row
-tracks the whole motion with :class:`engine.track.SequenceJob` at one octree level, carving and
-fitting included, after a warm-up run of three frames (numba compiled and cached). Reported:
-frames per second over the run, median carve and fit ms per frame, the mean and worst
+fist -> pointing with mild global motion), 8 (or ``cameras``) "sphere" cameras at 500 mm, 640x480,
+masks simulated and PNG-encoded in memory before timing: rendering is not counted, PNG decoding
+is (each frame's masks are decoded as :func:`engine.capture.masks.read_mask` reads a file, in the
+tracker's mask callable). Each row tracks the whole motion with
+:class:`engine.tracking.sequence.SequenceJob` at one octree level, decoding, carving and fitting
+included, after a warm-up run of three frames (numba compiled and cached). Reported: frames per
+second over the run, median decode, carve and fit ms per frame, the mean and worst
 per-frame finger angle error against the truth (mean absolute error over the finger DOFs,
 degrees), the mean keypoint error (mm), the worst share of the surface outside the hull, and
 the frames flagged lost / recovered.
@@ -22,8 +24,31 @@ N_FRAMES = 120
 LAYOUT = ("sphere", 8, 500.0, 640, 480)
 
 
-def run_bench_track(levels=LEVELS, n_frames=N_FRAMES, solver=None, solver_options=None) -> list:
-    """Track the simulated motion at each level; returns one dict per level (see the module doc)."""
+def _decoder(encoded):
+    """``frame -> masks`` decoding the PNG bytes of ``encoded[frame - 1]`` (one per camera) as
+    :func:`engine.capture.masks.read_mask` does a file; the decode times (s) go to ``.times``."""
+    import cv2
+
+    times = []
+
+    def read(frame):
+        t0 = time.perf_counter()
+        out = []
+        for buf in encoded[frame - 1]:
+            img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+            out.append(np.where(img > 0, 255, 0).astype(np.uint8))
+        times.append(time.perf_counter() - t0)
+        return out
+
+    read.times = times
+    return read
+
+
+def run_bench_track(levels=LEVELS, n_frames=N_FRAMES, solver=None, solver_options=None, cameras=None) -> list:
+    """Track the simulated motion at each level; returns one dict per level (see the module doc).
+    ``cameras``: the layout's camera count (default 8)."""
+    import cv2
+
     from ..cameras.camera import make_layout
     from ..model.kinematics import forward_nb
     from ..model.rig import load_rig
@@ -34,20 +59,23 @@ def run_bench_track(levels=LEVELS, n_frames=N_FRAMES, solver=None, solver_option
     rig = load_rig()
     surface = build_surface(rig)
     kind, count, radius, w, h = LAYOUT
+    count = count if cameras is None else int(cameras)
     cams = make_layout(kind, count, radius, w, h)
     truth = motion(rig, n_frames)
     masks = simulated_masks(rig, truth, cams, surface=surface)
+    encoded = [[cv2.imencode(".png", m)[1] for m in fr] for fr in masks]
+    del masks
     frames = list(range(1, n_frames + 1))
     finger = rig.dof_link != 0
     kp_true = np.array([posed_keypoints(surface, forward_nb(rig, q)) for q in truth])
     rows = []
     for level in levels:
 
-        def job(fr, lv=level):
+        def job(fr, read, lv=level):
             return SequenceJob(
                 rig,
                 cams,
-                lambda f: masks[f - 1],
+                read,
                 fr,
                 level=lv,
                 solver=solver,
@@ -55,10 +83,11 @@ def run_bench_track(levels=LEVELS, n_frames=N_FRAMES, solver=None, solver_option
                 surface=surface,
             )
 
-        warm = job(frames[:3])
+        warm = job(frames[:3], _decoder(encoded))
         while warm.step():
             pass
-        j = job(frames)
+        read = _decoder(encoded)
+        j = job(frames, read)
         t0 = time.perf_counter()
         while j.step():
             pass
@@ -71,10 +100,13 @@ def run_bench_track(levels=LEVELS, n_frames=N_FRAMES, solver=None, solver_option
         rows.append(
             {
                 "level": level,
+                "cameras": count,
                 "voxel_mm": 512.0 / 2**level,
                 "frames": len(recs),
                 "fps": len(recs) / wall,
-                "carve_ms": float(np.median([r.carve_ms for r in recs])),
+                "decode_ms": 1000 * float(np.median(read.times)),
+                # a record's carve time includes reading its masks (the tracker's callable)
+                "carve_ms": float(np.median([r.carve_ms - 1000 * t for r, t in zip(recs, read.times)])),
                 "fit_ms": float(np.median([r.fit_ms for r in recs])),
                 "err_deg": float(err.mean()),
                 "worst_deg": float(err.max()),
@@ -89,19 +121,22 @@ def run_bench_track(levels=LEVELS, n_frames=N_FRAMES, solver=None, solver_option
 
 
 def print_table(rows) -> None:
+    cams = rows[0]["cameras"] if rows else LAYOUT[1]
     print(
         f"bench track: {N_FRAMES}-frame simulated motion (open -> fist -> pointing), "
-        f"{LAYOUT[1]} cameras {LAYOUT[3]}x{LAYOUT[4]}, carve + fit per frame"
+        f"{cams} cameras {LAYOUT[3]}x{LAYOUT[4]}, PNG decode + carve + fit per frame"
     )
     head = (
-        f"{'lvl':>3} {'vox mm':>6} {'fps':>6} {'carve ms':>8} {'fit ms':>7} {'err deg':>7} {'worst':>6} "
+        f"{'lvl':>3} {'vox mm':>6} {'fps':>6} {'read ms':>7} {'carve ms':>8} {'fit ms':>7} "
+        f"{'err deg':>7} {'worst':>6} "
         f"{'kp mm':>6} {'out max':>7} {'res max':>7} {'lost':>4} {'recov':>5}"
     )
     print(head)
     print("-" * len(head))
     for r in rows:
         print(
-            f"{r['level']:>3} {r['voxel_mm']:>6g} {r['fps']:>6.1f} {r['carve_ms']:>8.1f} "
+            f"{r['level']:>3} {r['voxel_mm']:>6g} {r['fps']:>6.1f} {r['decode_ms']:>7.1f} "
+            f"{r['carve_ms']:>8.1f} "
             f"{r['fit_ms']:>7.1f} {r['err_deg']:>7.2f} {r['worst_deg']:>6.2f} {r['kp_mm']:>6.2f} "
             f"{100 * r['outside_max']:>6.2f}% {r['residual_max']:>7.3f} {r['lost']:>4} {r['recovered']:>5}"
         )

@@ -83,10 +83,14 @@ def add_accuracy_args(p) -> None:
         type=int,
         nargs="+",
         default=None,
-        help="accuracy: layouts (camera counts; default 4 6 8, or 8)",
+        help="accuracy: layouts (camera counts; default 4 6 8, or 8); track: camera counts (default 8)",
     )
     p.add_argument(
-        "--levels", type=int, nargs="+", default=None, help="accuracy: octree levels (default 6 7 8 9, or 8)"
+        "--levels",
+        type=int,
+        nargs="+",
+        default=None,
+        help="accuracy: octree levels (default 6 7 8 9, or 8); track: levels (default 7 8 9)",
     )
     p.add_argument("--noises", nargs="+", choices=NOISES, default=None, help="accuracy: noise conditions")
     p.add_argument("--solvers", nargs="+", choices=SOLVERS, default=None, help="accuracy: solvers")
@@ -241,9 +245,10 @@ def run(args) -> None:
 
         print_policy_table(run_policy_table())
     elif args.what == "track":
-        from ..bench.track import print_table, run_bench_track
+        from ..bench.track import LEVELS, print_table, run_bench_track
 
-        print_table(run_bench_track())
+        for n in args.cameras or (None,):
+            print_table(run_bench_track(levels=tuple(args.levels or LEVELS), cameras=n))
     elif args.what == "load":
         from ..bench.load import print_bench_load
 

@@ -227,9 +227,10 @@ def check_fit_inputs(hull, rig: Rig, init):
     return q.copy()
 
 
-def check_frame_overlap(hull, vertices, what="the initial hand"):
-    """The hull and the posed hand must share space, or the fit cannot see the hand at all."""
-    lo, hi = hull.bounds_mm()
+def check_frame_overlap(hull, vertices, what="the initial hand", bounds=None):
+    """The hull and the posed hand must share space, or the fit cannot see the hand at all
+    (``bounds``: ``hull.bounds_mm()`` when the caller has it already)."""
+    lo, hi = hull.bounds_mm() if bounds is None else bounds
     vlo, vhi = vertices.min(axis=0), vertices.max(axis=0)
     gap = np.maximum(0.0, np.maximum(lo - vhi, vlo - hi))
     if np.linalg.norm(gap) > 0.5 * np.linalg.norm(vhi - vlo):

@@ -101,9 +101,14 @@ def fit_quality(hull, surface, frames_posed) -> tuple:
         The posed link frames in the world, mm (:func:`engine.model.kinematics.forward_nb`).
     """
     from ..model.kinematics import pose_points_nb
+    from ..voxels.contain import contains_serial
 
     verts = pose_points_nb(frames_posed, surface.local, np.ascontiguousarray(surface.link, np.int64))
-    out = ~hull.contains(verts)
+    # hull.contains' test on one thread: a few thousand points are less work than waking a pool
+    g0, occ = hull.occupancy_grid()
+    inside = np.empty(len(verts), np.bool_)
+    contains_serial(verts, np.ascontiguousarray(g0, np.float64), float(hull.voxel_size_mm), occ, inside)
+    out = ~inside
     if not out.any():
         return 0.0, 0.0
     d = capped_distance(hull, verts[out])

@@ -48,8 +48,9 @@ class FrameRecord:
     carve_ms, fit_ms : float
         Time spent carving and in all fits of the frame (re-fits included).
     init : str
-        Where the kept fit started: ``"init"`` (first frame), ``"previous"``, ``"last_good"``,
-        ``"rest"``, ``"search"`` (the LM's global search).
+        Where the kept fit started: ``"init"`` (first frame), ``"previous"``, ``"predicted"`` (the
+        constant-velocity prediction of :class:`~engine.tracking.sequence.SequenceJob`),
+        ``"last_good"``, ``"rest"``, ``"search"`` (the LM's global search).
     fit_residual : float or None
         The solver's own residual, if it reports one.
     fit : FitResult or None

@@ -8,7 +8,12 @@ are the engine's (mm, degrees), the world frame is the cameras'. This is the one
 
 Per frame: load the masks (``<folder>/<camera name>/<frame:06d>.png``, or any callable
 ``frame -> masks``), carve the hull, fit the rig starting from the previous frame's estimate
-(tracking; the first frame starts from ``init`` or the rest pose). A ``step()`` carves one frame
+(tracking; the first frame starts from ``init`` or the rest pose) or, once two frames in a row
+were not lost, from the constant-velocity prediction ``2 q[t-1] - q[t-2]`` within the joint
+limits (``predict="velocity"``, the default; the record's ``init`` is then ``"predicted"``), which
+the LM fits with the short schedule :data:`PREDICTED_ITERS`. A frame's fits share the LM's
+silhouette pyramid (it depends on the masks alone), and the tracker asks the LM for no per-iterate
+history (:class:`engine.solvers.lm.fit.LMFit`'s ``history``). A ``step()`` carves one frame
 or runs one solver iteration, so a UI can step the job from a timer and cancel between steps.
 The fit's quality (``outside_fraction``, ``residual_mm``) and the comparison of two fits are
 :mod:`engine.tracking.quality`'s; a solver's own residual, when its result has a ``residual`` or
@@ -25,14 +30,15 @@ leaves several per cent of a correct fit outside the hull.
 The solver gets the frame's masks and cameras too (``silhouettes="auto"`` or ``True``, the
 default; the LM fits them, the torque method ignores them); ``False`` fits the hull only.
 
-A lost frame is re-fitted from the other starts ``recovery`` allows (``"last_good"``, the
-default: the last frame that was not lost, then the rest fingers at the previous global pose;
-``"rest"``: only the latter; ``"none"``), and with the LM on silhouettes last its global search
-from the rest pose (:mod:`engine.solvers.lm`, given at least :data:`RECOVERY_MIN_ITER`
-iterations; not when the frame's fit started at the rest pose: that fit was the search, widened
-already if it looked lost), until one is not lost; the best fit is kept (one that is not lost, then
-:func:`engine.tracking.quality.better`). The record says whether the frame was ``lost`` after
-that and whether a re-fit ``recovered`` it.
+A lost frame is re-fitted from the previous frame's pose first when its fit started from the
+prediction (with the LM's default schedule), then from the other starts ``recovery`` allows
+(``"last_good"``, the default: the last frame that was not lost, then the rest fingers at the
+previous global pose; ``"rest"``: only the latter; ``"none"``), and with the LM on silhouettes
+last its global search from the rest pose (:mod:`engine.solvers.lm`, given at least
+:data:`RECOVERY_MIN_ITER` iterations; not when the frame's fit started at the rest pose: that
+fit was the search, widened already if it looked lost), until one is not lost; the best fit is
+kept (one that is not lost, then :func:`engine.tracking.quality.better`). The record says
+whether the frame was ``lost`` after that and whether a re-fit ``recovered`` it.
 
 The forearm (``forearm``): None tracks ``rig`` as given; ``"on"``, ``"off"`` or ``"auto"``
 make the job's rig (:attr:`SequenceJob.rig`) ``rig`` with or without its forearm by the rule of
@@ -54,6 +60,8 @@ interrupted run leaves a valid file of the frames done)::
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
 import time
 from dataclasses import dataclass, field
@@ -66,10 +74,29 @@ from .quality import LOST_OUTSIDE, LOST_RESIDUAL_MM, better, fit_quality, is_los
 from .records import FrameRecord, SequenceResult
 
 RECOVERY = ("last_good", "rest", "none")
+PREDICT = ("velocity", "none")
+#: The LM's schedule (iterations per pyramid factor) of a fit that starts from the constant-velocity
+#: prediction: three iterations at full resolution. The prediction starts a smooth motion within a
+#: fraction of a degree of the next pose, so the coarse level's wide basin and the default's eight
+#: iterations (engine.solvers.lm.config.ITERS_TRACK, made for a start 3 deg off) buy nothing there:
+#: on `bench track` (8 cameras, level 8) the mean / worst per-frame finger error went 0.85 / 1.97 deg
+#: (previous pose, default schedule) -> 0.74 / 1.39 (prediction, this schedule), at 3.3 LM
+#: iterations a frame instead of 8.3. A fit that looks lost is fitted again from the previous pose
+#: with the default schedule (the recovery, module doc).
+PREDICTED_ITERS = {1: 3}
 #: Iterations the LM's global search of a lost frame gets at least: the search from the rest pose
 #: takes about 1000, its widened search (engine.solvers.lm.widen) up to the cap (engine.solvers.lm's
 #: default cap is this value); a lower cap would cut them short.
 RECOVERY_MIN_ITER = 1500
+
+
+@functools.cache
+def _solver_options(name) -> tuple:
+    """The keyword options of solver ``name`` (empty for an unknown one: make_fit names it)."""
+    from ..solvers import SOLVERS
+
+    cls = SOLVERS.get(name)
+    return tuple(inspect.signature(cls.__init__).parameters) if cls is not None else ()
 
 
 def _solver_residual(res):
@@ -97,6 +124,7 @@ class _Frame:
     starts: list = field(default_factory=list)  # (name, pose or None) re-fits still to try
     tried: list = field(default_factory=list)
     part: float = 0.0  # progress through the frame, 0..1, never falls
+    prepared: dict = field(default_factory=dict)  # the LM's silhouette pyramid, shared by the frame's fits
 
 
 class SequenceJob:
@@ -136,6 +164,9 @@ class SequenceJob:
     forearm : {None, "on", "off", "auto"}
         Model the forearm (module doc); None (default) keeps ``rig`` as it is. A ``surface``
         given for ``rig`` is rebuilt when the mode changes the rig.
+    predict : {"velocity", "none"}
+        The tracking fit's start (module doc): the pose at constant joint velocity from the last
+        two frames when neither was lost (``"velocity"``), or the previous frame's pose.
     """
 
     def __init__(
@@ -160,6 +191,7 @@ class SequenceJob:
         on_record=None,
         silhouettes="auto",
         forearm=None,
+        predict="velocity",
     ):
         from ..model.surface import build_surface, hand_only
         from ..runtime import configure_numba
@@ -215,12 +247,17 @@ class SequenceJob:
         if silhouettes not in ("auto", True, False):
             raise HandHullError(f"silhouettes must be 'auto', True or False, got {silhouettes!r}")
         self.silhouettes = silhouettes
+        if predict not in PREDICT:
+            raise HandHullError(f"predict must be one of {', '.join(PREDICT)}, got {predict!r}")
+        self.predict = predict
         self.on_record = on_record
         self.records: list = []
         self._raw: dict = {}
         self._index = 0
         self._current: _Frame | None = None
         self._previous = None
+        self._previous_lost = False
+        self._before = None  # the frame before the previous one, when both were not lost (prediction)
         self._last_good = None
         self.cancelled = False
         self.finished = False
@@ -333,12 +370,14 @@ class SequenceJob:
         self.last_hull = hull
         t1 = time.perf_counter()
         name, q = ("init", self.init) if self._previous is None else ("previous", self._previous)
+        if self.predict == "velocity" and self._before is not None:
+            name, q = "predicted", self._predicted()
         cur = _Frame(frame, hull, masks, q, carve_s=t1 - t0, name=name)
-        cur.job = self._make_fit(cur, q)
+        cur.job = self._make_fit(cur, q, predicted=name == "predicted")
         cur.fit_s = time.perf_counter() - t1
         self._current = cur
 
-    def _make_fit(self, cur, init, min_iter=None):
+    def _make_fit(self, cur, init, min_iter=None, predicted=False):
         from ..solvers import make_fit
 
         kw = dict(self.options)
@@ -348,6 +387,13 @@ class SequenceJob:
             from ..cameras.fisheye import fit_masks
 
             kw.update(masks=fit_masks(cur.masks), cameras=self.cameras)  # a fisheye's centre samples
+        takes = _solver_options(self.solver or "lm")
+        if "prepared" in takes and self.silhouettes is not False:
+            kw["prepared"] = cur.prepared  # the same masks and cameras for every fit of the frame
+        if "history" in takes:
+            kw.setdefault("history", False)  # the tracker reads the final state only
+        if predicted and "tracking_iters" in takes and self.silhouettes is not False:
+            kw.setdefault("tracking_iters", PREDICTED_ITERS)
         if min_iter is not None:
             kw["max_iter"] = max(int(kw.get("max_iter", min_iter)), min_iter)
         return make_fit(cur.hull, self.rig, init=init, surface=self.surface, base=self.base, **kw)
@@ -385,8 +431,15 @@ class SequenceJob:
         ):  # a fit that is not lost beats one that is, then the hull's comparison decides
             cur.best = (res, outside, residual, cur.name, lost, why)
 
+    def _predicted(self):
+        """The next pose at constant joint velocity from the last two frames, within the limits."""
+        q = 2.0 * self._previous - self._before
+        return np.clip(q, self.rig.dof_min, self.rig.dof_max)
+
     def _recovery_starts(self, start):
         starts = []
+        if self._previous is not None and not np.array_equal(start, self._previous):
+            starts.append(("previous", self._previous))  # a prediction that went wrong
         if self.recovery == "last_good" and self._last_good is not None:
             starts.append(("last_good", self._last_good))
         starts.append(("rest", self._rest_at(start)))
@@ -453,7 +506,8 @@ class SequenceJob:
         )
         self._current = None
         self._index += 1
-        self._previous = raw
+        self._before = self._previous if not lost and not self._previous_lost else None
+        self._previous, self._previous_lost = raw, lost
         if not lost:
             self._last_good = raw
         self._raw[cur.frame] = rec

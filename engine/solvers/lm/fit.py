@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,7 +41,7 @@ from ...voxels.contain import contains_serial
 from ..base import FitResult, check_fit_inputs, check_frame_overlap, hull_lost, joint_sets
 from . import config as C
 from .config import Stage, silhouette_stage
-from .kernels_fit import solve_spd
+from .kernels_fit import ijk_extent, inverse_affine, solve_spd
 from .lost import lost_measures, verdict
 from .objective import Objective
 from .prepare import hull_surface_points, model_arrays, prepare_silhouettes
@@ -71,6 +72,42 @@ class LMResult(FitResult):
         s = super().stats()
         s.update(hand_length_mm=round(self.hand_length_mm, 3), cost=round(self.cost, 6))
         return s
+
+
+_RIG_CACHE = weakref.WeakKeyDictionary()
+
+
+def _per_rig(rig, name, build):
+    """``build(rig)``, computed once per rig object (what a fit derives from the rig alone and never
+    changes: the fingers' capsules, the finger search's tables)."""
+    per = _RIG_CACHE.setdefault(rig, {})
+    if name not in per:
+        per[name] = build(rig)
+    return per[name]
+
+
+def _inverse(M):
+    """Inverse of a (4, 4) rig-to-world transform (affine: the adjugate; anything else: LAPACK)."""
+    M = np.ascontiguousarray(M, np.float64)
+    if not np.array_equal(M[3], [0.0, 0.0, 0.0, 1.0]):
+        return np.linalg.inv(M)
+    out = np.empty((4, 4))
+    inverse_affine(M, out)
+    return out
+
+
+def _hull_extent(hull):
+    """(centroid of the voxel centres (3,), bounds (2, 3) as ``hull.bounds_mm()``), mm, in one pass
+    over the voxels (the fit's init needs both; numpy's reductions along the short axis of the
+    (n, 3) indices cost milliseconds a frame)."""
+    if hull.is_empty:
+        return hull.centers().mean(axis=0), hull.bounds_mm()
+    ijk = np.ascontiguousarray(hull.ijk)
+    lo, hi, total = np.empty(3, ijk.dtype), np.empty(3, ijk.dtype), np.empty(3)
+    ijk_extent(ijk, lo, hi, total)
+    h = float(hull.voxel_size_mm)
+    centre = hull.origin_mm + (total / len(ijk) + 0.5) * h
+    return centre, hull.origin_mm + np.stack([lo, hi + 1]).astype(np.float64) * h
 
 
 class LMFit(Objective, GlobalSearch, Widening):
@@ -112,6 +149,14 @@ class LMFit(Objective, GlobalSearch, Widening):
     tracking_iters, rest_iters : dict, optional
         LM iterations per pyramid factor with an init pose / from the rest pose (defaults
         ITERS_TRACK, ITERS_REST); a factor not named gets none.
+    history : bool
+        The result's ``history`` holds every recorded iterate, each tested against the hull (the
+        paper's plots, Table 1); False keeps the final state alone (a tracker reads nothing else,
+        and the test of every iterate costs more than a tracking frame's LM step).
+    prepared : dict, optional
+        The silhouette pyramid's cache for these masks and cameras
+        (:func:`~engine.solvers.lm.prepare.prepare_silhouettes`' ``cache``): a frame's fits share
+        one, so a re-fit of the frame prepares only the levels the earlier fits did not.
     """
 
     solver = "lm"
@@ -136,6 +181,8 @@ class LMFit(Objective, GlobalSearch, Widening):
         pyramid=C.PYRAMID,
         tracking_iters=None,
         rest_iters=None,
+        history=True,
+        prepared=None,
     ):
         t_init = time.perf_counter()  # data preparation counts towards the time per frame
         if search not in ("auto", "always", "never"):
@@ -153,10 +200,11 @@ class LMFit(Objective, GlobalSearch, Widening):
         self.surface = build_surface(rig) if surface is None else surface
         self.base = np.eye(4) if base is None else np.asarray(base, dtype=np.float64)
         self.max_iter = int(max_iter)
+        self.keep_history = bool(history)
         self.estimate_scale = bool(estimate_scale)
         self.dip_prior, self.prior_weight = float(dip_prior), float(prior_weight)
         self.contact_weight = float(contact_weight)
-        self._contact = FingerCapsules(rig)
+        self._contact = _per_rig(rig, "contact", FingerCapsules)
         self.coupling_weight = float(coupling_weight)
         self._coupling_pairs = [
             (rig.dof_names.index(f"{a}.mp.flex"), rig.dof_names.index(f"{b}.mp.flex"))
@@ -188,7 +236,7 @@ class LMFit(Objective, GlobalSearch, Widening):
             np.int64,
         )
         parent = self.base @ rig.rest_rel[0]
-        self._root_parent_inv = np.linalg.inv(parent)
+        self._root_parent_inv = _inverse(parent)
         self._root_loc_axes = np.array(
             [parent[:3, rig.dof_axis[k]] * rig.dof_sign[k] for k in self._root_loc]
         ).reshape(-1, 3)
@@ -207,7 +255,7 @@ class LMFit(Objective, GlobalSearch, Widening):
 
         # the data
         self.mode = "hull"
-        centre = hull.centers().mean(axis=0)
+        centre, bounds = _hull_extent(hull)
         if masks is not None or cameras is not None:
             from ...cameras.camera import Camera
             from ...capture.masks import check_masks
@@ -245,12 +293,12 @@ class LMFit(Objective, GlobalSearch, Widening):
             self._bpts = hull_surface_points(hull)
             nslot, maxc = 1, len(self._bpts)
         nv = self.surface.n_vertices
-        self._rows = {
-            "r": np.zeros((nslot, nv + maxc)),
-            "k": np.zeros((nslot, nv + maxc), np.int8),
-            "cols": np.zeros((nslot, nv + maxc, 12), np.int64),
-            "J": np.zeros((nslot, nv + maxc, 12)),
-            "id": np.zeros((nslot, nv + maxc), np.int64),
+        self._rows = {  # the kernels fill rows 0..n-1 of each slot; nothing reads past them
+            "r": np.empty((nslot, nv + maxc)),
+            "k": np.empty((nslot, nv + maxc), np.int8),
+            "cols": np.empty((nslot, nv + maxc, 12), np.int64),
+            "J": np.empty((nslot, nv + maxc, 12)),
+            "id": np.empty((nslot, nv + maxc), np.int64),
             "n": np.zeros(nslot, np.int64),
         }
         self._ne = (np.zeros((nslot, self.P, self.P)), np.zeros((nslot, self.P)), np.zeros(nslot))
@@ -272,7 +320,9 @@ class LMFit(Objective, GlobalSearch, Widening):
             ]
             self._search_stage = silhouette_stage(factors[0], 0)
             used = {st[0] for st in self.stages} | ({factors[0]} if self.searching else set())
-            self._levels = prepare_silhouettes(masks, cameras, centre, tuple(f for f in factors if f in used))
+            self._levels = prepare_silhouettes(
+                masks, cameras, centre, tuple(f for f in factors if f in used), cache=prepared
+            )
         else:
             h = hull.voxel_size_mm
             n_it = C.HULL_ITERS_REST if self.searching else C.HULL_ITERS_TRACK
@@ -291,8 +341,8 @@ class LMFit(Objective, GlobalSearch, Widening):
         if self.mode == "silhouette" and self.searching:
             n_contour = int(self._levels[self.stages[-1].factor]["c_off"][-1])
             self._final_gate = C.FINAL_GATE * max(n_contour, 1)
-        self._digit_shapes = digit_shapes(rig)
-        self._digit_pairs = digit_pairs(rig)
+        self._digit_shapes = _per_rig(rig, "digit_shapes", digit_shapes)
+        self._digit_pairs = _per_rig(rig, "digit_pairs", digit_pairs)
         self.widened = False  # the widened search ran (engine.solvers.lm.widen)
         self.iteration = 0
         self.elapsed = 0.0
@@ -304,7 +354,7 @@ class LMFit(Objective, GlobalSearch, Widening):
             self._begin_track(self._candidates[0][3], 1.0)
         else:
             frames = forward_nb(rig, q0, self.base)
-            check_frame_overlap(hull, pose_points_nb(frames, self.surface.local, self._vlink))
+            check_frame_overlap(hull, pose_points_nb(frames, self.surface.local, self._vlink), bounds=bounds)
             self._begin_track(q0, 1.0)
         self._gen = self._run()
         try:
@@ -454,7 +504,7 @@ class LMFit(Objective, GlobalSearch, Widening):
             cost = self._cur[0]  # already evaluated at the final point by the last iteration
         else:
             cost = self._normal_equations(q, s, stage)[0]
-        hist_q = np.array(self._hist_q + [q.copy()])
+        hist_q = np.array(self._hist_q + [q.copy()]) if self.keep_history else q.copy()[None]
         sets = joint_sets(self.rig, self.surface)
         vl = self._vlink
         jl = sets.descendant[sets.link].astype(np.int64)

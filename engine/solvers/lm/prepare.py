@@ -95,25 +95,32 @@ def _smoothed_gradient(img, ix, iy) -> np.ndarray:
 def _hand_box(m8) -> tuple:
     """(x, y, w, h) full-resolution box of a 0/1 mask's hand, ignoring speckle: the box of the
     mask at 1/4 resolution (area-averaged, half covered or more), grown by one coarse pixel. A
-    lone pixel of noise far from the hand would otherwise stretch every crop to the image."""
+    lone pixel of noise far from the hand would otherwise stretch every crop to the image.
+    Only the blocks inside the mask's plain bounding box are counted (none outside has a pixel)."""
     import cv2
 
     h, w = m8.shape
     f = 4
-    if h < 2 * f or w < 2 * f:
-        return cv2.boundingRect(m8)
-    small = cv2.resize(
-        m8[: h // f * f, : w // f * f] * np.uint8(255), (w // f, h // f), interpolation=cv2.INTER_AREA
-    )
-    x, y, bw, bh = cv2.boundingRect((small >= 128).astype(np.uint8))
+    plain = cv2.boundingRect(m8)
+    if h < 2 * f or w < 2 * f or plain[2] == 0:
+        return plain
+    px, py, pw, ph = plain
+    bx0, by0 = px // f, py // f  # the coarse blocks the plain box touches, within the 1/4 image
+    bx1, by1 = min((px + pw + f - 1) // f, w // f), min((py + ph + f - 1) // f, h // f)
+    if bx1 <= bx0 or by1 <= by0:
+        return plain  # the hand lies in the strip beyond the last whole coarse pixel
+    small = np.empty((by1 - by0, bx1 - bx0), np.uint8)
+    block_mask(m8, by0 * f, bx0 * f, f, small)
+    x, y, bw, bh = cv2.boundingRect(small)
     if bw == 0:
-        return cv2.boundingRect(m8)  # a hand smaller than a coarse pixel: the plain box
+        return plain  # a hand smaller than a coarse pixel: the plain box
+    x, y = x + bx0, y + by0
     x0, y0 = max((x - 1) * f, 0), max((y - 1) * f, 0)
     x1, y1 = min((x + bw + 1) * f, w), min((y + bh + 1) * f, h)
     return x0, y0, x1 - x0, y1 - y0
 
 
-def prepare_silhouettes(masks, cameras, centre_mm, factors=C.PYRAMID):
+def prepare_silhouettes(masks, cameras, centre_mm, factors=C.PYRAMID, cache=None):
     """Per pyramid factor the arrays of :func:`~engine.solvers.lm.kernels_objective.silhouette_rows`.
 
     Parameters
@@ -122,36 +129,59 @@ def prepare_silhouettes(masks, cameras, centre_mm, factors=C.PYRAMID):
     cameras : list of Camera
     centre_mm : (3,) float64
         A point at the hand (the hull's centroid): sets each camera's mm per pixel.
+    cache : dict, optional
+        Levels prepared before for the same masks and cameras (a frame's other fits): a level of
+        the same factor and centre is taken from it, and every level prepared here is added to it.
     """
     import cv2
 
-    full = []  # per camera: the mask as 0/255 and its bounding box at full resolution
-    for m in masks:
-        m = np.ascontiguousarray(m)
-        m8 = m.view(np.uint8) if m.dtype == np.bool_ else (m > 0).astype(np.uint8)  # 0/1, no copy
-        full.append((m8, _hand_box(m8)))
+    centre_mm = np.asarray(centre_mm, np.float64)
+    key = centre_mm.tobytes()
+    cache = {} if cache is None else cache
     levels = {}
+    todo = []
     for f in factors:
+        if (f, key) in cache:
+            levels[f] = cache[(f, key)]
+        else:
+            todo.append(f)
+    if not todo:
+        return levels
+    full = cache.get("boxes")  # per camera: the mask as 0/1 and its bounding box at full resolution
+    if full is None:
+        full = []
+        for m in masks:
+            m = np.ascontiguousarray(m)
+            m8 = m.view(np.uint8) if m.dtype == np.bool_ else (m > 0).astype(np.uint8)  # 0/1, no copy
+            full.append((m8, _hand_box(m8)))
+        cache["boxes"] = full
+    depth = [max(float(cam.to_camera(centre_mm[None])[0, 2]), 1.0) for cam in cameras]
+    for f in todo:
         fields, offs, sizes, orgs, pts, nrms, coff, mmpp, isz = [], [], [], [], [], [], [0], [], []
         total = 0
-        for (m8, (bx, by, bw, bh)), cam in zip(full, cameras):
-            # the level's crop: the box and a margin, at whole level pixels; only it is resized
+        n_keep = C.CONTOUR_POINTS.get(f, C.CONTOUR_POINTS_OTHER)
+        for (m8, (bx, by, bw, bh)), cam, z in zip(full, cameras, depth):
+            # the level's crop: the box and a margin, at whole level pixels
             lh, lw = cam.height // f, cam.width // f
             y0 = max(by // f - C.CROP_MARGIN_PX, 0)
             y1 = min((by + bh + f - 1) // f + C.CROP_MARGIN_PX, lh)
             x0 = max(bx // f - C.CROP_MARGIN_PX, 0)
             x1 = min((bx + bw + f - 1) // f + C.CROP_MARGIN_PX, lw)
-            sub = m8[y0 * f : y1 * f, x0 * f : x1 * f] * np.uint8(255)
-            if f > 1 and sub.size:
-                sub = cv2.resize(sub, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
-            crop = (sub >= 128).astype(np.uint8)
-            if bw == 0 or not crop.any():
+            # a level pixel is hand when half its f x f pixels or more are (OpenCV's area average
+            # of the 0/255 mask, >= 128)
+            crop = np.empty((max(y1 - y0, 0), max(x1 - x0, 0)), np.uint8)
+            if f == 1:
+                crop[:] = m8[y0:y1, x0:x1]
+            elif crop.size:
+                block_mask(m8, y0 * f, x0 * f, f, crop)
+            if bw == 0 or not crop.size or not cv2.countNonZero(crop):
                 raise HandHullError(
                     f"camera {cam.name!r}: its mask shows no hand at 1/{f} resolution; "
                     "every camera must see the hand"
                 )
             fg_shape = (lh, lw)
-            dt = cv2.distanceTransform(1 - crop, cv2.DIST_L2, cv2.DIST_MASK_5).astype(np.float32)
+            # distance of every background pixel to the hand (0 on it), level px
+            dt = cv2.distanceTransform(cv2.compare(crop, 0, cv2.CMP_EQ), cv2.DIST_L2, cv2.DIST_MASK_5)
             fields.append(dt.ravel())
             offs.append(total)
             total += dt.size
@@ -159,20 +189,17 @@ def prepare_silhouettes(masks, cameras, centre_mm, factors=C.PYRAMID):
             orgs.append((x0, y0))
             contours, _ = cv2.findContours(crop, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
             cs = [c.reshape(-1, 2) for c in contours if len(c) >= C.MIN_CONTOUR_PX]
+            p = np.zeros((0, 2))
             if cs:
                 p = np.concatenate(cs).astype(np.float64)
                 # the image border cuts the silhouette there: not an outline of the hand
                 gxp, gyp = p[:, 0] + x0, p[:, 1] + y0
                 p = p[(gxp > 0) & (gyp > 0) & (gxp < fg_shape[1] - 1) & (gyp < fg_shape[0] - 1)]
-            if cs and len(p):
-                keep = np.unique(
-                    np.linspace(
-                        0, len(p) - 1, min(C.CONTOUR_POINTS.get(f, C.CONTOUR_POINTS_OTHER), len(p))
-                    ).astype(np.int64)
-                )
+            if len(p):
+                keep = np.unique(np.linspace(0, len(p) - 1, min(n_keep, len(p))).astype(np.int64))
                 p = p[keep]
                 n = -_smoothed_gradient(crop, p[:, 0].astype(np.int64), p[:, 1].astype(np.int64))
-                nn = np.linalg.norm(n, axis=1)
+                nn = np.sqrt(n[:, 0] * n[:, 0] + n[:, 1] * n[:, 1])
                 good = nn > 1e-6
                 p, n = p[good], n[good] / nn[good, None]
                 p = p + 0.5 * n + np.array([x0, y0], np.float64)  # onto the fg/bg boundary
@@ -182,9 +209,8 @@ def prepare_silhouettes(masks, cameras, centre_mm, factors=C.PYRAMID):
             nrms.append(n)
             coff.append(coff[-1] + len(p))
             isz.append(fg_shape)
-            z = float(cam.to_camera(np.asarray(centre_mm)[None])[0, 2])
-            mmpp.append(max(z, 1.0) * f / cam.K[0, 0])
-        levels[f] = {
+            mmpp.append(z * f / cam.K[0, 0])
+        levels[f] = cache[(f, key)] = {
             "fields": np.ascontiguousarray(np.concatenate(fields), np.float32),
             "f_off": np.array(offs, np.int64),
             "f_size": np.array(sizes, np.int64),
@@ -196,7 +222,7 @@ def prepare_silhouettes(masks, cameras, centre_mm, factors=C.PYRAMID):
             "inv_f": 1.0 / f,
             "img_size": np.array(isz, np.int64),
         }
-    return levels
+    return {f: levels[f] for f in factors}
 
 
 def hull_surface_points(hull, max_points=C.HULL_POINTS) -> np.ndarray:
@@ -239,3 +265,26 @@ def gradient_at(img, ix, iy, kx, ky, out):
                 gy += ky[a, b] * v
         out[n, 0] = gx
         out[n, 1] = gy
+
+
+@njit(cache=True)
+def block_mask(m8, y0, x0, f, out):
+    """``out[i, j]`` = 1 where half or more of the f x f pixels of the 0/1 mask ``m8`` at
+    (y0 + f i, x0 + f j) are set, else 0: OpenCV's area-averaged downsampling of the 0/255 mask
+    thresholded at 128 (its integer rounding puts exactly half at 128), on the blocks of ``out``
+    only. The block rows must lie inside ``m8``."""
+    bh, bw = out.shape
+    acc = np.zeros(bw, np.int64)
+    need = f * f
+    for i in range(bh):
+        for j in range(bw):
+            acc[j] = 0
+        for y in range(y0 + i * f, y0 + i * f + f):
+            for j in range(bw):
+                s = 0
+                xb = x0 + j * f
+                for x in range(xb, xb + f):
+                    s += m8[y, x]
+                acc[j] += s
+        for j in range(bw):
+            out[i, j] = 1 if 2 * acc[j] >= need else 0

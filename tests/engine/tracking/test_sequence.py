@@ -173,7 +173,7 @@ def test_tracks_the_fingers_while_they_move(rig, cams, moving):
     assert job.progress == 1.0 and not res.cancelled
     assert res.frames.tolist() == list(range(1, n + 1)) and res.poses.shape == (n, rig.n_dofs)
     assert not res.lost.any() and (res.outside < 0.025).all() and (res.residual < 0.3).all()
-    assert [r.init for r in res.records] == ["init"] + ["previous"] * (n - 1)
+    assert [r.init for r in res.records] == ["init", "previous"] + ["predicted"] * (n - 2)
     q = res.records[3].quality()
     assert set(q) >= {"outside_fraction", "residual_mm", "lost", "recovered", "iterations", "time_ms"}
 
@@ -203,6 +203,29 @@ def test_tracks_the_fingers_while_they_move(rig, cams, moving):
     # at the last frame)
     assert err[:, 0].mean() < 0.2 * still[:, 0].mean() and err[-1, 0] < 0.15 * still[-1, 0]
     assert err[-1, 1] < 0.2 * still[-1, 1] and err[-1, 2] < 0.5 * still[-1, 2]
+
+
+def test_prediction_starts_and_its_recovery(rig, cams, short):
+    truth, masks = short
+    job = SequenceJob(rig, cams, lambda f: masks[f - 1], range(1, 5), level=6, predict="none")
+    while job.step():
+        pass
+    assert [r.init for r in job.result().records] == ["init"] + ["previous"] * 3
+    job = SequenceJob(rig, cams, lambda f: masks[f - 1], range(1, 5), level=6)
+    while job.step():
+        if job.frames_done == 3 and job._current is not None:
+            cur = job._current  # frame 4, started from the prediction of frames 2 and 3
+            r2, r3 = (r.raw_pose for r in job.records[1:3])
+            assert cur.name == "predicted"
+            assert np.array_equal(cur.start, np.clip(2 * r3 - r2, rig.dof_min, rig.dof_max))
+            # a prediction that looks lost is fitted again from the previous pose first
+            assert job._recovery_starts(cur.start)[0] == ("previous", r3)
+            assert cur.job.stages[-1].factor == 1 and [st.iters for st in cur.job.stages] == [3]
+    res = job.result()
+    assert [r.init for r in res.records] == ["init", "previous", "predicted", "predicted"]
+    assert not res.lost.any()
+    # a fit that started from the previous pose is not fitted from it again
+    assert all(name != "previous" for name, _ in job._recovery_starts(job._previous))
 
 
 def test_lost_frame_is_flagged_and_recovered(rig, cams, short):
@@ -254,6 +277,7 @@ def test_cancel_filter_and_refusals(rig, cams, short, tmp_path):
     bad = [
         ({"frames": []}, "empty"),
         ({"recovery": "pray"}, "recovery"),
+        ({"predict": "kalman"}, "predict"),
         ({"lost_outside": 0}, "lost_outside"),
         ({"filter": "median"}, "unknown filter"),
         ({"masks": tmp_path / "nope"}, "not found"),
