@@ -11,10 +11,11 @@ Per frame: load the masks (``<folder>/<camera name>/<frame:06d>.png``, or any ca
 (tracking; the first frame starts from ``init`` or the rest pose) or, once two frames in a row
 were not lost, from the constant-velocity prediction ``2 q[t-1] - q[t-2]`` within the joint
 limits (``predict="velocity"``, the default; the record's ``init`` is then ``"predicted"``), which
-the LM fits with the short schedule :data:`PREDICTED_ITERS`. A frame's fits share the LM's
-silhouette pyramid (it depends on the masks alone), and the tracker asks the LM for no per-iterate
-history (:class:`engine.solvers.lm.fit.LMFit`'s ``history``). A ``step()`` carves one frame
-or runs one solver iteration, so a UI can step the job from a timer and cancel between steps.
+the LM fits with a short schedule (:data:`PREDICTED_ITERS`, :data:`PREDICTED_ITERS_FEW`). A
+frame's fits share the LM's silhouette pyramid (it depends on the masks alone), and the tracker
+asks the LM for no per-iterate history (:class:`engine.solvers.lm.fit.LMFit`'s ``history``). A
+``step()`` carves one frame or runs one solver iteration, so a UI can step the job from a timer
+and cancel between steps.
 The fit's quality (``outside_fraction``, ``residual_mm``) and the comparison of two fits are
 :mod:`engine.tracking.quality`'s; a solver's own residual, when its result has a ``residual`` or
 ``cost`` attribute (the LM's objective), is kept as ``fit_residual``.
@@ -76,14 +77,19 @@ from .records import FrameRecord, SequenceResult
 RECOVERY = ("last_good", "rest", "none")
 PREDICT = ("velocity", "none")
 #: The LM's schedule (iterations per pyramid factor) of a fit that starts from the constant-velocity
-#: prediction: three iterations at full resolution. The prediction starts a smooth motion within a
-#: fraction of a degree of the next pose, so the coarse level's wide basin and the default's eight
-#: iterations (engine.solvers.lm.config.ITERS_TRACK, made for a start 3 deg off) buy nothing there:
-#: on `bench track` (8 cameras, level 8) the mean / worst per-frame finger error went 0.85 / 1.97 deg
-#: (previous pose, default schedule) -> 0.74 / 1.39 (prediction, this schedule), at 3.3 LM
-#: iterations a frame instead of 8.3. A fit that looks lost is fitted again from the previous pose
-#: with the default schedule (the recovery, module doc).
+#: prediction, with PREDICTED_MANY_CAMERAS cameras or more / with fewer. The prediction starts a
+#: smooth motion within a fraction of a degree of the next pose, so the default's eight iterations
+#: (engine.solvers.lm.config.ITERS_TRACK, made for a start 3 deg off) buy little there. Measured on
+#: `bench track`'s motion (level 8; mean / worst per-frame finger error, LM iterations a frame):
+#: 8 cameras, previous pose and default schedule 0.85 / 1.97 deg, 8.3; prediction and {1: 3}
+#: 0.73 / 1.33, 3.4 (a coarse stage made it worse: {2: 2, 1: 3} 0.86 / 2.69). 4 cameras constrain
+#: the fingers less and need the coarse level's wide basin: previous pose, default 1.47 / 3.05, 8.8;
+#: prediction and {1: 3} 2.06 / 6.4; {2: 2, 1: 3} 1.42 / 3.17, 5.6. 6 cameras were not measured and
+#: take the safer schedule. A fit that looks lost is fitted again from the previous pose with the
+#: default schedule (the recovery, module doc).
 PREDICTED_ITERS = {1: 3}
+PREDICTED_ITERS_FEW = {2: 2, 1: 3}
+PREDICTED_MANY_CAMERAS = 8
 #: Iterations the LM's global search of a lost frame gets at least: the search from the rest pose
 #: takes about 1000, its widened search (engine.solvers.lm.widen) up to the cap (engine.solvers.lm's
 #: default cap is this value); a lower cap would cut them short.
@@ -393,7 +399,8 @@ class SequenceJob:
         if "history" in takes:
             kw.setdefault("history", False)  # the tracker reads the final state only
         if predicted and "tracking_iters" in takes and self.silhouettes is not False:
-            kw.setdefault("tracking_iters", PREDICTED_ITERS)
+            many = len(self.cameras) >= PREDICTED_MANY_CAMERAS
+            kw.setdefault("tracking_iters", PREDICTED_ITERS if many else PREDICTED_ITERS_FEW)
         if min_iter is not None:
             kw["max_iter"] = max(int(kw.get("max_iter", min_iter)), min_iter)
         return make_fit(cur.hull, self.rig, init=init, surface=self.surface, base=self.base, **kw)

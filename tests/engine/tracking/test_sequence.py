@@ -24,7 +24,12 @@ from engine.synth.raster import simulate
 from engine.tracking.filters import OneEuro, SavitzkyGolay, filter_poses, make_filter
 from engine.tracking.quality import capped_distance
 from engine.tracking.records import PosesWriter, load_poses
-from engine.tracking.sequence import RECOVERY_MIN_ITER, SequenceJob
+from engine.tracking.sequence import (
+    PREDICTED_ITERS_FEW,
+    PREDICTED_MANY_CAMERAS,
+    RECOVERY_MIN_ITER,
+    SequenceJob,
+)
 from engine.voxels.carve import carve
 from tests.helpers import ROOT
 
@@ -220,7 +225,10 @@ def test_prediction_starts_and_its_recovery(rig, cams, short):
             assert np.array_equal(cur.start, np.clip(2 * r3 - r2, rig.dof_min, rig.dof_max))
             # a prediction that looks lost is fitted again from the previous pose first
             assert job._recovery_starts(cur.start)[0] == ("previous", r3)
-            assert cur.job.stages[-1].factor == 1 and [st.iters for st in cur.job.stages] == [3]
+            # the short schedule of fewer than PREDICTED_MANY_CAMERAS cameras (these are 6)
+            assert len(cams) < PREDICTED_MANY_CAMERAS
+            schedule = [(st.factor, st.iters) for st in cur.job.stages]
+            assert schedule == sorted(PREDICTED_ITERS_FEW.items(), reverse=True)
     res = job.result()
     assert [r.init for r in res.records] == ["init", "previous", "predicted", "predicted"]
     assert not res.lost.any()
