@@ -245,10 +245,11 @@ def run(args) -> None:
 
         print_policy_table(run_policy_table())
     elif args.what == "track":
-        from ..bench.track import LEVELS, print_table, run_bench_track
+        from ..bench.track import print_table, run_bench_track
 
+        kw = {} if args.levels is None else {"levels": tuple(args.levels)}
         for n in args.cameras or (None,):
-            print_table(run_bench_track(levels=tuple(args.levels or LEVELS), cameras=n))
+            print_table(run_bench_track(**kw) if n is None else run_bench_track(cameras=n, **kw))
     elif args.what == "load":
         from ..bench.load import print_bench_load
 
