@@ -1,5 +1,6 @@
 """Stand-ins for a modal operator's instance and window manager (headless Blender has no event
-loop and no window), shared by the long-job tests."""
+loop and no window), and :func:`start_modal`, which starts a long-job operator on them; shared by
+the long-job tests."""
 
 import inspect
 from types import SimpleNamespace
@@ -49,3 +50,21 @@ class FakeWM:
 
     def progress_end(self):
         self.progress.append("end")
+
+
+def start_modal(cls, budget_s=None):
+    """Start operator class ``cls``'s job modal: a :class:`StandIn` on a :class:`FakeWM`, checked
+    to be running (one job, its modal handler and timer, the scene's flag). ``budget_s``: the
+    runner's time per tick (0: one step a tick; None: the operator's). Returns (op, wm, job)."""
+    import bpy  # noqa: TID251 (add-on test helper)
+
+    from addon.ui.ops.base import RUNNING
+
+    op, wm = StandIn(cls), FakeWM()
+    job = op.make_job(bpy.context)
+    assert op.start_modal(bpy.context, job, wm, None) == {"RUNNING_MODAL"}
+    assert RUNNING == [cls.bl_idname] and wm.handlers == [op] and len(wm.timers) == 1
+    assert bpy.context.scene.handhull.running
+    if budget_s is not None:
+        op._runner.budget_s = budget_s
+    return op, wm, job

@@ -16,7 +16,7 @@ from addon.ui.ops.base import RUNNING
 from addon.ui.ops.estimate import HANDHULL_OT_estimate_range
 from addon.ui.ops.silhouettes import HANDHULL_OT_render_silhouettes_range
 from tests.helpers.addon_scene import make_scene, perturbed
-from tests.helpers.modal import TIMER, FakeWM, StandIn
+from tests.helpers.modal import TIMER, StandIn, start_modal
 
 pytestmark = pytest.mark.blender
 
@@ -33,16 +33,6 @@ def no_job_left():
     RUNNING.clear()
     yield
     RUNNING.clear()
-
-
-def _start(cls):
-    """A StandIn of ``cls`` whose job runs modal from a FakeWM; returns (op, wm, job)."""
-    op, wm = StandIn(cls), FakeWM()
-    job = op.make_job(bpy.context)
-    assert op.start_modal(bpy.context, job, wm, None) == {"RUNNING_MODAL"}
-    assert RUNNING == [cls.bl_idname] and wm.handlers == [op] and len(wm.timers) == 1
-    assert bpy.context.scene.handhull.running
-    return op, wm, job
 
 
 def _outside_keys(arm):
@@ -63,7 +53,7 @@ def test_render_range_runs_modal_to_the_end(tmp_path):
     scene, s = bpy.context.scene, bpy.context.scene.handhull
     s.frame_start, s.frame_end = 3, 5
     scene.frame_set(9)
-    op, wm, job = _start(HANDHULL_OT_render_silhouettes_range)
+    op, wm, job = start_modal(HANDHULL_OT_render_silhouettes_range)
     assert not bpy.ops.handhull.estimate_frame.poll()  # one job at a time
     result = {"RUNNING_MODAL"}
     for _ in range(100):
@@ -86,7 +76,7 @@ def test_cancel_stops_the_estimate_and_frees_the_operators(tmp_path):
     arm = _range_scene(tmp_path)
     scene, s = bpy.context.scene, bpy.context.scene.handhull
     scene.frame_set(7)
-    op, wm, job = _start(HANDHULL_OT_estimate_range)
+    op, wm, job = start_modal(HANDHULL_OT_estimate_range)
     # one step per tick: with the default 50 ms budget a fast machine finishes all three frames in
     # the first tick (the three small frames take under 50 ms once the kernels are compiled)
     op._runner.budget_s = 0.0
@@ -120,7 +110,7 @@ def test_cancel_before_any_frame_changes_nothing(tmp_path):
     make_scene(tmp_path, count=2, render=False)
     s = bpy.context.scene.handhull
     s.frame_start, s.frame_end = 1, 2
-    op, wm, job = _start(HANDHULL_OT_render_silhouettes_range)
+    op, wm, job = start_modal(HANDHULL_OT_render_silhouettes_range)
     HANDHULL_OT_render_silhouettes_range.cancel(op, bpy.context)
     assert job.cancelled and job.done_frames == [] and not (tmp_path / "masks").exists()
     assert RUNNING == [] and not s.running and wm.removed == wm.timers
@@ -131,7 +121,7 @@ def test_cancel_frees_the_operators_even_if_the_cleanup_fails(tmp_path):
     make_scene(tmp_path, count=2, render=False)
     s = bpy.context.scene.handhull
     s.frame_start, s.frame_end = 1, 3
-    op, wm, job = _start(HANDHULL_OT_render_silhouettes_range)
+    op, wm, job = start_modal(HANDHULL_OT_render_silhouettes_range)
 
     def gone():  # what a job sees when the file it worked on is being unloaded
         raise ReferenceError("StructRNA of type Scene has been removed")

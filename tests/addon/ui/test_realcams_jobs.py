@@ -26,7 +26,7 @@ from tests.engine.cameras.test_calib import (
     view_poses,
 )
 from tests.engine.capture.test_silhouettes import backdrop, frame
-from tests.helpers.modal import ESC, TIMER, FakeWM, StandIn
+from tests.helpers.modal import ESC, TIMER, start_modal
 
 pytestmark = pytest.mark.blender
 
@@ -85,14 +85,6 @@ def cut_folders(tmp_path):
     return tmp_path
 
 
-def _start(cls, budget=0.0):
-    op, wm = StandIn(cls), FakeWM()
-    job = op.make_job(bpy.context)
-    assert op.start_modal(bpy.context, job, wm, None) == {"RUNNING_MODAL"}
-    op._runner.budget_s = budget  # one step per tick
-    return op, wm, job
-
-
 def _tick_until(op, done, limit=20000):
     result = {"RUNNING_MODAL"}
     for _ in range(limit):
@@ -120,7 +112,7 @@ def _set_calib(root):
 def test_calibrate_runs_modal_and_equals_the_engine(board_views):
     root, truth = board_views
     out = _set_calib(root)
-    op, wm, job = _start(HANDHULL_OT_calibrate, budget=0.05)
+    op, wm, job = start_modal(HANDHULL_OT_calibrate, budget_s=0.05)
     assert not bpy.ops.handhull.cut_silhouettes.poll()  # one job at a time
     assert _tick_until(op, lambda: False) == {"FINISHED"}
     ups = [v for v in wm.progress if isinstance(v, int)]
@@ -146,7 +138,7 @@ def test_calibrate_runs_modal_and_equals_the_engine(board_views):
 def test_calibrate_cancelled_writes_and_imports_nothing(board_views, when):
     root, _ = board_views
     out = _set_calib(root)
-    op, wm, job = _start(HANDHULL_OT_calibrate)
+    op, wm, job = start_modal(HANDHULL_OT_calibrate, budget_s=0.0)
     if when == "reading":
         _tick_until(op, lambda: job.detection.done >= 5)
     else:
@@ -173,7 +165,7 @@ def test_calibrate_refuses_a_bad_board_before_starting(board_views, tmp_path):
 
 def test_cut_runs_modal_and_equals_cut_folder(cut_folders):
     d = cut_folders
-    op, wm, job = _start(HANDHULL_OT_cut_silhouettes)
+    op, wm, job = start_modal(HANDHULL_OT_cut_silhouettes, budget_s=0.0)
     assert _tick_until(op, lambda: False) == {"FINISHED"}
     assert bpy.context.scene.handhull.status == f"cut silhouettes: cut 2 cameras x 4 frames into {d / 'm'}"
     ups = [v for v in wm.progress if isinstance(v, int)]
@@ -189,7 +181,7 @@ def test_cut_runs_modal_and_equals_cut_folder(cut_folders):
 def test_cut_cancelled_or_failing_writes_nothing(cut_folders):
     d = cut_folders
     before = sorted(p.name for p in d.iterdir())
-    op, wm, job = _start(HANDHULL_OT_cut_silhouettes)
+    op, wm, job = start_modal(HANDHULL_OT_cut_silhouettes, budget_s=0.0)
     _tick_until(op, lambda: job.cut.done >= 2)
     assert op.modal(bpy.context, ESC) == {"CANCELLED"}
     assert sorted(p.name for p in d.iterdir()) == before  # no masks folder, no temporary
