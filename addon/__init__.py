@@ -7,11 +7,22 @@ operators and panels read them), the operators of each step, then the panels (th
 panel, in ``ops/animation.py``, is a child of the main panel), and last the File > Import / Export
 entries (``ui/menus.py``), removed first on unregister. Registering also starts the
 background compile of the engine's kernels (``core/kernels.py``: a child process, so that the
-first *Estimate* does not freeze the UI) and a timer that loads them into Blender in a
-background thread once they are compiled and redraws the panel; unregistering stops both.
+first *Estimate* does not freeze the UI; nothing when its stamp says the cache is filled) and,
+when there is a UI, a timer that redraws the panel while it runs (the kernels are then loaded
+into Blender in a background thread, as they are at the panel's first draw or the first
+Estimate); unregistering stops both.
+
+Run as a Python module (the PyPI bpy: ``bpy.app.binary_path`` is empty), Blender tears itself
+down only when the ``bpy`` module is freed, as Python ends; anything Blender's C side still holds
+then (a registered class, a ``bpy.app.timers`` entry, even one a file load dropped) keeps
+``bpy`` alive through its module's globals, and bpy 4.2 crashes on exit (SIGSEGV). There an
+add-on still registered at exit is unregistered first (``atexit``, as Blender does for the
+add-ons ``addon_utils`` enabled); Blender with its own binary disables add-ons itself before
+Python ends.
 """
 
 _registered: list = []
+_exit_hook: list = []
 
 
 def _classes():
@@ -42,18 +53,21 @@ def register():
 
     if _registered:
         unregister()
+    if not bpy.app.binary_path and not _exit_hook:
+        import atexit
+
+        atexit.register(_unregister_at_exit)
+        _exit_hook.append(True)
     from .core import kernels
-    from .ui.panels import watch_kernels
+    from .ui.panels import watch
 
     for cls in _classes():
         bpy.utils.register_class(cls)
         _registered.append(cls)
     register_properties()
     register_menus()
-    if kernels.start() in (*kernels.BUSY, "cached", "pending") and not bpy.app.timers.is_registered(
-        watch_kernels
-    ):
-        bpy.app.timers.register(watch_kernels, first_interval=1.0)
+    if kernels.start() in kernels.BUSY:
+        watch()
 
 
 def unregister():
@@ -74,3 +88,9 @@ def unregister():
     for cls in reversed(_registered):
         bpy.utils.unregister_class(cls)
     _registered.clear()
+
+
+def _unregister_at_exit():
+    """``atexit`` (bpy as a Python module only): unregister if still registered (module doc)."""
+    if _registered:
+        unregister()

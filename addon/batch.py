@@ -85,15 +85,9 @@ def main(argv=None) -> int:
     from . import register
     from .core import kernels
 
-    register()
-    # Headless, no UI: the panel's redraw timer goes (a timer left registered made bpy 4.2 crash
-    # with SIGSEGV at exit, even once unregistered there, and 4.5 hang), and the kernels are
-    # compiled or loaded (the background compile register() started, then its loading thread)
-    # before the first frame, so that no thread is left in numba code when the process ends.
-    from .ui.panels import watch_kernels
-
-    if bpy.app.timers.is_registered(watch_kernels):
-        bpy.app.timers.unregister(watch_kernels)
+    register()  # headless: no redraw timer (addon.ui.panels.has_ui)
+    # The kernels are compiled or loaded (the background compile register() started, then its
+    # loading thread) before the first frame, as the first Estimate would wait for them anyway.
     kernels.preload()
     kernels.wait(3600.0)
     bpy.ops.wm.open_mainfile(filepath=str(blend.resolve()))

@@ -10,11 +10,16 @@ compiler lock for it. It is skipped when a stamp (``handhull_kernels.json`` in t
 says the cache was filled for these engine files, this numba and this Python; the stamp is
 written when a child succeeds.
 
-When the child is done (or, the stamp matching, at :func:`preload`: the panel's timer or the
-first estimate), a daemon thread of this process loads the kernels from the cache (``warm_all``
-again: about 1 s of loading that would otherwise fall on the first estimate's steps, on the main
-thread). A failed child is not fatal: the thread then compiles them here (slower; the UI stays
-responsive), as it does when the child cannot start (``"pending"``).
+When the child is done (or, the stamp matching, at :func:`preload`: the main panel's first draw
+or the first estimate, so that a session that never uses HandHull loads nothing), a daemon thread
+of this process loads the kernels from the cache (``warm_all`` again: about 1 s of loading that
+would otherwise fall on the first estimate's steps, on the main thread). A failed child is not
+fatal: the thread then compiles them here (slower; the UI stays responsive), as it does when the
+child cannot start (``"pending"``).
+
+At exit (``atexit``, before Python tears its modules down) :func:`shutdown` stops the child and
+waits for the thread: a thread still inside numba or LLVM when the process ends crashes it
+(SIGSEGV, with or without bpy; ``tests/addon/core/test_exit.py``).
 
 :func:`state` -> ``"compiling"``, ``"loading"``, ``"cached"`` (the stamp matched; nothing loaded
 yet), ``"pending"``, ``"ready"``, ``"failed"`` (the thread failed too: the first estimate
@@ -26,6 +31,7 @@ broken entry).
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import json
 import os
@@ -73,6 +79,9 @@ CHILD_STATE: dict = {
 }
 #: The states in which a job waits (the child compiles, or this process loads in a thread).
 BUSY = ("compiling", "loading")
+#: How long the process waits at exit for a loading thread (from the cache: about 1 s; a compile
+#: in this process, after a failed child: about 25 s on a quiet machine).
+EXIT_WAIT_S = 300.0
 
 
 def cache_folder() -> Path:
@@ -150,7 +159,15 @@ def start(force: bool = False) -> str:
     CHILD_STATE.update(
         proc=proc, started=time.monotonic(), ended=None, log=log, state="compiling", error="", fingerprint=fp
     )
+    _shutdown_at_exit()
     return "compiling"
+
+
+def _shutdown_at_exit() -> None:
+    """Register :func:`shutdown` with ``atexit`` once (when the first child or thread starts)."""
+    if not CHILD_STATE.get("atexit"):
+        atexit.register(shutdown)
+        CHILD_STATE["atexit"] = True
 
 
 def _log_tail(lines: int = 1) -> str:
@@ -188,6 +205,7 @@ def _load_in_thread() -> None:
 
     CHILD_STATE["state"] = "loading"
     CHILD_STATE["thread"] = thread = threading.Thread(target=run, name="handhull-kernels", daemon=True)
+    _shutdown_at_exit()
     thread.start()
 
 
@@ -265,3 +283,13 @@ def stop() -> None:
     CHILD_STATE["proc"] = None
     if CHILD_STATE["state"] == "compiling":
         CHILD_STATE.update(state="idle", started=None, ended=None)
+
+
+def shutdown(timeout_s: float = EXIT_WAIT_S) -> None:
+    """At exit (``atexit``; Python runs it before it tears down its modules): stop a running child
+    and wait for the loading thread (the module doc says why it must not outlive the process)."""
+    stop()
+    thread = CHILD_STATE["thread"]
+    if thread is not None and thread.is_alive():
+        print("handhull: waiting for the kernels to finish loading before exit", file=sys.stderr, flush=True)
+        thread.join(timeout_s)

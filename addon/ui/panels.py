@@ -2,8 +2,8 @@
 
 Drawing reads Blender state only (no engine import): Rig, Cameras, Silhouettes, Estimate,
 Results. The main panel also shows the kernels' state (``addon.core.kernels``: compiling in the
-background after enable, ready, failed); :func:`watch_kernels`, a timer, redraws it until the
-compile ends.
+background after enable, loading, ready, failed); its first draw starts loading kernels the cache
+already holds, and :func:`watch_kernels`, a timer, redraws it until they are compiled and loaded.
 """
 
 from __future__ import annotations
@@ -38,6 +38,10 @@ class HANDHULL_PT_main(_Panel, bpy.types.Panel):
         elif s.status:
             col.label(text=s.status)
         now = kernels.state()
+        if now in ("cached", "pending"):  # first draw: load them now, before the first Estimate
+            now = kernels.preload()
+        if now in kernels.BUSY:
+            watch()
         col.label(
             text=kernels.status_text(),
             icon={"compiling": "TIME", "loading": "TIME", "failed": "ERROR"}.get(now, "CHECKMARK"),
@@ -52,11 +56,27 @@ def _redraw_views():
                 area.tag_redraw()
 
 
+def has_ui() -> bool:
+    """True when Blender has windows to redraw. In background mode (``bpy.app.background``: the
+    PyPI bpy, ``blender -b``) timers never fire, and bpy 4.2 run as a Python module crashes on
+    exit (SIGSEGV) after a timer was left registered, or dropped by a file load (see
+    :func:`watch`)."""
+    return not bpy.app.background
+
+
+def watch() -> None:
+    """Start :func:`watch_kernels` (when there is a UI and it is not running). Persistent: a file
+    load drops other timers, and bpy 4.2 then keeps a reference to the dropped function (and so
+    to this module's globals and ``bpy``) for the life of the process."""
+    if has_ui() and not bpy.app.timers.is_registered(watch_kernels):
+        bpy.app.timers.register(watch_kernels, first_interval=1.0, persistent=True)
+
+
 def watch_kernels():
-    """``bpy.app.timers`` callback: load cached kernels in the background (1 s after enable), redraw
-    the panel each second while the kernels compile or load, and once when they are done; then
-    stop (returns None)."""
-    running = kernels.preload() in kernels.BUSY  # also starts loading cached kernels
+    """``bpy.app.timers`` callback: redraw the panel each second while the kernels compile or
+    load, and once when they are done; then stop (returns None). Polling the state starts the
+    loading thread once the child is done."""
+    running = kernels.preload() in kernels.BUSY
     _redraw_views()
     return 1.0 if running else None
 

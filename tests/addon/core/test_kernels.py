@@ -1,8 +1,9 @@
 """The background compile after enable (``addon/core/kernels.py``): enabling starts it, the panel
 says compiling then ready, an estimate started meanwhile waits in short steps and then gives the
-very pose it gives without waiting, the stamp skips the next child (the panel's timer then loads
-the cached kernels in a thread), a failed child leaves the compile to that thread, a failed
-thread leaves it to the estimate, and disabling stops the child.
+very pose it gives without waiting, the stamp skips the next child (and nothing is loaded until
+the main panel's first draw, which loads the cached kernels in a thread), a failed child leaves
+the compile to that thread, a failed thread leaves it to the estimate, disabling stops the
+child, and headless (``bpy.app.background``) no redraw timer is ever registered.
 
 The child compiles into a fresh cache folder (``NUMBA_CACHE_DIR`` in its environment), so it
 really compiles; this process keeps its own numba cache (numba reads the variable once, at import).
@@ -56,7 +57,13 @@ def _job(rig, start):
     )
 
 
-def test_enable_compiles_in_the_background_and_an_estimate_waits(tmp_path, cache):
+@pytest.fixture
+def ui(monkeypatch):
+    """As in Blender with windows (``panels.has_ui``): the panel's redraw timer is registered."""
+    monkeypatch.setattr(panels, "has_ui", lambda: True)
+
+
+def test_enable_compiles_in_the_background_and_an_estimate_waits(tmp_path, cache, ui):
     addon.register()
     assert kernels.state() == "compiling" and kernels.CHILD_STATE["proc"] is not None
     assert bpy.app.timers.is_registered(panels.watch_kernels)
@@ -90,6 +97,37 @@ def test_enable_compiles_in_the_background_and_an_estimate_waits(tmp_path, cache
     assert kernels.start() == "cached" and kernels.CHILD_STATE["proc"] is None  # the stamp: no child
     assert kernels.status_text() == "Kernels: ready"
     assert panels.watch_kernels() == 1.0 and kernels.state() in ("loading", "ready")  # loads them
+    assert kernels.wait(600) == "ready"
+
+
+def test_a_filled_cache_loads_nothing_until_the_panel_draws(cache, ui):
+    kernels._write_stamp(kernels.fingerprint(), 1.0)  # as a child that succeeded writes it
+    before = kernels.CHILD_STATE["thread"]
+    addon.register()
+    assert kernels.state() == "cached" and kernels.CHILD_STATE["proc"] is None
+    assert kernels.CHILD_STATE["thread"] is before and not bpy.app.timers.is_registered(panels.watch_kernels)
+    assert "Kernels: loading" in _main_panel_labels()  # the first draw starts loading them
+    thread = kernels.CHILD_STATE["thread"]
+    assert thread is not before and thread.is_alive() and bpy.app.timers.is_registered(panels.watch_kernels)
+    assert kernels.wait(600) == "ready" and "Kernels: ready" in _main_panel_labels()
+    assert panels.watch_kernels() is None  # the redraw timer's last call
+    _main_panel_labels()
+    assert kernels.CHILD_STATE["thread"] is thread  # loaded once
+
+
+def test_headless_no_redraw_timer(cache, monkeypatch):
+    assert panels.has_ui() is False  # bpy.app.background: timers never fire
+    monkeypatch.setattr(kernels, "CHILD", "import time; time.sleep(60)")
+    addon.register()
+    assert kernels.state() == "compiling" and not bpy.app.timers.is_registered(panels.watch_kernels)
+    _main_panel_labels()
+    assert not bpy.app.timers.is_registered(panels.watch_kernels)
+    addon.unregister()
+    kernels._write_stamp(kernels.fingerprint(), 1.0)
+    kernels.CHILD_STATE.update(state="idle")
+    addon.register()
+    assert kernels.state() == "cached" and "Kernels: loading" in _main_panel_labels()
+    assert not bpy.app.timers.is_registered(panels.watch_kernels)
     assert kernels.wait(600) == "ready"
 
 
