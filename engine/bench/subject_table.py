@@ -132,6 +132,83 @@ def fit_line(key, j, cls, subject, fit_rig, wrist, m) -> dict:
     }
 
 
+#: The columns of ``shapes.csv``: one line per shape fit of the ``fitted`` model.
+SHAPE_COLUMNS = [
+    "kind",
+    "subject",
+    "forearm",
+    "length_median_pct",
+    "length_max_pct",
+    "length_within_3pct",
+    "thickness_median_pct",
+    "thickness_max_pct",
+    "palm_width_pct",
+    "hand_length_pct",
+    "default_length_median_pct",
+    "default_thickness_median_pct",
+    "fit_s",
+]
+
+
+def shape_errors(subject, rig, default_rig) -> dict:
+    """Errors of a fitted rig's shape against the subject's own skeleton and capsules: per link of
+    the digits (19), |length / true - 1| and |half-width / true - 1| in %, the same for the
+    default rig, the root's half-width (palm width x palm thickness, signed) and the measured hand
+    length (signed). An organic subject's truth is the capsules its surface is blended from, so
+    its thickness error includes the blend's flesh (the fit's *effective* thickness)."""
+    from ..synth.subjects import measured_hand_length
+
+    t = subject.rig
+    names = [n for i, n in enumerate(t.link_names) if t.parents[i] >= 0 and not t.arm[i]]
+
+    def rel(model, what):
+        a = np.array([getattr(model, what)[model.link_index(n)] for n in names])
+        b = np.array([getattr(t, what)[t.link_index(n)] for n in names])
+        return 100.0 * np.abs(a.reshape(len(names), -1)[:, 0] / b.reshape(len(names), -1)[:, 0] - 1.0)
+
+    le, th = rel(rig, "lengths"), rel(rig, "radius")
+    return {
+        "length_median_pct": float(np.median(le)),
+        "length_max_pct": float(le.max()),
+        "length_within_3pct": int((le <= 3.0).sum()),
+        "n_links": len(names),
+        "thickness_median_pct": float(np.median(th)),
+        "thickness_max_pct": float(th.max()),
+        "palm_width_pct": float(100.0 * (rig.radius[0, 0] / t.radius[0, 0] - 1.0)),
+        "hand_length_pct": float(100.0 * (measured_hand_length(rig) / subject.hand_length_mm - 1.0)),
+        "default_length_median_pct": float(np.median(rel(default_rig, "lengths"))),
+        "default_thickness_median_pct": float(np.median(rel(default_rig, "radius"))),
+    }
+
+
+def format_shape_table(shapes) -> str:
+    """The shape fits' errors (:func:`shape_errors`), one line per fit and a median line per kind."""
+    head = (
+        "shape fit    subject                    arm | length % med / max / <=3 % | "
+        "thickness % med / max | palm % | hand % | default len / thick % med |  s"
+    )
+    lines = [head]
+
+    def line(kind, name, arm, r):
+        return (
+            f"{kind:<12} {name:<26} {arm:<3} | {r['length_median_pct']:6.2f} {r['length_max_pct']:6.1f} "
+            f"{r['length_within_3pct']:>5.0f}/{r['n_links']:<3.0f}     | {r['thickness_median_pct']:6.2f} "
+            f"{r['thickness_max_pct']:6.1f}         | {r['palm_width_pct']:+6.1f} | "
+            f"{r['hand_length_pct']:+6.1f} | {r['default_length_median_pct']:6.2f} "
+            f"{r['default_thickness_median_pct']:6.2f}             | {r['fit_s']:4.0f}"
+        )
+
+    for r in shapes:
+        lines.append(line(r["kind"], r["subject"], "on" if r["forearm"] else "off", r))
+    for kind in dict.fromkeys(r["kind"] for r in shapes):
+        rr = [r for r in shapes if r["kind"] == kind]
+        if len(rr) > 1:
+            keys = [k for k in rr[0] if k not in ("kind", "subject", "forearm")]
+            med = {k: float(np.median([r[k] for r in rr])) for k in keys}
+            lines.append(line(kind, f"median of {len(rr)}", "", med))
+    return "\n".join(lines)
+
+
 def make_rows(groups) -> list:
     """Rows (dicts of :data:`COLUMNS`) from ``{key: [fit metrics]}``, in the keys' order."""
     rows = []
@@ -178,9 +255,16 @@ def format_by_class(per_fit) -> str:
     return "\n".join(lines)
 
 
-def write_outputs(rows, per_fit, out: Path) -> None:
-    """``subjects.csv`` (the rows, :data:`COLUMNS`) and ``subject_fits.csv`` (one line per fit)."""
+def write_outputs(rows, per_fit, out: Path, shapes=()) -> None:
+    """``subjects.csv`` (the rows, :data:`COLUMNS`), ``subject_fits.csv`` (one line per fit) and,
+    with shape fits, ``shapes.csv`` (:data:`SHAPE_COLUMNS`)."""
     out.mkdir(parents=True, exist_ok=True)
+    if shapes:
+        with open(out / "shapes.csv", "w", newline="", encoding="utf-8") as fh:
+            w = csv.DictWriter(fh, fieldnames=SHAPE_COLUMNS, extrasaction="ignore")
+            w.writeheader()
+            for r in shapes:
+                w.writerow({k: round(v, 4) if isinstance(v, float) else v for k, v in r.items()})
     with open(out / "subjects.csv", "w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=COLUMNS)
         w.writeheader()

@@ -69,9 +69,11 @@ from .subject_table import (
     WRONG_DEG,
     fit_line,
     format_by_class,
+    format_shape_table,
     format_table,
     make_rows,
     score,
+    shape_errors,
     summarise,
     write_outputs,
 )
@@ -118,6 +120,9 @@ def _default_model(subject, forearm: bool):
 #: layout: 8 cameras, 640x480, 1 px outline noise) and its cache of fitted rigs per subject.
 CALIBRATION_FRAMES = 8
 _FITTED = {}
+#: The shape errors of every shape fit made (:func:`engine.bench.subject_table.shape_errors`), per
+#: (subject, hand length, forearm): the run's shape table.
+_SHAPES = {}
 
 
 def _fitted_model(subject, forearm: bool, cameras=None, noise_px=1):
@@ -137,8 +142,16 @@ def _fitted_model(subject, forearm: bool, cameras=None, noise_px=1):
             subject_masks(subject, q, cams, noise_px=noise_px, rng=rng)
             for q in calibration_motion(subject.rig, CALIBRATION_FRAMES)
         ]
-        res = fit_shape(masks, cams, hand_length_mm=matching_hand_length(subject), forearm=forearm)
+        L = matching_hand_length(subject)
+        res = fit_shape(masks, cams, hand_length_mm=L, forearm=forearm)
         _FITTED[key] = res.shape.rig(subject.rig.side, forearm, name="hand31")
+        default = _default_model(subject, forearm)
+        _SHAPES[key] = {
+            "subject": subject.name,
+            "forearm": bool(forearm),
+            **shape_errors(subject, _FITTED[key], default),
+            "fit_s": float(res.time_s),
+        }
     return _FITTED[key]
 
 
@@ -339,7 +352,7 @@ def run_subjects(
     plan = pose_plan(int(n_poses), classes)
     cameras = make_layout("sphere", int(n_cameras), 500.0, int(width), int(height))
     _warm_up(cameras, solvers, (False, True) if set(forearms) - {"off"} else (False,))
-    groups, per_fit = {}, []
+    groups, per_fit, shapes = {}, [], []
     t_start = time.perf_counter()
     for kind in kinds:
         t_kind = time.perf_counter()
@@ -358,6 +371,7 @@ def run_subjects(
             hull = carve(masks, cameras, level=int(level))
             for model in models:
                 for mode in forearms:
+                    made = set(_SHAPES)
                     for key, fit_rig, m in _fits(
                         (kind, model, mode),
                         subject,
@@ -374,14 +388,17 @@ def run_subjects(
                     ):
                         groups.setdefault(key, []).append(m)
                         per_fit.append(fit_line(key, j, cls, subject, fit_rig, wrist, m))
+                    shapes += [{"kind": kind, **_SHAPES[k]} for k in _SHAPES if k not in made]
         if verbose:
             dt, total = time.perf_counter() - t_kind, time.perf_counter() - t_start
             print(f"[{total:7.0f} s] {kind}: {len(plan)} poses in {dt:.0f} s")
         rows = make_rows(groups)
         if out is not None:  # after every kind, so that a long run keeps what it measured
-            write_outputs(rows, per_fit, Path(out))
+            write_outputs(rows, per_fit, Path(out), shapes)
     if verbose:
         print(format_table(rows))
         print(format_by_class(per_fit))
+        if shapes:
+            print(format_shape_table(shapes))
         print(f"total {time.perf_counter() - t_start:.0f} s (seed {seed})")
     return rows, per_fit

@@ -19,14 +19,16 @@ over time as an iterated Kalman filter does, here over a batch of calibration fr
 1. the frames are tracked with the base rig at the given (or estimated) hand length
    (:class:`engine.tracking.sequence.SequenceJob`); up to ``max_frames`` that are not lost, spread
    over the motion, are kept;
-2. Levenberg-Marquardt on the 26 factors: the residual rows of every frame at the current poses,
-   their Jacobian in the pose (analytic, the solver's) and in the factors (forward differences on a
-   surface of fixed topology, :func:`engine.shape.model.reshaped_surface`); each frame's pose is
-   eliminated (Schur complement: a shape step is judged with the poses free to follow it, DOFs at a
-   joint limit held); after a step every frame's pose is refitted from where it was (warm start)
-   and the step is kept if the summed objective fell;
+2. Levenberg-Marquardt on the 45 factors (:meth:`engine.shape.model.HandShape.names`; a link's own
+   thickness under a prior :data:`LINK_PRIOR` times the others'): the residual rows of every frame
+   at the current poses, their Jacobian in the pose (analytic, the solver's) and in the factors
+   (forward differences on a surface of fixed topology, :func:`engine.shape.model.reshaped_surface`);
+   each frame's pose is eliminated (Schur complement: a shape step is judged with the poses free
+   to follow it, DOFs at a joint limit held); after a step every frame's pose is refitted from
+   where it was (warm start) and the step is kept if the summed objective fell;
 3. coarse to fine (:data:`SCHEDULE`): the silhouettes at 1/4, 1/2, then full resolution, with
-   the LM's Cauchy scales of those levels (12, 6, 3 mm: segments 10 % off are still pulled).
+   the LM's Cauchy scales of those levels (12, 6, 3 mm: segments 10 % off are still pulled); the
+   distal phalanges' lengths are held at 1/4 resolution (:data:`COARSE_HELD`).
 """
 
 from __future__ import annotations
@@ -49,6 +51,11 @@ MAX_FRAMES = 8
 #: Weak prior of the factors towards 1.0, mm^2 per unit factor^2 per frame: a 5 % deviation costs
 #: about what one mm of outline misfit along 4 contour points does.
 PRIOR_WEIGHT = 400.0
+#: The prior of a link's own thickness factor (on top of its digit's) is this many times
+#: PRIOR_WEIGHT: a segment departs from its digit's thickness only where its outline says so.
+LINK_PRIOR = 6.0
+#: The prior of the segment lengths is this many times PRIOR_WEIGHT.
+LENGTH_PRIOR = 1.0
 #: Forward-difference step of the factors (2 %: about 0.5-1 mm on a phalanx, the scale of the
 #: outline sampling: a secant over the matching of contour points to outline vertices, which a
 #: smaller step sees as steps).
@@ -58,6 +65,10 @@ DIFF_STEP = 0.02
 #: after a shape step.
 SCHEDULE = ((4, 4), (2, 4), (1, 8))
 POSE_ITERS = 6
+#: Pyramid factors at which the distal phalanges' lengths are held: at 1/4 resolution a thin
+#: fingertip is a pixel or two across and the coarse objective shortens it (the distal factors went
+#: to their lower bound, 15-17 % short, on training subjects); the finer levels set them.
+COARSE_HELD = (4,)
 #: Stop when an accepted step lowers the objective by less than this fraction.
 STOP_REL = 1e-4
 
@@ -112,7 +123,12 @@ class ShapeResult:
             segs = " ".join(
                 f"{k.split('.')[2]} x{v:.3f}" for k, v in f.items() if k.startswith(f"length.{d}.")
             )
-            lines.append(f"  {d:<6} length {segs}; thickness x{s.thickness.get(d, 1.0):.3f}")
+            own = " ".join(
+                f"{k.split('.')[2]} x{s.link_thickness(k[10:]):.3f}"
+                for k in f
+                if k.startswith(f"thickness.{d}.")
+            )
+            lines.append(f"  {d:<6} length {segs}; thickness x{s.thickness.get(d, 1.0):.3f} ({own})")
         lines.append(
             f"fit: {len(self.frames)} frames, {self.iterations} iterations in {self.time_s:.1f} s; objective "
             f"{self.cost_start:.3f} -> {self.cost:.3f} mm^2 per contour point; "
@@ -195,6 +211,10 @@ def _colours(names, rig, surface):
             digit = key.split(".")[0]
             rank = [m for m in names if m.startswith(f"length.{digit}.")].index(n)
             colours.setdefault(("length", rank), {})[groups[digit]] = p
+        elif kind == "thickness" and "." in key:  # a link's own: the digit's k-th link
+            digit = key.split(".")[0]
+            rank = [m for m in names if m.startswith(f"thickness.{digit}.")].index(n)
+            colours.setdefault(("link_thickness", rank), {})[groups[digit]] = p
         elif kind == "thickness":
             colours.setdefault(("thickness",), {})[groups[key]] = p
         else:  # the palm's width moves every digit: alone
@@ -238,8 +258,9 @@ def _jacobian(shape, frames, x, factor):
     return out
 
 
-def _schur_step(shape, frames, parts, x, lam, prior):
-    """The damped shape step with every frame's pose eliminated (DOFs at a limit held)."""
+def _schur_step(shape, frames, parts, x, lam, prior, held=None):
+    """The damped shape step with every frame's pose eliminated (DOFs at a limit held; the
+    factors where ``held`` (p,) bool is true held too)."""
     n = len(x)
     A = np.zeros((n, n))
     b = np.zeros(n)
@@ -253,10 +274,13 @@ def _schur_step(shape, frames, parts, x, lam, prior):
         gq, gs = Jq.T @ (w * r), Js.T @ (w * r)
         A += Js.T @ (w[:, None] * Js) - Hqs.T @ np.linalg.solve(Hqq, Hqs)
         b += gs - Hqs.T @ np.linalg.solve(Hqq, gq)
-    A += prior * np.eye(n)
+    A += np.diag(prior)
     b += prior * (x - 1.0)
     d = np.maximum(np.diag(A), 1e-9)
-    step = np.linalg.solve(A + lam * np.diag(d), -b)
+    free = np.ones(n, bool) if held is None else ~np.asarray(held, bool)
+    step = np.zeros(n)
+    Af = (A + lam * np.diag(d))[np.ix_(free, free)]
+    step[free] = np.linalg.solve(Af, -b[free])
     return np.clip(x + step, shape.lo, shape.hi)
 
 
@@ -381,18 +405,26 @@ def fit_shape(
         )
     frames = _Frames(evs, [start[k] for k in used])
     n_contour = sum(int(ev._levels[1]["c_off"][-1]) for ev in evs)
-    prior = float(prior_weight) * len(used)
+    kinds = np.array(M.HandShape.kinds(base))
+    prior = (
+        float(prior_weight)
+        * len(used)
+        * np.select([kinds == "link_thickness", kinds == "length"], [LINK_PRIOR, LENGTH_PRIOR], 1.0)
+    )
     x = np.ones(len(shape.lo))
 
     def total(x, factor):
         q, c = frames.refit(*shape.model(x), factor)
-        return q, c + 0.5 * prior * float(((x - 1.0) ** 2).sum())
+        return q, c + 0.5 * float((prior * (x - 1.0) ** 2).sum())
 
     frames.q, cost = total(x, 1)
     cost_start = cost / max(n_contour, 1)
     lam, it = 1e-3, 0
+    names = M.HandShape.names(base)
+    distal = np.array([n.startswith("length.") and n.endswith(".dist") for n in names])
     for factor, n_iter in schedule:
         lam = 1e-3
+        held = distal if factor in COARSE_HELD else None
         for _ in range(n_iter):
             # the poses refitted at this shape first: a step is credited only with what it changes
             frames.q, cost = total(x, factor)
@@ -400,7 +432,7 @@ def fit_shape(
             it += 1
             rel = 0.0
             for _ in range(4):
-                x2 = _schur_step(shape, frames, parts, x, lam, prior)
+                x2 = _schur_step(shape, frames, parts, x, lam, prior, held)
                 q2, c2 = total(x2, factor)
                 if c2 < cost:
                     rel = (cost - c2) / max(cost, 1e-12)

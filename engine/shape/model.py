@@ -12,6 +12,9 @@ The factors multiply the base rig file's values at the shape's ``hand_length_mm`
   ``length`` and ``span`` (the joints of its children move with it);
 * ``thickness[group]`` (``thumb`` ... ``little``: every link of that digit; ``palm``: the root
   link): both capsule radii;
+* ``thickness[link]`` (a link of a digit): both radii of that link alone, on top of its digit's
+  factor (the effective thickness of one segment: a blended, fleshy hand is not one capsule radius
+  per digit, its knuckles and the palm's metacarpals are thicker than the shafts);
 * ``palm_width``: the root's half-width and the x of the digits' bases on the palm.
 
 The forearm (an optional link) is written unchanged and stays optional. These are the ways
@@ -35,8 +38,14 @@ from ..model.rig import Rig, parse_rig, rig_path
 from ..model.surface import DIGITS, Surface, _keypoints
 
 #: Bounds of the factors: segments +-10 %, thickness +-15 %, palm width +-8 % (the generated
-#: subjects' documented ranges), each a little wider.
-BOUNDS = {"length": (0.85, 1.15), "thickness": (0.80, 1.20), "palm_width": (0.88, 1.12)}
+#: subjects' documented ranges), each a little wider; a link's own thickness factor (on top of its
+#: digit's) +-12 %.
+BOUNDS = {
+    "length": (0.85, 1.15),
+    "thickness": (0.80, 1.20),
+    "palm_width": (0.88, 1.12),
+    "link_thickness": (0.88, 1.12),
+}
 THICKNESS_GROUPS = (*DIGITS, "palm")
 
 
@@ -84,18 +93,29 @@ class HandShape:
     # -- parameter vector ---------------------------------------------------------------------
     @staticmethod
     def names(base="hand31") -> tuple:
-        """Parameter names in vector order: ``length.<link>``, ``thickness.<group>``, ``palm_width``."""
+        """Parameter names in vector order: ``length.<link>``, ``thickness.<group>``,
+        ``palm_width``, then ``thickness.<link>`` (each link's own factor)."""
         links = digit_links(base_data(base))
         return (
             *(f"length.{n}" for n in links),
             *(f"thickness.{g}" for g in THICKNESS_GROUPS),
             "palm_width",
+            *(f"thickness.{n}" for n in links),
         )
+
+    @staticmethod
+    def kinds(base="hand31") -> tuple:
+        """The kind of every parameter (a key of :data:`BOUNDS`), in vector order."""
+        out = []
+        for n in HandShape.names(base):
+            kind, _, key = n.partition(".")
+            out.append("link_thickness" if kind == "thickness" and "." in key else kind)
+        return tuple(out)
 
     @staticmethod
     def bounds(base="hand31") -> tuple:
         """(lo (p,), hi (p,)) of the parameter vector."""
-        kinds = [n.split(".")[0] for n in HandShape.names(base)]
+        kinds = HandShape.kinds(base)
         lo = np.array([BOUNDS[k][0] for k in kinds])
         hi = np.array([BOUNDS[k][1] for k in kinds])
         return lo, hi
@@ -120,7 +140,15 @@ class HandShape:
             raise HandHullError(f"a shape vector has {len(names)} finite factors, got shape {x.shape}")
         length = {n[7:]: float(v) for n, v in zip(names, x) if n.startswith("length.")}
         thick = {n[10:]: float(v) for n, v in zip(names, x) if n.startswith("thickness.")}
-        return cls(float(hand_length_mm), length, thick, float(x[-1]), base)
+        palm = float(x[names.index("palm_width")])
+        return cls(float(hand_length_mm), length, thick, palm, base)
+
+    def link_thickness(self, link: str) -> float:
+        """The factor of both radii of ``link``: its digit's (or the palm's, for the root) times its
+        own."""
+        group = link.split(".")[0] if link.split(".")[0] in DIGITS else "palm"
+        own = self.thickness.get(link, 1.0) if link != group else 1.0
+        return float(self.thickness.get(group, 1.0)) * float(own)
 
     def check(self) -> None:
         """Raise :class:`HandHullError` for an unknown link or group, or a factor out of bounds."""
@@ -130,12 +158,12 @@ class HandShape:
             raise HandHullError(f"hand_length_mm = {self.hand_length_mm!r}: use 50-400 mm")
         for kind, table, valid in (
             ("length", self.length, links),
-            ("thickness", self.thickness, set(THICKNESS_GROUPS)),
+            ("thickness", self.thickness, set(THICKNESS_GROUPS) | links),
         ):
-            lo, hi = BOUNDS[kind]
             for k, v in table.items():
                 if k not in valid:
                     raise HandHullError(f"{kind} factor of unknown {k!r}; valid: {', '.join(sorted(valid))}")
+                lo, hi = BOUNDS["link_thickness" if kind == "thickness" and k in links else kind]
                 if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
                     raise HandHullError(f"{kind}[{k!r}] = {v!r} is outside [{lo}, {hi}]")
         lo, hi = BOUNDS["palm_width"]
@@ -152,7 +180,6 @@ class HandShape:
             if lk.get("optional", False):
                 continue
             n = lk["name"]
-            digit = n.split(".")[0]
             if "parent" not in lk:  # the root: the palm's width and thickness
                 g = float(self.thickness.get("palm", 1.0))
                 rx, rz = (float(r) for r in lk["radius"])
@@ -162,7 +189,7 @@ class HandShape:
             lk["length"] = float(lk["length"]) * f
             if "span" in lk:
                 lk["span"] = [float(s) * f for s in lk["span"]]
-            g = float(self.thickness.get(digit, 1.0))
+            g = self.link_thickness(n)
             lk["radius"] = [float(r) * g for r in lk["radius"]]
             if "head" in lk:  # a digit's base on the palm
                 h = [float(v) for v in lk["head"]]

@@ -103,6 +103,37 @@ def test_scores_are_against_the_subjects_own_keypoints():
     assert m["kp_err"][0] < 1e-9 and 1.0 < m["kp_err"].mean() < 15.0 and m["kp_err"].max() > 3.0
 
 
+def test_shape_errors_are_against_the_subjects_own_capsules():
+    from engine.bench.subject_table import format_shape_table, shape_errors
+    from engine.shape import HandShape
+
+    subject = B.make_subject_for("organic", 0, 1)
+    default = B.MODELS["default"](subject, True)
+    # the subject's own factors as a shape (a digit's factor, each link's own on top): no error
+    th = {
+        d: float(np.mean([v for k, v in subject.thickness_scale.items() if k.startswith(d + ".")]))
+        for d in S.DIGITS
+    }
+    th.update(
+        {k: v / th[k.split(".")[0]] for k, v in subject.thickness_scale.items() if k.split(".")[0] in th}
+    )
+    seg = {k: v for k, v in subject.segment_scale.items() if k.split(".")[0] in S.DIGITS}
+    own = HandShape(subject.rig.hand_length_mm, seg, th, subject.palm_width).rig(forearm=True)
+    e = shape_errors(subject, own, default)
+    assert e["n_links"] == 19 and e["length_within_3pct"] == 19
+    assert e["length_max_pct"] < 1e-9 and e["thickness_max_pct"] < 1e-9
+    assert abs(e["palm_width_pct"]) < 1e-9 and abs(e["hand_length_pct"]) < 1e-9
+    # the default rig at the right length: its proportions are the subject's factors' spread
+    d = shape_errors(subject, default, default)
+    assert d["length_median_pct"] == d["default_length_median_pct"] > 1.0
+    assert d["thickness_median_pct"] == d["default_thickness_median_pct"] > 1.0
+    assert abs(d["hand_length_pct"]) < 0.5
+    text = format_shape_table(
+        [{"kind": "organic", "subject": subject.name, "forearm": True, "fit_s": 1.0, **e}] * 2
+    )
+    assert len(text.splitlines()) == 4 and "median of 2" in text
+
+
 def test_a_forearm_fit_is_scored_on_the_hand_alone():
     sub = B.make_subject_for("forearm", 0, 0)
     q = make_pose(sub.rig, "open", 0, surface=build_surface(sub.rig))

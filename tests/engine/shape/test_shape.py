@@ -41,6 +41,25 @@ def test_rig_file_round_trip(tmp_path):
     np.testing.assert_array_equal(HandShape.from_vector(shape.vector(), 176.0).vector(), shape.vector())
 
 
+def test_a_links_own_thickness_multiplies_its_digits():
+    shape = HandShape(176.0, thickness={"index": 1.1, "index.mid": 1.05, "palm": 0.9}, palm_width=1.05)
+    shape.check()
+    base, rig = load_rig(hand_length_mm=176.0), shape.rig()
+    for link, g in (("index.mid", 1.1 * 1.05), ("index.prox", 1.1), ("middle.mid", 1.0)):
+        i = base.link_index(link)
+        np.testing.assert_allclose(rig.radius[i], base.radius[i] * g, rtol=1e-12)
+    np.testing.assert_allclose(rig.radius[0], base.radius[0] * [1.05 * 0.9, 0.9], rtol=1e-12)
+    # the vector carries every factor, the palm width where its name says
+    names = HandShape.names()
+    v = shape.vector()
+    assert v[names.index("thickness.index.mid")] == 1.05 and v[names.index("palm_width")] == 1.05
+    np.testing.assert_array_equal(HandShape.from_vector(v, 176.0).rig().radius, rig.radius)
+    lo, hi = HandShape.bounds()
+    assert lo[names.index("thickness.index.mid")] == 0.88 and hi[names.index("thickness.index")] == 1.2
+    with pytest.raises(HandHullError, match="outside"):
+        HandShape(176.0, thickness={"index.mid": 1.15}).check()
+
+
 def test_writing_is_atomic_and_refuses_what_it_must(tmp_path):
     shape = _random_shape()
     p = write_rig(shape, tmp_path / "a.toml")
