@@ -19,7 +19,7 @@ over time as an iterated Kalman filter does, here over a batch of calibration fr
 1. the frames are tracked with the base rig at the given (or estimated) hand length
    (:class:`engine.tracking.sequence.SequenceJob`); up to ``max_frames`` that are not lost, spread
    over the motion, are kept;
-2. Levenberg-Marquardt on the 46 factors (:meth:`engine.shape.model.HandShape.names`; a link's own
+2. Levenberg-Marquardt on the 45 factors (:meth:`engine.shape.model.HandShape.names`; a link's own
    thickness under a prior :data:`LINK_PRIOR` times the others'): the residual rows of every frame
    at the current poses, their Jacobian in the pose (analytic, the solver's) and in the factors
    (forward differences on a surface of fixed topology, :func:`engine.shape.model.reshaped_surface`);
