@@ -56,9 +56,6 @@ PRIOR_WEIGHT = 400.0
 LINK_PRIOR = 6.0
 #: The prior of the segment lengths is this many times PRIOR_WEIGHT.
 LENGTH_PRIOR = 1.0
-#: The prior of the forearm's near end (``forearm_start``) is this many times PRIOR_WEIGHT: weak,
-#: the arm's end is seen in every view (a factor of 1.5 is about 6 mm at 189 mm).
-FOREARM_PRIOR = 0.1
 #: Forward-difference step of the factors (2 %: about 0.5-1 mm on a phalanx, the scale of the
 #: outline sampling: a secant over the matching of contour points to outline vertices, which a
 #: smaller step sees as steps).
@@ -121,7 +118,6 @@ class ShapeResult:
             f"hand length {measured_hand_length(self.rig):.1f} mm (wrist crease to middle tip; rig "
             f"hand_length_mm {s.hand_length_mm:.1f}), palm width x{s.palm_width:.3f}, palm "
             f"thickness x{s.thickness.get('palm', 1.0):.3f}"
-            + (f", forearm's near end x{s.forearm_start:.3f}" if self.rig.arm.any() else "")
         ]
         for d in digits:
             segs = " ".join(
@@ -241,8 +237,6 @@ def _jacobian(shape, frames, x, factor):
     rowgroup = [vgroup[b[4] % nv] for b in base]
     Js = [np.zeros((len(b[0]), len(x))) for b in base]
     for colour in colours:
-        if not shape.forearm and any(names[p] == "forearm_start" for p in colour.values()):
-            continue  # no forearm: its factor moves nothing (its column stays 0, the prior holds it)
         h = np.zeros(len(x))
         for p in colour.values():
             h[p] = DIFF_STEP if x[p] + DIFF_STEP <= shape.hi[p] else -DIFF_STEP

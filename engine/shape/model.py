@@ -17,11 +17,7 @@ The factors multiply the base rig file's values at the shape's ``hand_length_mm`
   per digit, its knuckles and the palm's metacarpals are thicker than the shafts);
 * ``palm_width``: the root's half-width and the x of the digits' bases on the palm.
 
-* ``forearm_start``: the forearm's near end (its span's start from the wrist pivot; the whole
-  tube moves with it, its radii unchanged): where a person's arm stops being arm and becomes the
-  carpus is not the rig file's.
-
-The forearm (an optional link) stays optional. These are the ways
+The forearm (an optional link) is written unchanged and stays optional. These are the ways
 :mod:`engine.synth.subjects` makes hands that are not the rig; the bounds are its documented
 ranges a little wider.
 """
@@ -49,7 +45,6 @@ BOUNDS = {
     "thickness": (0.80, 1.20),
     "palm_width": (0.88, 1.12),
     "link_thickness": (0.88, 1.12),
-    "forearm_start": (0.5, 2.0),
 }
 THICKNESS_GROUPS = (*DIGITS, "palm")
 
@@ -94,7 +89,6 @@ class HandShape:
     thickness: dict = field(default_factory=dict)
     palm_width: float = 1.0
     base: str = "hand31"
-    forearm_start: float = 1.0
 
     # -- parameter vector ---------------------------------------------------------------------
     @staticmethod
@@ -107,7 +101,6 @@ class HandShape:
             *(f"thickness.{g}" for g in THICKNESS_GROUPS),
             "palm_width",
             *(f"thickness.{n}" for n in links),
-            "forearm_start",
         )
 
     @staticmethod
@@ -135,8 +128,6 @@ class HandShape:
                 out.append(self.length.get(key, 1.0))
             elif kind == "thickness":
                 out.append(self.thickness.get(key, 1.0))
-            elif kind == "forearm_start":
-                out.append(self.forearm_start)
             else:
                 out.append(self.palm_width)
         return np.array(out, dtype=np.float64)
@@ -150,8 +141,7 @@ class HandShape:
         length = {n[7:]: float(v) for n, v in zip(names, x) if n.startswith("length.")}
         thick = {n[10:]: float(v) for n, v in zip(names, x) if n.startswith("thickness.")}
         palm = float(x[names.index("palm_width")])
-        arm = float(x[names.index("forearm_start")])
-        return cls(float(hand_length_mm), length, thick, palm, base, arm)
+        return cls(float(hand_length_mm), length, thick, palm, base)
 
     def link_thickness(self, link: str) -> float:
         """The factor of both radii of ``link``: its digit's (or the palm's, for the root) times its
@@ -176,11 +166,9 @@ class HandShape:
                 lo, hi = BOUNDS["link_thickness" if kind == "thickness" and k in links else kind]
                 if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
                     raise HandHullError(f"{kind}[{k!r}] = {v!r} is outside [{lo}, {hi}]")
-        for what in ("palm_width", "forearm_start"):
-            lo, hi = BOUNDS[what]
-            v = getattr(self, what)
-            if not (math.isfinite(v) and lo <= v <= hi):
-                raise HandHullError(f"{what} = {v!r} is outside [{lo}, {hi}]")
+        lo, hi = BOUNDS["palm_width"]
+        if not (math.isfinite(self.palm_width) and lo <= self.palm_width <= hi):
+            raise HandHullError(f"palm_width = {self.palm_width!r} is outside [{lo}, {hi}]")
 
     # -- the rig ------------------------------------------------------------------------------
     def rig_data(self, name="hand31_shape") -> dict:
@@ -190,10 +178,6 @@ class HandShape:
         data["rig"]["hand_length_mm"] = float(self.hand_length_mm)
         for lk in data["link"]:
             if lk.get("optional", False):
-                if lk["name"] == "forearm" and "span" in lk and self.forearm_start != 1.0:
-                    a, b = (float(v) for v in lk["span"])
-                    d = a * (float(self.forearm_start) - 1.0)
-                    lk["span"] = [a + d, b + d]
                 continue
             n = lk["name"]
             if "parent" not in lk:  # the root: the palm's width and thickness
@@ -240,8 +224,7 @@ def reshaped_surface(ref_rig: Rig, ref_surface: Surface, rig: Rig) -> Surface:
     )
     out = np.column_stack([v[:, 0] * r1[:, 0] / r0[:, 0], y_new, v[:, 2] * r1[:, 1] / r0[:, 1]])
     arm = np.asarray(ref_rig.arm)[L]
-    out[arm] = v[arm]  # the forearm keeps its radii; it moves along its axis with its span
-    out[arm, 1] += (rig.span[L, 0] - ref_rig.span[L, 0])[arm]
+    out[arm] = v[arm]  # the forearm is not reshaped
     kp_local, kp_link, kp_names = _keypoints(rig)
     for a in (out, kp_local, kp_link):
         a.setflags(write=False)

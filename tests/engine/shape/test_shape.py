@@ -60,27 +60,6 @@ def test_a_links_own_thickness_multiplies_its_digits():
         HandShape(176.0, thickness={"index.mid": 1.15}).check()
 
 
-def test_the_forearms_near_end_moves_the_whole_tube(tmp_path):
-    ref = HandShape(176.0).rig(forearm=True)
-    shape = HandShape(176.0, forearm_start=1.5)
-    new = shape.rig(forearm=True)
-    i = ref.link_index("forearm")
-    a, b = ref.span[i]
-    np.testing.assert_allclose(new.span[i], [1.5 * a, b + 0.5 * a], rtol=1e-12)
-    np.testing.assert_array_equal(new.radius, ref.radius)
-    np.testing.assert_array_equal(new.radius_end, ref.radius_end)
-    # the reshaped surface's arm is the new rig's own arm (the same vertices, moved along its axis)
-    s, own = reshaped_surface(ref, build_surface(ref), new), build_surface(new)
-    arm = new.arm[s.link]
-    np.testing.assert_allclose(s.local[arm], own.local[new.arm[own.link]], atol=1e-9)
-    # the rig file keeps it, and the hand alone does not see it
-    path = write_rig(shape, tmp_path / "arm.toml")
-    np.testing.assert_allclose(load_rig(path, forearm=True).span[i], new.span[i], atol=1e-9)
-    np.testing.assert_array_equal(load_rig(path).lengths, HandShape(176.0).rig().lengths)
-    with pytest.raises(HandHullError, match="outside"):
-        HandShape(176.0, forearm_start=3.0).check()
-
-
 def test_writing_is_atomic_and_refuses_what_it_must(tmp_path):
     shape = _random_shape()
     p = write_rig(shape, tmp_path / "a.toml")
