@@ -121,6 +121,16 @@ class Widening:
         _, q2 = yield from self._finger_search(q, cost, stage, gate=self._gate)
         return q2
 
+    def _polish(self, k):
+        """Generator: the finger search at stage ``k`` from the track's pose, refined from there;
+        returns the final objective (the track holds the polished fit)."""
+        st = self.stages[k]
+        q, s = self._q.copy(), self._s
+        c0 = self._normal_equations(q, s, st)[0]
+        _, q2 = yield from self._finger_search(q, c0, st, s=s)
+        self._begin_track(q2, s)
+        return (yield from self._refine(k))
+
     def _attempts(self):
         """The widened search's attempts in order: (generator returning a start pose, the stage
         of the schedule its refinement starts from)."""
@@ -163,6 +173,13 @@ class Widening:
                 best = (c, self._q.copy(), self._s, self.converged)
             if self._final_gate is not None and best[0] <= self._final_gate:
                 break  # found: the final objective of a hand that fits (FINAL_GATE)
+        # the polish: the kept fit's fingers searched once more one level below full resolution,
+        # the others now right (a digit hidden in a fist, wrong by less than the gate sees)
+        k = max(len(self.stages) - 2, 0)
+        self._begin_track(best[1], best[2])
+        ok, c = yield from self._within(self._polish(k), limit)
+        if ok and c < best[0]:
+            best = (c, self._q.copy(), self._s, self.converged)
         self._begin_track(best[1], best[2])
         self.converged = best[3]
         return best[0]

@@ -60,16 +60,15 @@ def fist_scene():
 def test_the_half_fist_from_rest_is_found_by_the_widened_search(fist_scene):
     q, masks, hull = fist_scene
     res = fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS)
-    # the normal search ends tangled (finger median 8.0 deg, mean 12.9: lost); the fingers' joint
-    # hypotheses of the widened search find it: every digit within 3 deg but the ring, hidden in
-    # the fist (measured: median 0.50, mean 4.4; the ring's DIP at 90 for 50, its MP abduction 20
-    # and PIP 17 deg off; on the tighter, non-conservative hull before issue 15 only the DIP was
-    # off: median 0.14, mean 1.9)
+    # the normal search ends tangled (finger median 8.4 deg: lost); the fingers' joint hypotheses
+    # of the widened search find all but the ring, hidden in the fist (its DIP at 90 for 50, its MP
+    # abduction 20 and PIP 13 deg off: objective 708, below the final gate), and the polish, the
+    # finger search once more with the other digits right, finds the ring too (objective 170, the
+    # truth's own; measured: finger median 0.16, max 1.3 deg)
     assert res.widened and not res.lost and res.lost_reason == ""
     err = np.abs(res.pose - q)
-    ring = np.array([name.startswith("ring.") for name in RIG.dof_names])
     assert np.median(err[FINGER]) < 1.0, err
-    assert err[FINGER & ~ring].max() < 3.0, err
+    assert err[FINGER].max() < 3.0, err
 
 
 def test_a_fit_started_wrong_without_the_search_is_flagged(fist_scene):
