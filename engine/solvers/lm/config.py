@@ -84,6 +84,11 @@ THUMB_SHAPES = tuple(
     for ca in (0.0, 40.0)
     for mf, ip in ((0.0, 0.0), (40.0, 30.0), (75.0, 70.0))
 )
+#: The finger search's curls: per finger (the thumb has no DIP) its MP flexion and abduction kept
+#: and its (PIP, DIP) flexions set to each of these (DIP 2/3 of PIP, as natural hands hold them):
+#: a finger whose root is right and whose middle and tip are not, which no shape of the grid
+#: above is near (a grid MP of 45 or 85 for a root at 65 deg: natural grasp, seed 3, pose 18).
+FINGER_CURLS = ((0.0, 0.0), (35.0, 23.0), (70.0, 47.0), (105.0, 70.0))
 #: Per digit the FINGER_TRY best-scored shapes get FINGER_ITERS LM iterations on that digit's
 #: DOFs; up to FINGER_SWEEPS sweeps over the digits, on the FINGER_CANDIDATES best distinct
 #: orientations of the search.
@@ -143,6 +148,13 @@ LOST_COUPLING_DEG = 5.0
 #: Measured from rest on the rig's own hand (105 natural poses, seed 7): correct fits exceed the
 #: rule by at most 1.4 deg, a tangle that went unflagged by 27.
 LOST_ABD_DEG = 10.0
+#: Softer anatomical bounds (engine/solvers/lm/lost.py ``suspect``): a fit from rest whose final
+#: objective is above FINAL_GATE and whose fingers pass one of these also gets the widened search
+#: (it is not flagged lost). True poses of the rig's hand (natural, seed 7) exceed the abduction
+#: rule by at most 1.4 deg; silent tangles of the same set (poses 37 and 84: finger mean 8.4 and
+#: 9.6 deg) overlap by 3.1 and 4.0 mm, exceed the abduction rule by 6.4 and 10 deg and the
+#: coupling band by up to 4 deg, where their truths are at most 0.8 mm, -8.7 deg and -28 deg.
+SUSPECT_CONTACT_MM, SUSPECT_COUPLING_DEG, SUSPECT_ABD_DEG = 3.5, 0.0, 3.0
 #: The DIP follows the PIP (the oblique retinacular ligament and the one flexor profundus: natural
 #: hands keep the DIP near 2/3 of the PIP, a soft prior, not a rule; ../shared/notes/method.md):
 #: the LM's default ``dip_prior``, W_DIP squared mm of residual per squared degree that a DIP
@@ -168,6 +180,11 @@ W_DIP = 0.01
 WIDEN_FACTOR, WIDEN_MIN_ITERS, WIDEN_ORIENTATIONS = 2.0, 200, 3
 HAND_CURLS = ((0.0, 0.0, 0.0), (30.0, 35.0, 25.0), (60.0, 70.0, 45.0), (85.0, 100.0, 65.0))
 HAND_TRY, HAND_ITERS = 3, 8
+#: The widened search's polish (the finger search once more from its kept fit, one level below
+#: full resolution) runs unless that fit's final objective per contour point is below this:
+#: 0.07-0.11 at the true pose on exact masks; issue 12's half-fist with its ring finger hidden
+#: and wrong (DIP 40 deg off) is at 0.37, below FINAL_GATE.
+POLISH_GATE = 0.2
 #: Hull mode (no masks): hull surface points used by the pull.
 HULL_POINTS = 1500
 #: The kept partial voxels put the hull's surface voxel centres about half a voxel outside the

@@ -41,7 +41,7 @@ from ..base import FitResult, check_fit_inputs, check_frame_overlap, hull_lost, 
 from . import config as C
 from .config import Stage, silhouette_stage
 from .kernels_fit import solve_spd
-from .lost import lost_measures, verdict
+from .lost import lost_measures, suspect, verdict
 from .objective import Objective
 from .prepare import hull_surface_points, model_arrays, prepare_silhouettes
 from .search import GlobalSearch, digit_pairs, digit_shapes
@@ -418,9 +418,15 @@ class LMFit(Objective, GlobalSearch, Widening):
         return out
 
     def _looks_lost(self, cost, q, s) -> bool:
-        """The fit's own lost rule (:mod:`engine.solvers.lm.lost`) at (q, s); the hull mode has
+        """Does the fit from rest need the widened search: the fit's own lost rule
+        (:mod:`engine.solvers.lm.lost`) at (q, s), or a final objective above the final gate with
+        the fingers' anatomy suspect (:func:`~engine.solvers.lm.lost.suspect`); the hull mode has
         none of its own (its result takes the hull rule)."""
-        return self.mode == "silhouette" and bool(verdict(lost_measures(self, q, s)))
+        if self.mode != "silhouette":
+            return False
+        m = lost_measures(self, q, s)
+        above = self._final_gate is not None and cost > self._final_gate
+        return bool(verdict(m)) or (above and bool(suspect(m)))
 
     # -- steppable interface -------------------------------------------------------------------
     @property

@@ -240,3 +240,18 @@ def verdict(measures: dict) -> str:
             "flexion allows (fingers tangled)"
         )
     return ", ".join(why)
+
+
+def suspect(measures: dict) -> str:
+    """Why a fit with these measures may have tangled fingers although it does not look lost
+    (the anatomical measures past the softer SUSPECT_* bounds of :mod:`.config`), ``""`` if not.
+    Read by the fit only when its final objective is also above the final gate: then the
+    widened search runs (it keeps the lowest objective, so a false suspicion costs time only)."""
+    why = []
+    if measures.get("overlap_mm", 0.0) > C.SUSPECT_CONTACT_MM:
+        why.append("overlap")
+    if measures.get("coupling_deg", -1.0) > C.SUSPECT_COUPLING_DEG:
+        why.append("coupling")
+    if measures.get("abd_deg", -1.0) > C.SUSPECT_ABD_DEG:
+        why.append("abduction")
+    return ", ".join(why)

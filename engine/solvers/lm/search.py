@@ -20,7 +20,8 @@ from a wrong one by a factor of 4 or more on exact masks):
 3. the best so far is tried turned 180 deg about each of its own axes (a hand turned
    palm-for-back has nearly the same outline);
 4. *finger search* on the FINGER_CANDIDATES best distinct orientations: per digit, a coarse grid
-   of shapes over its range (FINGER_SHAPES, THUMB_SHAPES) replaces that digit's DOFs, the best two
+   of shapes over its range (FINGER_SHAPES, THUMB_SHAPES) replaces that digit's DOFs, and for a
+   finger its PIP and DIP are curled anew with its root kept (FINGER_CURLS); the best two
    get a short LM on that digit alone, and the lowest objective is kept; neighbouring fingers are
    also tried swapped (two fingers that took each other's place cannot be undone one at a time).
    Up to two sweeps over the digits, then a short LM on everything.
@@ -68,6 +69,16 @@ def digit_shapes(rig: Rig):
                     shapes[h, names.index(key)] = v
         out.append((np.array(dofs, np.int64), shapes))
     return out
+
+
+def digit_curls(rig: Rig, dofs) -> tuple:
+    """For one digit of :func:`digit_shapes` (its DOF indices ``dofs``), the finger search's
+    curls: (the positions in ``dofs`` of its PIP and DIP flexions (2,), FINGER_CURLS (h, 2));
+    empty for a digit without both (the thumb)."""
+    names = [rig.dof_names[k].split(".", 1)[1] for k in dofs]
+    if "pip.flex" not in names or "dip.flex" not in names:
+        return np.zeros(0, np.int64), np.zeros((0, 2))
+    return np.array([names.index("pip.flex"), names.index("dip.flex")], np.int64), np.array(C.FINGER_CURLS)
 
 
 def digit_pairs(rig: Rig):
@@ -302,6 +313,14 @@ class GlobalSearch:
                     q2[dofs] = values
                     q2 = self.rig.clamp(q2)
                     scored.append((self._pose_cost(q2, fst, s), h, q2))
+                # the digit's own MP and abduction kept, its PIP and DIP curled anew (a finger
+                # whose root is right and whose tip the LM bent the wrong way, hidden in a fist)
+                at, curls = digit_curls(self.rig, dofs)
+                for h, values in enumerate(curls):
+                    q2 = q.copy()
+                    q2[dofs[at]] = values
+                    q2 = self.rig.clamp(q2)
+                    scored.append((self._pose_cost(q2, fst, s), len(shapes) + h, q2))
                 scored.sort(key=lambda t: (t[0], t[1]))
                 for _, _, q2 in scored[: C.FINGER_TRY]:
                     c2, q3, _ = yield from self._short_fit(q2, fst, free=free, iters=C.FINGER_ITERS, s=s)

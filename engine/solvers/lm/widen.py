@@ -27,8 +27,18 @@ Every attempt ends in a refinement to full resolution and is compared by the fin
 lowest is kept. The widening stops early only when the kept fit's final objective passes
 FINAL_GATE (the hand is found: no longer looking lost is not enough, a finger can still be
 wrong by less than the lost rule sees); otherwise it runs every attempt the budget allows, and
-when the budget runs out the best finished attempt (or the normal path's fit) is restored. A fit
-that did not look lost never gets here, so its result is the normal path's, unchanged.
+when the budget runs out the best finished attempt (or the normal path's fit) is restored.
+
+3. *the polish*: unless the kept fit is below POLISH_GATE, the finger search once more from it at
+   the level before full resolution, refined, kept if its final objective is lower. A digit
+   hidden in a fist can only be found once its neighbours are right: in issue 12's half-fist the
+   first joint hypothesis ends with every digit right but the ring (its DIP 40 deg off, the
+   objective 4 times the truth's, yet below FINAL_GATE); the polish finds it (the truth's
+   objective, every finger within 1.3 deg).
+
+The widening runs on a fit that looks lost, and on one whose final objective is above FINAL_GATE
+with its fingers' anatomy suspect (:func:`engine.solvers.lm.lost.suspect`); any other fit never
+gets here, so its result is the normal path's, unchanged.
 """
 
 from __future__ import annotations
@@ -174,12 +184,15 @@ class Widening:
             if self._final_gate is not None and best[0] <= self._final_gate:
                 break  # found: the final objective of a hand that fits (FINAL_GATE)
         # the polish: the kept fit's fingers searched once more one level below full resolution,
-        # the others now right (a digit hidden in a fist, wrong by less than the gate sees)
-        k = max(len(self.stages) - 2, 0)
-        self._begin_track(best[1], best[2])
-        ok, c = yield from self._within(self._polish(k), limit)
-        if ok and c < best[0]:
-            best = (c, self._q.copy(), self._s, self.converged)
+        # the others now right (a digit hidden in a fist, wrong by less than the gate sees); not
+        # for a fit already below POLISH_GATE (exact masks, the hand found)
+        polish = self._final_gate is None or best[0] > self._final_gate * C.POLISH_GATE / C.FINAL_GATE
+        if polish:
+            k = max(len(self.stages) - 2, 0)
+            self._begin_track(best[1], best[2])
+            ok, c = yield from self._within(self._polish(k), limit)
+            if ok and c < best[0]:
+                best = (c, self._q.copy(), self._s, self.converged)
         self._begin_track(best[1], best[2])
         self.converged = best[3]
         return best[0]

@@ -232,3 +232,23 @@ def test_a_dip_hidden_in_a_fist_follows_its_pip():
     without = fit(hull, RIG, init=q, surface=SURF, masks=masks, cameras=CAMS, dip_prior=0)
     e1, e0 = (np.abs(r.pose - q)[FINGER] for r in (with_prior, without))
     assert e1.mean() < e0.mean() + 0.3 and e1.max() < e0.max() + 2.5
+
+
+def test_suspect_fingers_above_the_final_gate_get_the_widened_search(fist_scene):
+    """A tangle the lost rule lets pass (a finger abducted a little beyond what its flexion
+    allows) is not flagged, but with the final objective above the final gate it is widened."""
+    from engine.solvers.lm.lost import lost_measures, suspect, verdict
+
+    q, masks, hull = fist_scene
+    f = make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS)  # from rest: the gates are set
+    assert suspect(lost_measures(f, q)) == ""
+    bad = q.copy()
+    bad[RIG.dof_index("middle.mp.abd")] = 20.0  # its limit, at 60 deg of MP flexion
+    m = lost_measures(f, bad)
+    assert config.SUSPECT_ABD_DEG < m["abd_deg"] < config.LOST_ABD_DEG and m["abd_digit"] == "middle"
+    assert verdict(m) == "" and "abduction" in suspect(m)
+    above, below = 1.01 * f._final_gate, 0.99 * f._final_gate
+    assert f._looks_lost(above, bad, 1.0) and not f._looks_lost(below, bad, 1.0)
+    assert not f._looks_lost(above, q, 1.0)
+    m["overlap_mm"], m["coupling_deg"], m["abd_deg"] = config.SUSPECT_CONTACT_MM + 0.1, 1.0, 0.0
+    assert suspect(m) == "overlap, coupling"
