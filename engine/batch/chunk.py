@@ -132,6 +132,12 @@ def _track(spec) -> ChunkResult:
         solver_options=dict(spec.options),
         init=None if spec.init is None else np.asarray(spec.init, dtype=np.float64),
         on_record=on_record,
+        # every fit converges from where it starts, not the tracker's short schedule from the
+        # constant-velocity prediction: the seams (.seams) join chunks where two estimates of one
+        # frame agree within SEAM_TOL, and the short schedule leaves 1-2 deg of the path in the
+        # estimate (measured on tests/engine/batch/test_takes_lm.py's take: chunks 1.0-1.7 deg
+        # apart over the whole overlap, so no seam and a bridge that never met the later chunk)
+        predict="none",
     )
     while job.step():
         pass
