@@ -16,6 +16,9 @@ LONG_OK = {
     # caller's own file, so a helper moved to another file leaves its callers' caches stale after
     # an edit (checked); kept together on purpose.
     "engine.solvers.lm.kernels_objective": "one connected set of numba kernels",
+    # The carve runs every octree level and the voxel assembly in one kernel call (carve_octree)
+    # with its projection, box and count helpers inlined: the same connected set and cache reason.
+    "engine.voxels.carve_kernels": "one connected set of numba kernels",
 }
 MAX_LINES = 500
 

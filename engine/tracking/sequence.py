@@ -61,16 +61,14 @@ interrupted run leaves a valid file of the frames done)::
 
 from __future__ import annotations
 
-import functools
-import inspect
 import math
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import HandHullError, PoseError
+from .frame import FrameState, solver_options, solver_residual
 from .quality import LOST_OUTSIDE, LOST_RESIDUAL_MM, better, fit_quality, is_lost
 from .records import FrameRecord, SequenceResult
 
@@ -94,43 +92,6 @@ PREDICTED_MANY_CAMERAS = 8
 #: takes about 1000, its widened search (engine.solvers.lm.widen) up to the cap (engine.solvers.lm's
 #: default cap is this value); a lower cap would cut them short.
 RECOVERY_MIN_ITER = 1500
-
-
-@functools.cache
-def _solver_options(name) -> tuple:
-    """The keyword options of solver ``name`` (empty for an unknown one: make_fit names it)."""
-    from ..solvers import SOLVERS
-
-    cls = SOLVERS.get(name)
-    return tuple(inspect.signature(cls.__init__).parameters) if cls is not None else ()
-
-
-def _solver_residual(res):
-    for name in ("residual", "cost"):
-        v = getattr(res, name, None)
-        if isinstance(v, (int, float)) and math.isfinite(v):
-            return float(v)
-    return None
-
-
-@dataclass
-class _Frame:
-    """The frame being tracked: its hull and masks, the fit running now, the best fit so far."""
-
-    frame: int
-    hull: object
-    masks: list
-    start: np.ndarray  # the tracking fit's start pose
-    carve_s: float
-    fit_s: float = 0.0
-    job: object = None  # the steppable fit running now
-    name: str = ""  # where it started
-    best: tuple | None = None  # (result, outside, residual, start name, lost, why) of the best fit
-    tracked_lost: bool = False
-    starts: list = field(default_factory=list)  # (name, pose or None) re-fits still to try
-    tried: list = field(default_factory=list)
-    part: float = 0.0  # progress through the frame, 0..1, never falls
-    prepared: dict = field(default_factory=dict)  # the LM's silhouette pyramid, shared by the frame's fits
 
 
 class SequenceJob:
@@ -260,7 +221,7 @@ class SequenceJob:
         self.records: list = []
         self._raw: dict = {}
         self._index = 0
-        self._current: _Frame | None = None
+        self._current: FrameState | None = None
         self._previous = None
         self._previous_lost = False
         self._before = None  # the frame before the previous one, when both were not lost (prediction)
@@ -378,7 +339,7 @@ class SequenceJob:
         name, q = ("init", self.init) if self._previous is None else ("previous", self._previous)
         if self.predict == "velocity" and self._before is not None:
             name, q = "predicted", self._predicted()
-        cur = _Frame(frame, hull, masks, q, carve_s=t1 - t0, name=name)
+        cur = FrameState(frame, hull, masks, q, carve_s=t1 - t0, name=name)
         cur.job = self._make_fit(cur, q, predicted=name == "predicted")
         cur.fit_s = time.perf_counter() - t1
         self._current = cur
@@ -393,7 +354,7 @@ class SequenceJob:
             from ..cameras.fisheye import fit_masks
 
             kw.update(masks=fit_masks(cur.masks), cameras=self.cameras)  # a fisheye's centre samples
-        takes = _solver_options(self.solver or "lm")
+        takes = solver_options(self.solver or "lm")
         if "prepared" in takes and self.silhouettes is not False:
             kw["prepared"] = cur.prepared  # the same masks and cameras for every fit of the frame
         if "history" in takes:
@@ -507,7 +468,7 @@ class SequenceJob:
             carve_ms=1000 * cur.carve_s,
             fit_ms=1000 * cur.fit_s,
             init=init_name,
-            fit_residual=_solver_residual(res),
+            fit_residual=solver_residual(res),
             fit=res,
             lost_reason=why,
         )

@@ -27,8 +27,6 @@ from __future__ import annotations
 
 import math
 import time
-import weakref
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -38,76 +36,17 @@ from ...model.kinematics import forward_nb, pose_points_nb
 from ...model.rig import KIND_LOCATION, Rig
 from ...model.surface import build_surface, hand_vertices
 from ...voxels.contain import contains_serial
-from ..base import FitResult, check_fit_inputs, check_frame_overlap, hull_lost, joint_sets
+from ..base import check_fit_inputs, check_frame_overlap, hull_lost, joint_sets
 from . import config as C
 from .config import Stage, silhouette_stage
-from .kernels_fit import ijk_extent, inverse_affine, solve_spd
+from .kernels_fit import solve_spd
 from .lost import lost_measures, suspect, verdict
 from .objective import Objective
 from .prepare import hull_surface_points, model_arrays, prepare_silhouettes
+from .result import LMResult
 from .search import GlobalSearch, digit_pairs, digit_shapes
+from .setup import hull_extent, inverse_transform, per_rig
 from .widen import Widening
-
-
-@dataclass
-class LMResult(FitResult):
-    """:class:`engine.solvers.base.FitResult` plus the hand size and the final objective.
-
-    Attributes
-    ----------
-    hand_length_mm : float
-        Estimated hand length (the rig's when the scale is not estimated).
-    cost : float
-        Final objective (mm^2, robust), at full resolution.
-    widened : bool
-        The fit from rest looked lost after the normal search and the widened search ran
-        (:mod:`engine.solvers.lm.widen`); ``lost`` says whether it still looks lost.
-    """
-
-    hand_length_mm: float = float("nan")
-    cost: float = float("nan")
-    widened: bool = False
-
-    def stats(self) -> dict:
-        s = super().stats()
-        s.update(hand_length_mm=round(self.hand_length_mm, 3), cost=round(self.cost, 6))
-        return s
-
-
-_RIG_CACHE = weakref.WeakKeyDictionary()
-
-
-def _per_rig(rig, name, build):
-    """``build(rig)``, computed once per rig object (what a fit derives from the rig alone and never
-    changes: the fingers' capsules, the finger search's tables)."""
-    per = _RIG_CACHE.setdefault(rig, {})
-    if name not in per:
-        per[name] = build(rig)
-    return per[name]
-
-
-def _inverse(M):
-    """Inverse of a (4, 4) rig-to-world transform (affine: the adjugate; anything else: LAPACK)."""
-    M = np.ascontiguousarray(M, np.float64)
-    if not np.array_equal(M[3], [0.0, 0.0, 0.0, 1.0]):
-        return np.linalg.inv(M)
-    out = np.empty((4, 4))
-    inverse_affine(M, out)
-    return out
-
-
-def _hull_extent(hull):
-    """(centroid of the voxel centres (3,), bounds (2, 3) as ``hull.bounds_mm()``), mm, in one pass
-    over the voxels (the fit's init needs both; numpy's reductions along the short axis of the
-    (n, 3) indices cost milliseconds a frame)."""
-    if hull.is_empty:
-        return hull.centers().mean(axis=0), hull.bounds_mm()
-    ijk = np.ascontiguousarray(hull.ijk)
-    lo, hi, total = np.empty(3, ijk.dtype), np.empty(3, ijk.dtype), np.empty(3)
-    ijk_extent(ijk, lo, hi, total)
-    h = float(hull.voxel_size_mm)
-    centre = hull.origin_mm + (total / len(ijk) + 0.5) * h
-    return centre, hull.origin_mm + np.stack([lo, hi + 1]).astype(np.float64) * h
 
 
 class LMFit(Objective, GlobalSearch, Widening):
@@ -204,7 +143,7 @@ class LMFit(Objective, GlobalSearch, Widening):
         self.estimate_scale = bool(estimate_scale)
         self.dip_prior, self.prior_weight = float(dip_prior), float(prior_weight)
         self.contact_weight = float(contact_weight)
-        self._contact = _per_rig(rig, "contact", FingerCapsules)
+        self._contact = per_rig(rig, "contact", FingerCapsules)
         self.coupling_weight = float(coupling_weight)
         self._coupling_pairs = [
             (rig.dof_names.index(f"{a}.mp.flex"), rig.dof_names.index(f"{b}.mp.flex"))
@@ -236,7 +175,7 @@ class LMFit(Objective, GlobalSearch, Widening):
             np.int64,
         )
         parent = self.base @ rig.rest_rel[0]
-        self._root_parent_inv = _inverse(parent)
+        self._root_parent_inv = inverse_transform(parent)
         self._root_loc_axes = np.array(
             [parent[:3, rig.dof_axis[k]] * rig.dof_sign[k] for k in self._root_loc]
         ).reshape(-1, 3)
@@ -255,7 +194,7 @@ class LMFit(Objective, GlobalSearch, Widening):
 
         # the data
         self.mode = "hull"
-        centre, bounds = _hull_extent(hull)
+        centre, bounds = hull_extent(hull)
         if masks is not None or cameras is not None:
             from ...cameras.camera import Camera
             from ...capture.masks import check_masks
@@ -341,8 +280,8 @@ class LMFit(Objective, GlobalSearch, Widening):
         if self.mode == "silhouette" and self.searching:
             n_contour = int(self._levels[self.stages[-1].factor]["c_off"][-1])
             self._final_gate = C.FINAL_GATE * max(n_contour, 1)
-        self._digit_shapes = _per_rig(rig, "digit_shapes", digit_shapes)
-        self._digit_pairs = _per_rig(rig, "digit_pairs", digit_pairs)
+        self._digit_shapes = per_rig(rig, "digit_shapes", digit_shapes)
+        self._digit_pairs = per_rig(rig, "digit_pairs", digit_pairs)
         self.widened = False  # the widened search ran (engine.solvers.lm.widen)
         self.iteration = 0
         self.elapsed = 0.0

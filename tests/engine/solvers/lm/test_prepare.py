@@ -10,8 +10,9 @@ import pytest
 from engine.cameras.camera import make_layout
 from engine.model.rig import load_rig
 from engine.model.surface import build_surface
-from engine.solvers.lm.fit import LMFit, _hull_extent, _inverse
+from engine.solvers.lm.fit import LMFit
 from engine.solvers.lm.prepare import _hand_box, block_mask, prepare_silhouettes
+from engine.solvers.lm.setup import hull_extent, inverse_transform
 from engine.synth.raster import simulate
 from engine.voxels.carve import carve
 
@@ -98,7 +99,7 @@ def test_pyramid_cache_gives_the_same_levels_and_fills_in_the_missing_ones(scene
 
 def test_hull_extent_and_inverse_match_numpy(scene):
     rig, surface, cams, masks, hull = scene
-    centre, bounds = _hull_extent(hull)
+    centre, bounds = hull_extent(hull)
     np.testing.assert_allclose(centre, hull.centers().mean(axis=0), rtol=0, atol=1e-9)
     np.testing.assert_array_equal(bounds, hull.bounds_mm())
     rng = np.random.default_rng(0)
@@ -106,10 +107,10 @@ def test_hull_extent_and_inverse_match_numpy(scene):
         M = np.eye(4)
         M[:3, :3] = rng.normal(size=(3, 3)) + 2 * np.eye(3)
         M[:3, 3] = rng.normal(size=3) * 100
-        np.testing.assert_allclose(_inverse(M), np.linalg.inv(M), rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(inverse_transform(M), np.linalg.inv(M), rtol=1e-10, atol=1e-10)
     P = np.eye(4)
     P[3, 0] = 0.5  # not affine: the general inverse
-    np.testing.assert_allclose(_inverse(P), np.linalg.inv(P))
+    np.testing.assert_allclose(inverse_transform(P), np.linalg.inv(P))
 
 
 def test_history_off_keeps_the_result_but_not_the_iterates(scene):
