@@ -3,8 +3,9 @@
 Owns the benchmark scene: the simulated motion of :mod:`engine.motion` (120 frames, open hand ->
 fist -> pointing with mild global motion), 8 (or ``cameras``) "sphere" cameras at 500 mm, 640x480,
 masks simulated and PNG-encoded in memory before timing: rendering is not counted, PNG decoding
-is (each frame's masks are decoded as :func:`engine.capture.masks.read_mask` reads a file, in the
-tracker's mask callable). Each row tracks the whole motion with
+is (each frame's masks are decoded as :func:`engine.capture.masks.load_masks` reads a frame's
+files, in the tracker's mask callable, read ahead on a thread while the frame before is carved and
+fitted, as the tracker reads a masks folder). Each row tracks the whole motion with
 :class:`engine.tracking.sequence.SequenceJob` at one octree level, decoding, carving and fitting
 included, after a warm-up run of three frames (numba compiled and cached). Reported: frames per
 second over the run, median decode, carve and fit ms per frame, the mean and worst
@@ -26,17 +27,16 @@ LAYOUT = ("sphere", 8, 500.0, 640, 480)
 
 def _decoder(encoded):
     """``frame -> masks`` decoding the PNG bytes of ``encoded[frame - 1]`` (one per camera) as
-    :func:`engine.capture.masks.read_mask` does a file; the decode times (s) go to ``.times``."""
-    import cv2
+    :func:`engine.capture.masks.load_masks` reads a frame's files (:func:`~engine.capture.masks.
+    decode_masks`: the rule of :func:`~engine.capture.masks.read_mask`, the cameras' masks on
+    its threads); the decode times (s) go to ``.times``."""
+    from ..capture.masks import decode_masks
 
     times = []
 
     def read(frame):
         t0 = time.perf_counter()
-        out = []
-        for buf in encoded[frame - 1]:
-            img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
-            out.append(np.where(img > 0, 255, 0).astype(np.uint8))
+        out = decode_masks(encoded[frame - 1])
         times.append(time.perf_counter() - t0)
         return out
 
@@ -81,6 +81,7 @@ def run_bench_track(levels=LEVELS, n_frames=N_FRAMES, solver=None, solver_option
                 solver=solver,
                 solver_options=solver_options,
                 surface=surface,
+                read_ahead=True,  # as a masks folder is read (the decoder is thread-safe)
             )
 
         warm = job(frames[:3], _decoder(encoded))
@@ -105,8 +106,8 @@ def run_bench_track(levels=LEVELS, n_frames=N_FRAMES, solver=None, solver_option
                 "frames": len(recs),
                 "fps": len(recs) / wall,
                 "decode_ms": 1000 * float(np.median(read.times)),
-                # a record's carve time includes reading its masks (the tracker's callable)
-                "carve_ms": float(np.median([r.carve_ms - 1000 * t for r, t in zip(recs, read.times)])),
+                # a record's carve time includes waiting for its masks (read ahead, on a thread)
+                "carve_ms": float(np.median([r.carve_ms - r.read_ms for r in recs])),
                 "fit_ms": float(np.median([r.fit_ms for r in recs])),
                 "err_deg": float(err.mean()),
                 "worst_deg": float(err.max()),

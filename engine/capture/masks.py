@@ -31,7 +31,21 @@ def read_mask(path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise MaskError(f"mask {path} not found")
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    return _as_mask(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), path)
+
+
+def decode_mask(data, name="mask") -> np.ndarray:
+    """Decode one mask image's encoded bytes (a PNG file's content) by :func:`read_mask`'s rule ->
+    (h, w) uint8 in {0, 255}; ``name`` names it in errors."""
+    buf = np.frombuffer(data, np.uint8) if isinstance(data, (bytes, bytearray, memoryview)) else data
+    buf = np.asarray(buf)
+    if buf.dtype != np.uint8 or buf.ndim != 1 or not buf.size:
+        raise MaskError(f"mask {name}: expected the encoded image's bytes (a non-empty uint8 buffer)")
+    return _as_mask(cv2.imdecode(buf, cv2.IMREAD_UNCHANGED), name)
+
+
+def _as_mask(img, path) -> np.ndarray:
+    """A decoded image (None: unreadable) -> (h, w) uint8 in {0, 255} by the module's rule."""
     if img is None:
         raise MaskError(f"mask {path} is not a readable image (PNG, 8-bit, one channel expected)")
     if img.ndim == 3 and img.shape[2] == 4:
@@ -44,7 +58,41 @@ def read_mask(path) -> np.ndarray:
         img = alpha
     elif img.ndim == 3:
         img = img.max(axis=2)  # RGB: any non-black pixel
-    return np.where(img > 0, 255, 0).astype(np.uint8)
+    out = (img > 0).view(np.uint8)  # 0/1 in a fresh array (a bool is one byte), then 0/255 in place:
+    out *= 255  # 30x cheaper than np.where's int64 temporary on a 640x480 mask
+    return out
+
+
+#: Mask files decoded at once by :func:`read_masks` (threads: OpenCV's decoder releases the GIL).
+#: A 640x480 PNG mask takes about 2 ms to inflate and unfilter, longer than carving it, so the 8
+#: masks of a frame are decoded side by side on the machine's cores.
+READ_THREADS = 4
+
+
+def read_masks(paths) -> list:
+    """:func:`read_mask` of every path, in order, decoded on up to ``READ_THREADS`` threads (as
+    many as cores); the first failing path in order raises, as a loop would."""
+    return _in_threads(read_mask, list(paths))
+
+
+def decode_masks(buffers, names=None) -> list:
+    """:func:`decode_mask` of every encoded image (``names`` for the errors), in order, on
+    :func:`read_masks`' threads."""
+    buffers = list(buffers)
+    names = [f"#{i}" for i in range(len(buffers))] if names is None else list(names)
+    return _in_threads(lambda a: decode_mask(*a), list(zip(buffers, names)))
+
+
+def _in_threads(fn, items) -> list:
+    import os
+
+    n = min(len(items), READ_THREADS, os.cpu_count() or 1)
+    if n <= 1:
+        return [fn(a) for a in items]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(n) as pool:  # no thread outlives the call (Blender's exit, bpy42)
+        return list(pool.map(fn, items))
 
 
 def load_masks(folder, cameras, frame: int | None = None) -> list:
@@ -68,8 +116,7 @@ def load_masks(folder, cameras, frame: int | None = None) -> list:
     from ..cameras.fisheye import remap_mask, source_of
 
     masks = []
-    for cam, p in zip(cameras, paths):
-        m = read_mask(p)
+    for cam, p, m in zip(cameras, paths, read_masks(paths)):
         src = source_of(cam) or cam  # a virtual pinhole's mask is its fisheye's picture
         if m.shape != (src.height, src.width):
             raise MaskError(

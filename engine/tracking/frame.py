@@ -1,11 +1,14 @@
 """What :class:`engine.tracking.sequence.SequenceJob` keeps of the frame it is tracking
-(:class:`FrameState`), and what it asks of a solver by name (its options, its residual)."""
+(:class:`FrameState`), the masks it reads ahead (:class:`ReadAhead`), and what it asks of a
+solver by name (its options, its residual)."""
 
 from __future__ import annotations
 
 import functools
 import inspect
 import math
+import threading
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,6 +32,14 @@ def solver_residual(res):
     return None
 
 
+def rest_at(rig, q):
+    """The rest fingers at the global pose of ``q`` (a recovery's start)."""
+    r = rig.zero_pose()
+    glob = rig.dof_link == 0
+    r[glob] = q[glob]
+    return r
+
+
 @dataclass
 class FrameState:
     """The frame being tracked: its hull and masks, the fit running now, the best fit so far."""
@@ -46,4 +57,60 @@ class FrameState:
     starts: list = field(default_factory=list)  # (name, pose or None) re-fits still to try
     tried: list = field(default_factory=list)
     part: float = 0.0  # progress through the frame, 0..1, never falls
+    read_s: float = 0.0  # of carve_s: waiting for the masks (read ahead) or reading them
     prepared: dict = field(default_factory=dict)  # the LM's silhouette pyramid, shared by the frame's fits
+
+
+class ReadAhead:
+    """A frame's masks read on a thread while the tracker carves and fits the frame before.
+
+    ``get(frame)`` returns ``read(frame)``, waiting for it when it is being read ahead, else
+    reading it now; ``ahead(next_frame)`` starts reading ``next_frame`` on one thread.
+    An error of a read ahead is raised by the ``get`` of its frame, as reading it then would.
+    ``wait_s`` is the time the last ``get`` waited or read. ``close()`` waits for a read in
+    flight and drops it: no thread outlives the job (Blender 4.2 crashes at exit beside one).
+    The frames are read one at a time, in the tracker's order, so ``read`` is never called
+    twice at once; it must be safe to call off the main thread (a folder's files are).
+    """
+
+    def __init__(self, read):
+        self.read = read
+        self.wait_s = 0.0
+        self._pending = None  # (frame, thread, box)
+
+    def get(self, frame):
+        t0 = time.perf_counter()
+        pending, self._pending = self._pending, None
+        if pending is not None and pending[0] == frame:
+            pending[1].join()
+            box = pending[2]
+            if "error" in box:
+                raise box["error"]
+            masks = box["masks"]
+        else:
+            if pending is not None:
+                pending[1].join()
+            masks = self.read(frame)
+        self.wait_s = time.perf_counter() - t0
+        return masks
+
+    def ahead(self, next_frame):
+        """Start reading ``next_frame`` on a thread (after the last one's read ended)."""
+        self.close()
+        if next_frame is not None:
+            box = {}
+
+            def work():
+                try:
+                    box["masks"] = self.read(next_frame)
+                except BaseException as e:  # re-raised in the main thread by get(next_frame)
+                    box["error"] = e
+
+            thread = threading.Thread(target=work, name="handhull-read-ahead", daemon=True)
+            thread.start()
+            self._pending = (next_frame, thread, box)
+
+    def close(self):
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending[1].join()

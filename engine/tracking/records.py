@@ -46,7 +46,8 @@ class FrameRecord:
     iterations : int
         Fit iterations of the kept fit.
     carve_ms, fit_ms : float
-        Time spent carving and in all fits of the frame (re-fits included).
+        Time spent carving (reading the masks included) and in all fits of the frame (re-fits
+        included).
     init : str
         Where the kept fit started: ``"init"`` (first frame), ``"previous"``, ``"predicted"`` (the
         constant-velocity prediction of :class:`~engine.tracking.sequence.SequenceJob`),
@@ -58,6 +59,9 @@ class FrameRecord:
     lost_reason : str
         Why the frame looks lost (the lost rule of :mod:`engine.tracking.sequence`, with the
         measured values; ``""`` when it does not), not written to ``poses.jsonl``.
+    read_ms : float
+        Of ``carve_ms``, the time spent reading the masks or waiting for them (read ahead while
+        the frame before was fitted); not written to ``poses.jsonl``.
     """
 
     frame: int
@@ -74,6 +78,7 @@ class FrameRecord:
     fit_residual: float | None = None
     fit: object = field(default=None, repr=False, compare=False)
     lost_reason: str = ""
+    read_ms: float = 0.0
 
     def warning(self) -> str:
         """The one-line warning of a lost frame (``""`` when it is not lost)."""

@@ -7,8 +7,9 @@ are the engine's (mm, degrees), the world frame is the cameras'. This is the one
 ``on_record``) all drive it.
 
 Per frame: load the masks (``<folder>/<camera name>/<frame:06d>.png``, or any callable
-``frame -> masks``), carve the hull, fit the rig starting from the previous frame's estimate
-(tracking; the first frame starts from ``init`` or the rest pose) or, once two frames in a row
+``frame -> masks``; the next frame's are read on a thread meanwhile, ``read_ahead``), carve the
+hull, fit the rig starting from the previous frame's estimate (tracking; the first frame starts
+from ``init`` or the rest pose) or, once two frames in a row
 were not lost, from the constant-velocity prediction ``2 q[t-1] - q[t-2]`` within the joint
 limits (``predict="velocity"``, the default; the record's ``init`` is then ``"predicted"``), which
 the LM fits with a short schedule (:data:`PREDICTED_ITERS`, :data:`PREDICTED_ITERS_FEW`). A
@@ -61,6 +62,7 @@ interrupted run leaves a valid file of the frames done)::
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from pathlib import Path
@@ -68,7 +70,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import HandHullError, PoseError
-from .frame import FrameState, solver_options, solver_residual
+from .frame import FrameState, ReadAhead, rest_at, solver_options, solver_residual
 from .quality import LOST_OUTSIDE, LOST_RESIDUAL_MM, better, fit_quality, is_lost
 from .records import FrameRecord, SequenceResult
 
@@ -134,6 +136,10 @@ class SequenceJob:
     predict : {"velocity", "none"}
         The tracking fit's start (module doc): the pose at constant joint velocity from the last
         two frames when neither was lost (``"velocity"``), or the previous frame's pose.
+    read_ahead : bool, optional
+        Read the next frame's masks on a thread while this one is carved and fitted
+        (:class:`~engine.tracking.frame.ReadAhead`). None (default): for a masks folder only; True
+        also for a callable, which must then be safe to call off the main thread.
     """
 
     def __init__(
@@ -159,6 +165,7 @@ class SequenceJob:
         silhouettes="auto",
         forearm=None,
         predict="velocity",
+        read_ahead=None,
     ):
         from ..model.surface import build_surface, hand_only
         from ..runtime import configure_numba
@@ -177,11 +184,13 @@ class SequenceJob:
             folder = Path(masks)
             if not folder.is_dir():
                 raise HandHullError(f"masks folder {folder} not found")
-            from ..capture.masks import check_sequence
+            from ..capture.masks import check_sequence, load_masks
 
             check_sequence(folder, self.cameras, self.frames)
-            self._masks = self._folder_reader(folder)
+            self._masks = functools.partial(load_masks, folder, self.cameras)
         self._first = {}  # the first frame's masks when the forearm's rule read them
+        self._reader = ReadAhead(self._masks)
+        self._ahead = not callable(masks) if read_ahead is None else bool(read_ahead)
         if forearm is not None:
             rig, init, changed = self._forearm_rig(rig, forearm, init)
             surface = None if changed else surface
@@ -249,14 +258,6 @@ class SequenceJob:
             init = convert_pose(np.asarray(init, dtype=np.float64), rig, new)
         return new, init, True
 
-    def _folder_reader(self, folder):
-        from ..capture.masks import load_masks
-
-        def read(frame):
-            return load_masks(folder, self.cameras, frame=frame)
-
-        return read
-
     # -- steppable protocol ------------------------------------------------------------------
     @property
     def progress(self) -> float:
@@ -312,6 +313,7 @@ class SequenceJob:
             return
         self.finished = True
         self._current = None
+        self._reader.close()
         if self.filter is not None:
             for frame, q in self.filter.flush():
                 self._emit(frame, q)
@@ -327,7 +329,10 @@ class SequenceJob:
         from ..voxels.carve import carve
 
         t0 = time.perf_counter()
-        masks = self._first.pop(frame) if frame in self._first else self._masks(frame)
+        masks = self._first.pop(frame) if frame in self._first else self._reader.get(frame)
+        read_s = time.perf_counter() - t0
+        if self._ahead and self._index + 1 < len(self.frames):
+            self._reader.ahead(self.frames[self._index + 1])
         hull = carve(masks, self.cameras, level=self.level, partial=self.partial)
         if hull.is_empty:
             raise HandHullError(
@@ -339,7 +344,7 @@ class SequenceJob:
         name, q = ("init", self.init) if self._previous is None else ("previous", self._previous)
         if self.predict == "velocity" and self._before is not None:
             name, q = "predicted", self._predicted()
-        cur = FrameState(frame, hull, masks, q, carve_s=t1 - t0, name=name)
+        cur = FrameState(frame, hull, masks, q, carve_s=t1 - t0, name=name, read_s=read_s)
         cur.job = self._make_fit(cur, q, predicted=name == "predicted")
         cur.fit_s = time.perf_counter() - t1
         self._current = cur
@@ -410,7 +415,7 @@ class SequenceJob:
             starts.append(("previous", self._previous))  # a prediction that went wrong
         if self.recovery == "last_good" and self._last_good is not None:
             starts.append(("last_good", self._last_good))
-        starts.append(("rest", self._rest_at(start)))
+        starts.append(("rest", rest_at(self.rig, start)))
         if (self.solver or "lm") == "lm" and self.silhouettes is not False and np.any(start):
             # the LM's global search from the rest pose (a fit that started at rest was that search)
             starts.append(("search", None))
@@ -446,13 +451,6 @@ class SequenceJob:
             f"outside (thresholds {100 * self.lost_outside:g} %, {self.lost_residual:g} mm)"
         )
 
-    def _rest_at(self, q):
-        """The rest fingers at the global pose of ``q``."""
-        r = self.rig.zero_pose()
-        glob = self.rig.dof_link == 0
-        r[glob] = q[glob]
-        return r
-
     def _end(self, cur):
         res, outside, residual, init_name, lost, why = cur.best
         raw = res.pose.copy()
@@ -466,6 +464,7 @@ class SequenceJob:
             recovered=cur.tracked_lost and not lost,
             iterations=int(res.iterations),
             carve_ms=1000 * cur.carve_s,
+            read_ms=1000 * cur.read_s,
             fit_ms=1000 * cur.fit_s,
             init=init_name,
             fit_residual=solver_residual(res),

@@ -1,0 +1,96 @@
+"""The tracker's read-ahead (engine.tracking.frame.ReadAhead): the next frame's masks are read on a
+thread while a frame is carved and fitted; the result is the same, errors surface at their frame,
+and no thread outlives the job."""
+
+import threading
+
+import numpy as np
+import pytest
+
+from engine.cameras.camera import make_layout
+from engine.capture.masks import save_masks
+from engine.errors import MaskError
+from engine.model.rig import load_rig
+from engine.synth.motion import motion, simulated_masks
+from engine.tracking.frame import ReadAhead
+from engine.tracking.sequence import SequenceJob
+
+
+def _alive():
+    return [t for t in threading.enumerate() if t.name == "handhull-read-ahead"]
+
+
+@pytest.fixture(scope="module")
+def scene():
+    rig = load_rig()
+    cams = make_layout("sphere", 6, 500.0, 320, 240)
+    truth = motion(rig, 120)[:4]
+    return rig, cams, simulated_masks(rig, truth, cams)
+
+
+def _track(rig, cams, read, **kw):
+    job = SequenceJob(rig, cams, read, range(4), level=6, **kw)
+    while job.step():
+        pass
+    return job.result()
+
+
+def test_read_ahead_tracks_the_same_and_reads_off_the_main_thread(scene):
+    rig, cams, masks = scene
+    calls = []
+
+    def read(k):
+        calls.append((k, threading.current_thread().name))
+        return masks[k]
+
+    plain = _track(rig, cams, read)  # a callable: no read-ahead by default
+    assert [c[1] for c in calls] == ["MainThread"] * 4
+    calls.clear()
+    ahead = _track(rig, cams, read, read_ahead=True)
+    assert [c[0] for c in calls] == [0, 1, 2, 3]  # one read per frame, in order
+    assert calls[0][1] == "MainThread" and {c[1] for c in calls[1:]} == {"handhull-read-ahead"}
+    np.testing.assert_array_equal(plain.poses, ahead.poses)
+    assert all(0 <= r.read_ms <= r.carve_ms for r in ahead.records)
+    assert not _alive()
+
+
+def test_a_failed_read_ahead_raises_at_its_frame(scene):
+    rig, cams, masks = scene
+
+    def read(k):
+        if k == 2:
+            raise MaskError("frame 2 is unreadable")
+        return masks[k]
+
+    job = SequenceJob(rig, cams, read, range(4), level=6, read_ahead=True)
+    with pytest.raises(MaskError, match="frame 2 is unreadable"):
+        while job.step():
+            pass
+    assert job.frames_done == 2  # frames 0 and 1 were tracked before frame 2's error surfaced
+    job.finish()
+    assert not _alive()
+
+
+def test_folder_reads_ahead_and_cancel_leaves_no_thread(scene, tmp_path):
+    rig, cams, masks = scene
+    for k, ms in enumerate(masks):
+        save_masks(tmp_path, cams, ms, frame=k)
+    job = SequenceJob(rig, cams, tmp_path, range(4), level=6)
+    job.step()  # frame 0 carved, frame 1 being read
+    job.cancel()
+    while job.step():
+        pass
+    assert job.finished and not _alive()
+
+
+def test_read_ahead_helper_waits_and_skips():
+    order = []
+    ra = ReadAhead(lambda k: order.append(k) or k * 10)
+    assert ra.get(1) == 10
+    ra.ahead(2)
+    assert ra.get(2) == 20 and order == [1, 2]
+    ra.ahead(3)
+    assert ra.get(5) == 50  # not the frame read ahead: read now, the other one dropped
+    assert order == [1, 2, 3, 5] and not _alive()
+    ra.ahead(None)
+    ra.close()
