@@ -310,9 +310,11 @@ class LMFit(Objective, GlobalSearch, Widening):
         self._cur = None  # (cost, A, b) at the current point for the current stage
         self._cur_stage = None  # the stage self._cur was evaluated for
 
-    def _lm_iteration(self, stage) -> bool:
-        """One LM iteration on the current track; False when the stage has converged."""
-        if self._cur is None:
+    def _lm_iteration(self, stage, last=False) -> bool:
+        """One LM iteration on the current track; False when the stage has converged. ``last``:
+        the stage's last iteration, whose trial point needs its cost alone (the next stage starts
+        from new rows), so its rows are evaluated without their Jacobian."""
+        if self._cur is None or self._cur[1] is None:  # (None: a point evaluated without Jacobian)
             self._cur = self._normal_equations(self._q, self._s, stage)
         self._cur_stage = stage
         cost, A, b = self._cur
@@ -338,7 +340,9 @@ class LMFit(Objective, GlobalSearch, Widening):
             delta = np.zeros(self.P)
             delta[idx] = step
             q2, s2 = self.apply_step(self._q, self._s, delta)
-            new = self._normal_equations(q2, s2, stage)
+            new = self._normal_equations(q2, s2, stage, jacobian=not last)
+            if last:
+                new = (new[0], None, None)
             self.iteration += 1
             if new[0] <= cost:
                 moved = float(np.abs(np.append(q2 - self._q, 100 * (s2 - self._s))).max())
@@ -358,9 +362,9 @@ class LMFit(Objective, GlobalSearch, Widening):
             self._cur = None
             self._lam = C.LAMBDA_START
             going = True
-            for _ in range(stage.iters):
+            for i in range(stage.iters):
                 yield
-                going = self._lm_iteration(stage)
+                going = self._lm_iteration(stage, last=i == stage.iters - 1)
                 if not going:
                     break
         self.converged = not going
@@ -396,11 +400,11 @@ class LMFit(Objective, GlobalSearch, Widening):
         if self._looks_lost(cost, self._q, self._s):  # the widened search (engine.solvers.lm.widen)
             yield from self._widen(cost)
 
-    def _rows_at(self, q, s, stage):
+    def _rows_at(self, q, s, stage, jacobian=True):
         """:meth:`Objective._rows_at`, remembering which point and stage the row buffers hold, so
         that the lost rule (:func:`engine.solvers.lm.lost.rule_rows`) reuses the final stage's
         rows of the last accepted step instead of evaluating them again."""
-        out = super()._rows_at(q, s, stage)
+        out = super()._rows_at(q, s, stage, jacobian)
         q = np.asarray(q, np.float64)
         self._rows_key = (q.tobytes(), float(s), stage.factor, stage.stride, stage.subset)
         self._rows_out = out

@@ -10,6 +10,8 @@ level (pixel centres at integers, OpenCV convention), parameters in degrees (rot
 
 The projection. World points go to pixels through the engine's one projection,
 :mod:`engine.cameras.projection` (:func:`~engine.cameras.projection.world_to_pixel` for the cost,
+written out term by term in :func:`_project_model` with the camera's numbers in locals, which is
+3.5x faster and bit-identical (a test checks it);
 :func:`~engine.cameras.projection.world_to_camera` and
 :func:`~engine.cameras.projection.distort_jac` for the rows' Jacobian), with its near-plane rule:
 a vertex at a camera depth ``<= near`` is not projectable there. ``near`` is an argument of every
@@ -49,7 +51,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ...cameras.projection import distort_jac, world_to_camera, world_to_pixel
+from ...cameras.projection import distort, distort_jac, world_to_camera
 
 ROT, LOC, SCALE = 0, 1, 2
 #: Row kinds: PUSH rows are plain least squares, PULL rows use the Cauchy kernel.
@@ -114,18 +116,6 @@ def _project_jac(R, t, intr, dist, near, inv_f, vx, vy, vz, uv, P):
         for a in range(3):
             P[0, a] += du * R[b, a]
             P[1, a] += dv * R[b, a]
-    return True
-
-
-@njit(cache=True)
-def _project_uv(R, t, intr, dist, near, inv_f, vx, vy, vz, uv):
-    """Level pixel of a world point (no Jacobian): :func:`~engine.cameras.projection.world_to_pixel`
-    moved to the pyramid level; False when the point is not projectable (depth ``<= near``)."""
-    ok, u, v = world_to_pixel(R, t, intr, dist, vx, vy, vz, near)
-    if not ok:
-        return False
-    uv[0] = (u + 0.5) * inv_f - 0.5
-    uv[1] = (v + 0.5) * inv_f - 0.5
     return True
 
 
@@ -239,32 +229,46 @@ def _project_model(
     ``oidx`` and bucket them on a grid of CELL px over the field's crop (+ a border).
     Returns (number of outline vertices, head, next, grid x0, y0, width, height)."""
     nv = verts.shape[0]
-    uv = np.zeros(2)
     oc2 = outline_cos * outline_cos
-    e0 = centre[c, 0]
-    e1 = centre[c, 1]
-    e2 = centre[c, 2]
-    Rcc = Rc[c]
-    tcc = tc[c]
-    icc = intr[c]
-    dcc = dist[c]
+    # the camera's numbers in locals: the loop writes puv / ok / oidx, which numba cannot prove
+    # apart from the camera arrays, so it would load these again for every vertex (3.5x slower)
+    e0, e1, e2 = centre[c, 0], centre[c, 1], centre[c, 2]
+    r00, r01, r02 = Rc[c, 0, 0], Rc[c, 0, 1], Rc[c, 0, 2]
+    r10, r11, r12 = Rc[c, 1, 0], Rc[c, 1, 1], Rc[c, 1, 2]
+    r20, r21, r22 = Rc[c, 2, 0], Rc[c, 2, 1], Rc[c, 2, 2]
+    t0, t1, t2 = tc[c, 0], tc[c, 1], tc[c, 2]
+    fx, fy, cx, cy = intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3]
+    k1, k2, p1, p2, k3 = dist[c, 0], dist[c, 1], dist[c, 2], dist[c, 3], dist[c, 4]
+    pinhole = k1 == 0.0 and k2 == 0.0 and p1 == 0.0 and p2 == 0.0 and k3 == 0.0
     no = 0
     for v in range(nv):
         ok[v] = False
-        ex = verts[v, 0] - e0
-        ey = verts[v, 1] - e1
-        ez = verts[v, 2] - e2
+        X0 = verts[v, 0]
+        X1 = verts[v, 1]
+        X2 = verts[v, 2]
+        ex = X0 - e0
+        ey = X1 - e1
+        ez = X2 - e2
         d = normals[v, 0] * ex + normals[v, 1] * ey + normals[v, 2] * ez
         outline = d * d < oc2 * (ex * ex + ey * ey + ez * ez)
         if not outline and (v % vstride != 0 or d > 0.0):  # push: front-facing vertices only
             continue
-        if _project_uv(Rcc, tcc, icc, dcc, near, inv_f, verts[v, 0], verts[v, 1], verts[v, 2], uv):
-            ok[v] = True
-            puv[v, 0] = uv[0]
-            puv[v, 1] = uv[1]
-            if outline:
-                oidx[no] = v
-                no += 1
+        # world_to_pixel term by term (bit-identical; no distortion is the identity exactly)
+        z = r20 * X0 + r21 * X1 + r22 * X2 + t2
+        if z <= near:
+            continue
+        xn = (r00 * X0 + r01 * X1 + r02 * X2 + t0) / z
+        yn = (r10 * X0 + r11 * X1 + r12 * X2 + t1) / z
+        if pinhole:
+            xd, yd = xn, yn
+        else:
+            xd, yd = distort(xn, yn, k1, k2, p1, p2, k3)
+        ok[v] = True
+        puv[v, 0] = ((fx * xd + cx) + 0.5) * inv_f - 0.5
+        puv[v, 1] = ((fy * yd + cy) + 0.5) * inv_f - 0.5
+        if outline:
+            oidx[no] = v
+            no += 1
     gx0 = f_org[c, 0] - 4.0 * CELL
     gy0 = f_org[c, 1] - 4.0 * CELL
     gw = int((f_size[c, 1] + 8.0 * CELL) / CELL) + 1
@@ -335,6 +339,7 @@ def silhouette_rows(
     cnrm,
     c_off,
     outline_cos,
+    jacobian,
     r_out,
     k_out,
     cols_out,
@@ -370,6 +375,10 @@ def silhouette_rows(
         Observed contour points (level px, on the boundary) and their outward unit normals.
     outline_cos : float
         A vertex is on the model's outline in a view when |n . view| < outline_cos.
+    jacobian : bool
+        False: the rows' values alone (a row's columns are none: ``cols_out[c, i, 0] = -1``, so
+        :func:`normal_equations` gives their cost and a zero JtJ and g), for an evaluation whose
+        Jacobian nothing reads (the LM's last trial step of a stage); a third cheaper.
 
     Returns rows in r_out (c, m), k_out (c, m) int8 (PUSH/PULL), cols_out (c, m, 12) int64,
     J_out (c, m, 12), id_out (c, m) int64 (what the row measures: the vertex ``v`` of a push row,
@@ -424,14 +433,18 @@ def silhouette_rows(
             )
             if val <= 0.5:
                 continue
+            r_out[c, n] = s * (val - 0.5)
+            k_out[c, n] = 0
+            id_out[c, n] = v
+            if not jacobian:
+                cols_out[c, n, 0] = -1
+                n += 1
+                continue
             L = vlink[v]
             _project_jac(Rcc, tcc, icc, dcc, near, inv_f, verts[v, 0], verts[v, 1], verts[v, 2], uv, P)
             _vertex_jac(
                 verts[v, 0], verts[v, 1], verts[v, 2], L, chain, nchain, col_kind, col_axis, col_piv, J3
             )
-            r_out[c, n] = s * (val - 0.5)
-            k_out[c, n] = 0
-            id_out[c, n] = v
             g0 = s * (grad[0] * P[0, 0] + grad[1] * P[1, 0])
             g1 = s * (grad[0] * P[0, 1] + grad[1] * P[1, 1])
             g2 = s * (grad[0] * P[0, 2] + grad[1] * P[1, 2])
@@ -444,13 +457,20 @@ def silhouette_rows(
             bv = _nearest_in_grid(px, py, puv, oidx, head, nxt, gx0, gy0, gw, gh)
             if bv < 0:
                 continue
+            nx = cnrm[i, 0]
+            ny = cnrm[i, 1]
+            if not jacobian:  # the projection of _project_model: puv[bv] is bit-identical to uv
+                r_out[c, n] = s * (nx * (puv[bv, 0] - px) + ny * (puv[bv, 1] - py))
+                k_out[c, n] = 1
+                id_out[c, n] = nv * (1 + i - c_off[c]) + bv
+                cols_out[c, n, 0] = -1
+                n += 1
+                continue
             L = vlink[bv]
             _project_jac(Rcc, tcc, icc, dcc, near, inv_f, verts[bv, 0], verts[bv, 1], verts[bv, 2], uv, P)
             _vertex_jac(
                 verts[bv, 0], verts[bv, 1], verts[bv, 2], L, chain, nchain, col_kind, col_axis, col_piv, J3
             )
-            nx = cnrm[i, 0]
-            ny = cnrm[i, 1]
             r_out[c, n] = s * (nx * (uv[0] - px) + ny * (uv[1] - py))
             k_out[c, n] = 1
             id_out[c, n] = nv * (1 + i - c_off[c]) + bv

@@ -111,8 +111,9 @@ class Objective:
             cut = self._armcut = ArmCut(self.rig, self.surface, self.hull)
         return cut.beyond(frames, verts, link)
 
-    def _rows_at(self, q, s, stage):
-        """Fill the residual rows at (q, s) for a stage; returns (frames, verts)."""
+    def _rows_at(self, q, s, stage, jacobian=True):
+        """Fill the residual rows at (q, s) for a stage; returns (frames, verts). ``jacobian=False``
+        fills the silhouette rows' values alone (no columns: ``silhouette_rows``)."""
         f, stride, msub = stage.factor, stage.stride, stage.subset
         frames, verts, normals, cols = self._geometry(q, s)
         R = self._rows
@@ -140,6 +141,7 @@ class Objective:
                 self._nchain,
                 *cols,
                 *self._silhouette_data(lv),
+                bool(jacobian),
                 R["r"],
                 R["k"],
                 R["cols"],
@@ -284,9 +286,10 @@ class Objective:
         )
         return JtJ, g, cost
 
-    def _normal_equations(self, q, s, stage):
-        """(cost, JtJ (P, P), g (P,)) at (q, s) for a stage."""
-        self._rows_at(q, s, stage)
+    def _normal_equations(self, q, s, stage, jacobian=True):
+        """(cost, JtJ (P, P), g (P,)) at (q, s) for a stage; with ``jacobian=False`` the cost
+        alone is right (JtJ and g hold the priors' terms only: rows without columns)."""
+        self._rows_at(q, s, stage, jacobian)
         JtJ, g, cost = self._reduce_rows(stage)
         A, b, c = JtJ.sum(axis=0), g.sum(axis=0), float(cost.sum())
         pr, pj = self._prior_terms(q)

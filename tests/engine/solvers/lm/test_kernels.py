@@ -149,6 +149,7 @@ def test_rows_and_cost_honour_the_near_argument():
             job._nchain,
             *cols,
             *data,
+            True,
             R["r"],
             R["k"],
             R["cols"],
@@ -162,6 +163,36 @@ def test_rows_and_cost_honour_the_near_argument():
     assert rows > 0 and cost > 0.0
     data[4] = 1e6  # mm: every vertex is nearer than this to every camera
     assert rows_and_cost() == (0, 0.0)
+
+
+def test_rows_without_jacobian_are_the_rows_values():
+    """``jacobian=False`` (the LM's last trial step of a stage) writes the same rows, bit for bit,
+    with no columns, so the normal equations give the same cost and a zero JtJ and g."""
+    from engine.solvers.lm.fit import LMFit
+
+    rig = load_rig()
+    surf = build_surface(rig)
+    cams = make_layout("sphere", 6, 500.0, 320, 240)
+    c = cams[2]  # the distorted projection too
+    cams[2] = make_camera(c.name, c.width, c.height, c.K, c.R, c.t, dist=[-0.2, 0.05, 1e-3, -2e-3, 0.0])
+    q = rig.pose_vector({"index.mp.flex": 30.0, "middle.pip.flex": 50.0})
+    masks = simulate(rig, q, cams, surf)
+    job = LMFit(carve(masks, cams, level=6), rig, init=q, surface=surf, masks=masks, cameras=cams)
+    st = job.stages[-1]
+    q2 = tracking_shift(rig, q)
+    R = job._rows
+    full = job._normal_equations(q2, 1.0, st)
+    rows = {k: R[k].copy() for k in ("r", "k", "id", "n")}
+    assert rows["n"].sum() > 100 and np.abs(full[2]).max() > 0
+    values = job._normal_equations(q2, 1.0, st, jacobian=False)
+    np.testing.assert_array_equal(R["n"], rows["n"])
+    for c, n in enumerate(rows["n"]):
+        for k in ("r", "k", "id"):
+            np.testing.assert_array_equal(R[k][c, :n], rows[k][c, :n])
+        assert (R["cols"][c, :n, 0] == -1).all()
+    assert values[0] == full[0]
+    pr, pj = job._prior_terms(q2)
+    np.testing.assert_allclose(values[2], pj.T @ pr if len(pr) else 0.0, atol=1e-12)
 
 
 def tracking_shift(rig, q):
@@ -184,3 +215,48 @@ def test_result_bookkeeping_is_hull_contains():
         inside = hull.contains(posed_vertices(surf, forward(rig, qh)))
         assert out == int((~inside).sum())
     assert res.outside_fraction == pytest.approx(1.0 - inside.mean(), abs=1e-15)
+
+
+@pytest.mark.parametrize("distorted", [False, True])
+def test_project_model_is_the_engines_projection(distorted):
+    """``_project_model`` writes world_to_pixel out term by term: the same pixels bit for bit
+    (moved to the pyramid level), and exactly the outline / front-facing vertices of its rule."""
+    from engine.cameras.projection import project_points
+
+    rng = np.random.default_rng(5)
+    cams = make_layout("sphere", 4, 500.0, 320, 240)
+    if distorted:
+        cams = [
+            make_camera(c.name, c.width, c.height, c.K, c.R, c.t, dist=[-0.25, 0.08, 2e-3, -1e-3, 0.01])
+            for c in cams
+        ]
+    verts = rng.normal(0.0, 60.0, (3000, 3))
+    verts[:5] = cams[0].center + 5.0 * cams[0].R[2]  # 5 mm in front of camera 0: not projectable
+    normals = rng.normal(size=(3000, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    Rc = np.array([c.R for c in cams])
+    tc = np.array([c.t for c in cams])
+    intr = np.array([[c.K[0, 0], c.K[1, 1], c.K[0, 2], c.K[1, 2]] for c in cams])
+    dist = np.array([c.dist for c in cams])
+    centre = np.array([c.center for c in cams])
+    inv_f, near, oc = 0.5, 10.0, 0.35
+    f_size = np.full((4, 2), 60, np.int64)
+    f_org = np.zeros((4, 2))
+    puv = np.full((3000, 2), np.nan)
+    ok = np.zeros(3000, np.bool_)
+    oidx = np.empty(3000, np.int64)
+    for c, cam in enumerate(cams):
+        no = K._project_model(
+            verts, normals, 3, Rc, tc, intr, dist, near, centre, inv_f, f_size, f_org, oc, c, puv, ok, oidx
+        )[0]
+        e = verts - cam.center
+        d = (normals * e).sum(1)
+        outline = d * d < oc * oc * (e * e).sum(1)
+        want_proj = outline | ((np.arange(3000) % 3 == 0) & (d <= 0.0))
+        depth = (verts @ cam.R.T + cam.t)[:, 2]
+        np.testing.assert_array_equal(ok, want_proj & (depth > near))
+        np.testing.assert_array_equal(oidx[:no], np.flatnonzero(outline & (depth > near)))
+        px = project_points(verts[ok], cam.R, cam.t, cam.K, cam.dist)
+        np.testing.assert_array_equal(puv[ok], (px + 0.5) * inv_f - 0.5)
+        if c == 0:
+            assert not ok[:5].any()
