@@ -121,6 +121,18 @@ def filter_params(args) -> dict:
     return given
 
 
+def _ctrl_c(e) -> bool:
+    """Is ``e`` Ctrl-C: a KeyboardInterrupt, or the SystemError numba raises when the interrupt
+    lands while a kernel calls back into Python (its cause chain holds the KeyboardInterrupt)."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
+
 def _close_bar(bar) -> None:
     if bar is not None:
         bar.close()
@@ -247,7 +259,11 @@ def run(args) -> None:
                     )
             if not more:
                 break
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, SystemError) as e:
+        if not _ctrl_c(e):
+            _close_bar(bar)
+            writer.close("error", f"{type(e).__name__}: {e}")
+            raise
         job.finish()  # a delaying filter writes its last frames
         _close_bar(bar)
         writer.close("interrupted", "Ctrl-C")
