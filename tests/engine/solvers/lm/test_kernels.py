@@ -57,12 +57,19 @@ def kernel_uv(cam, pts, inv_f, jac=False):
     intr = intr_of(cam)
     uv, P = np.zeros(2), np.zeros((2, 3))
     out, ok, Ps = np.full((len(pts), 2), np.nan), np.zeros(len(pts), bool), np.zeros((len(pts), 2, 3))
+    if not jac:  # the cost's projection: _project_model, every point a front-facing push vertex
+        pts = np.ascontiguousarray(pts, np.float64)
+        normals = np.ascontiguousarray(cam.center - pts)
+        K._project_model(
+            pts, normals, 1, cam.R[None], cam.t[None], intr[None], cam.dist[None], NEAR_MM,
+            cam.center[None], inv_f, np.full((1, 2), 8, np.int64), np.zeros((1, 2)), 0.0, 0, out, ok,
+            np.empty(len(pts), np.int64),
+        )  # fmt: skip
+        out[~ok] = np.nan
+        return out, ok, Ps
     for i, p in enumerate(pts):
-        if jac:
-            ok[i] = K._project_jac(cam.R, cam.t, intr, cam.dist, NEAR_MM, inv_f, p[0], p[1], p[2], uv, P)
-            Ps[i] = P
-        else:
-            ok[i] = K._project_uv(cam.R, cam.t, intr, cam.dist, NEAR_MM, inv_f, p[0], p[1], p[2], uv)
+        ok[i] = K._project_jac(cam.R, cam.t, intr, cam.dist, NEAR_MM, inv_f, p[0], p[1], p[2], uv, P)
+        Ps[i] = P
         if ok[i]:
             out[i] = uv
     return out, ok, Ps
