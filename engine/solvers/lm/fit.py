@@ -390,7 +390,7 @@ class LMFit(Objective, GlobalSearch, Widening):
             first = (self._q.copy(), self._s, self.converged, cost)
             k = len(self.stages) - 2
             st = self.stages[k]
-            c0 = self._normal_equations(self._q, self._s, st)[0]
+            c0 = self._normal_equations(self._q, self._s, st, jacobian=False)[0]
             _, q2 = yield from self._finger_search(self._q.copy(), c0, st, s=self._s)
             self._begin_track(q2, first[1])
             cost = yield from self._refine(k)
@@ -452,7 +452,7 @@ class LMFit(Objective, GlobalSearch, Widening):
         if self._cur is not None and self._cur_stage == stage:
             cost = self._cur[0]  # already evaluated at the final point by the last iteration
         else:
-            cost = self._normal_equations(q, s, stage)[0]
+            cost = self._normal_equations(q, s, stage, jacobian=False)[0]
         hist_q = np.array(self._hist_q + [q.copy()]) if self.keep_history else q.copy()[None]
         sets = joint_sets(self.rig, self.surface)
         vl = self._vlink
