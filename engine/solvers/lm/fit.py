@@ -46,10 +46,11 @@ from .prepare import hull_surface_points, model_arrays, prepare_silhouettes
 from .result import LMResult
 from .search import GlobalSearch, digit_pairs, digit_shapes
 from .setup import hull_extent, inverse_transform, per_rig
+from .slack import SlackStage
 from .widen import Widening
 
 
-class LMFit(Objective, GlobalSearch, Widening):
+class LMFit(SlackStage, Objective, GlobalSearch, Widening):
     """Steppable two-sided LM fit: ``while fit.step(): ...`` then ``fit.result()``.
 
     Parameters
@@ -96,6 +97,9 @@ class LMFit(Objective, GlobalSearch, Widening):
         The silhouette pyramid's cache for these masks and cameras
         (:func:`~engine.solvers.lm.prepare.prepare_silhouettes`' ``cache``): a frame's fits share
         one, so a re-fit of the frame prepares only the levels the earlier fits did not.
+    slack : bool
+        Free a few bounded segment lengths and thicknesses in a last joint stage (the shape slack,
+        :mod:`engine.solvers.lm.slack`; silhouettes only, not with ``estimate_scale``).
     """
 
     solver = "lm"
@@ -122,6 +126,7 @@ class LMFit(Objective, GlobalSearch, Widening):
         rest_iters=None,
         history=True,
         prepared=None,
+        slack=True,
     ):
         t_init = time.perf_counter()  # data preparation counts towards the time per frame
         if search not in ("auto", "always", "never"):
@@ -140,7 +145,7 @@ class LMFit(Objective, GlobalSearch, Widening):
         self.base = np.eye(4) if base is None else np.asarray(base, dtype=np.float64)
         self.max_iter = int(max_iter)
         self.keep_history = bool(history)
-        self.estimate_scale = bool(estimate_scale)
+        self.estimate_scale, self.slack = bool(estimate_scale), bool(slack) and not estimate_scale
         self.dip_prior, self.prior_weight = float(dip_prior), float(prior_weight)
         self.contact_weight = float(contact_weight)
         self._contact = per_rig(rig, "contact", FingerCapsules)
@@ -371,7 +376,12 @@ class LMFit(Objective, GlobalSearch, Widening):
         return self._cur[0]
 
     def _run(self):
-        """The whole fit as a generator: one LM iteration per ``next()`` (see :meth:`step`)."""
+        """The whole fit, one LM iteration per ``next()``: the rigid model's, then the slack's."""
+        yield from self._run_rigid()
+        if self.slack and self.mode == "silhouette" and self.stages:
+            yield from self._slack_stage()
+
+    def _run_rigid(self):
         searched = self.searching
         if self.searching:
             best = yield from self._search()

@@ -1,0 +1,302 @@
+"""Shape slack of the LM fit (engine/solvers/lm): a few bounded segment lengths and thicknesses
+free in the fit's last stage, under a prior, never reported as pose.
+
+Owns :class:`ShapeSlack` (the model's slack parameters of one rig: their per-vertex
+displacements) and :class:`SlackStage` (the mixin of :class:`~engine.solvers.lm.fit.LMFit` that
+poses the model with them and runs the joint pose-and-slack LM stage). Units: mm, degrees,
+unitless factors; world = the cameras' frame.
+
+Why. With the default rig and only the right hand length, a person's segments are up to 10 %
+longer or shorter than the rig's and their links 15 % thicker or thinner. A rigid model explains a
+short phalanx by bending the joint before it: on training seed 3's proportions subjects, fitted
+from the true pose, the MP error went with the metacarpal's length (-44 deg per unit factor), the
+PIP's with the proximal phalanx's (-28) and the DIP's with the middle and distal ones' (-46, -28);
+an open little finger whose distal phalanx is 12 % short came out 31 deg bent at the DIP. Given
+a little freedom in the lengths the fit can shorten the phalanx instead.
+
+The slack parameters (:data:`SLACK_BOUNDS`): per digit link (each digit's metacarpal and
+phalanges, 19) ``f - 1`` of its length factor, per digit (5) ``g - 1`` of its thickness factor,
+as :mod:`engine.shape.model` reshapes a rig: a length factor ``f`` scales the link's span (its
+straight part; the caps move with its ends) and moves its children's joints along it; a thickness
+factor ``g`` scales both capsule radii. Each is linear in the vertex positions of the link's
+frame, so the posed vertices are ``v(q) + sum_p t_p d_p(q)`` (the combination of a length and a
+thickness change of the same link, second order, is left out), their derivatives in the slack are
+exact and rotate with the links, and the kinematic derivatives (the joints' pivots move with the
+lengths) stay the kernels'. The normals are left as the rigid model's.
+
+How. The residual rows are the kernels' own (:func:`~.kernels_objective.silhouette_rows`); a row's
+derivative in its vertex's position is read from its root translation columns (the root's
+parent axes are orthonormal), and its slack columns are that derivative times the vertex's
+displacement directions. The slack is reset to 0 at every fit, starts after the schedule (and the
+widened search) has converged with the rigid model, and runs :data:`SLACK_ITERS` LM iterations
+at full resolution jointly with the pose, under the prior :data:`W_SLACK` (mm^2 of objective per
+unit factor^2).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...model.kinematics import forward_nb, pose_points_nb
+from ...model.surface import DIGITS
+from . import config as C
+from .kernels_fit import solve_spd
+
+#: Bounds of the slack (factor - 1): lengths and thickness, the generated subjects' ranges.
+SLACK_BOUNDS = {"length": 0.12, "thickness": 0.15}
+#: Prior of the slack, mm^2 of objective per unit factor^2 (module doc).
+W_SLACK = {"length": 2000.0, "thickness": 2000.0}
+#: Joint pose-and-slack LM iterations after the schedule (full resolution).
+SLACK_ITERS = 6
+
+
+class ShapeSlack:
+    """The slack parameters of one rig and surface (module doc), and their displacements.
+
+    Attributes
+    ----------
+    n : int
+        Slack parameters: the digit links' lengths, then the digits' thicknesses.
+    names : tuple of str
+        ``length.<link>`` and ``thickness.<digit>``.
+    lo, hi : (n,) float64 ; prior : (n,) float64
+    """
+
+    def __init__(self, rig, surface):
+        links = [
+            i
+            for i, nm in enumerate(rig.link_names)
+            if rig.parents[i] >= 0 and not rig.arm[i] and nm.split(".")[0] in DIGITS
+        ]
+        digits = [d for d in DIGITS if any(rig.link_names[i].split(".")[0] == d for i in links)]
+        self.n_len = len(links)
+        self.n = self.n_len + len(digits)
+        self.names = (
+            *(f"length.{rig.link_names[i]}" for i in links),
+            *(f"thickness.{d}" for d in digits),
+        )
+        kinds = ["length"] * self.n_len + ["thickness"] * len(digits)
+        self.hi = np.array([SLACK_BOUNDS[k] for k in kinds])
+        self.lo = -self.hi
+        self.prior = np.array([W_SLACK[k] for k in kinds])
+        nl = rig.n_links
+        self.len_param = np.full(nl, -1, np.int64)  # link -> its length parameter
+        self.len_param[links] = np.arange(self.n_len)
+        self.th_param = np.full(nl, -1, np.int64)  # link -> its digit's thickness parameter
+        for i in links:
+            self.th_param[i] = self.n_len + digits.index(rig.link_names[i].split(".")[0])
+        self.parents = np.asarray(rig.parents)
+        # a link's head in its parent's frame: a length factor of the parent scales it
+        self.offset = np.array([rig.rest_rel[i][:3, 3] for i in range(nl)])
+        # per vertex, in its link's frame: the displacement per unit length / thickness factor
+        loc = np.asarray(surface.local, np.float64)
+        L = np.asarray(surface.link)
+        a, b = rig.span[L, 0], rig.span[L, 1]
+        yc = np.clip(loc[:, 1], a, b)
+        self.v_len = np.zeros_like(loc)
+        self.v_len[:, 1] = yc
+        self.v_th = loc.copy()
+        self.v_th[:, 1] = loc[:, 1] - yc
+        self.v_lp = self.len_param[L]
+        self.v_tp = self.th_param[L]
+        self.v_len[self.v_lp < 0] = 0.0
+        self.v_th[self.v_tp < 0] = 0.0
+        # the length parameters each link's frame depends on: (link, ancestor's parameter, the
+        # child of that ancestor on the way down)
+        self.chain = []
+        for i in range(nl):
+            out, c, p = [], i, self.parents[i]
+            while p >= 0:
+                if self.len_param[p] >= 0:
+                    out.append((int(self.len_param[p]), c, p))
+                c, p = p, self.parents[p]
+            self.chain.append(out)
+
+    def local(self, surface_local, theta):
+        """The vertices in their links' frames with the slack ``theta`` (n,) applied."""
+        t = np.append(theta, 0.0)  # index -1: no parameter
+        return surface_local + t[self.v_lp, None] * self.v_len + t[self.v_tp, None] * self.v_th
+
+    def shift(self, frames, theta):
+        """The link frames (n_links, 4, 4) with every joint moved by its ancestors' lengths."""
+        out = frames.copy()
+        move = np.zeros((len(frames), 3))
+        for i in range(len(frames)):
+            p = self.parents[i]
+            if p < 0:
+                continue
+            move[i] = move[p]
+            k = self.len_param[p]
+            if k >= 0 and theta[k] != 0.0:
+                move[i] += theta[k] * (frames[p, :3, :3] @ self.offset[i])
+        out[:, :3, 3] += move
+        return out
+
+    def columns(self, frames, vidx, vlink, grad):
+        """Slack columns (m, n) of rows whose vertex ``vidx`` (m,) on link ``vlink`` (m,) has the
+        position derivative ``grad`` (m, 3) (world), at the posed (shifted) ``frames``."""
+        m = len(vidx)
+        T = np.zeros((len(frames), self.n, 3))  # per link: how its frame moves per parameter
+        for link, chain in enumerate(self.chain):
+            for k, c, p in chain:
+                T[link, k] = frames[p, :3, :3] @ self.offset[c]
+        Js = np.einsum("mi,mki->mk", grad, T[vlink])
+        gl = np.einsum("mi,mij->mj", grad, frames[vlink, :3, :3])  # grad in the link's frame
+        rows = np.arange(m)
+        lp, tp = self.v_lp[vidx], self.v_tp[vidx]
+        ok = lp >= 0
+        Js[rows[ok], lp[ok]] += np.einsum("mi,mi->m", gl[ok], self.v_len[vidx[ok]])
+        ok = tp >= 0
+        Js[rows[ok], tp[ok]] += np.einsum("mi,mi->m", gl[ok], self.v_th[vidx[ok]])
+        return Js
+
+
+class SlackStage:
+    """The joint pose-and-slack stage of :class:`~engine.solvers.lm.fit.LMFit` (a mixin placed
+    before :class:`~engine.solvers.lm.objective.Objective`; module doc). The fit's ``slack`` (bool)
+    turns it on; ``_theta`` is the current slack (None: the rigid model)."""
+
+    _theta = None
+
+    def _slack_model(self) -> ShapeSlack:
+        m = self.__dict__.get("_slack_m")
+        if m is None:
+            m = self._slack_m = ShapeSlack(self.rig, self.surface)
+        return m
+
+    def use_model(self, rig, surface):
+        """:meth:`Objective.use_model`, with the slack reset (its displacements are the old model's)."""
+        super().use_model(rig, surface)
+        self.__dict__.pop("_slack_m", None)
+        self._theta = None
+
+    def _vertices(self, q, s):
+        if self._theta is None:
+            return super()._vertices(q, s)
+        return self._posed(q, s)[1]
+
+    def _posed(self, q, s):
+        if self._theta is None:
+            return super()._posed(q, s)
+        m = self._slack_model()
+        frames = m.shift(forward_nb(self.rig, q, self.base), self._theta)
+        verts = pose_points_nb(frames, m.local(self.surface.local, self._theta), self._vlink)
+        rot = frames.copy()
+        rot[:, :3, 3] = 0.0
+        return frames, verts, pose_points_nb(rot, self._nloc, self._vlink)
+
+    def _slack_normal_equations(self, q, theta, stage):
+        """(cost, A (P + n, P + n), b) of the pose and the slack at (q, theta), with the prior."""
+        m = self._slack_model()
+        self._theta = theta
+        frames, _ = self._rows_at(q, 1.0, stage)
+        JtJ, g, cost = self._reduce_rows(stage)
+        P, n = self.P, m.n
+        A = np.zeros((P + n, P + n))
+        b = np.zeros(P + n)
+        A[:P, :P], b[:P], c = JtJ.sum(axis=0), g.sum(axis=0), float(cost.sum())
+        vidx = self._slack_vertex_index(frames, stage)
+        R = self._rows
+        sel = [(cam, int(R["n"][cam])) for cam in range(len(R["n"])) if R["n"][cam] > 0]
+        if sel:
+            r = np.concatenate([R["r"][cam, :k] for cam, k in sel])
+            kind = np.concatenate([R["k"][cam, :k] for cam, k in sel])
+            cols = np.concatenate([R["cols"][cam, :k] for cam, k in sel])
+            J = np.concatenate([R["J"][cam, :k] for cam, k in sel])
+            ids = np.concatenate([R["id"][cam, :k] for cam, k in sel])
+            v = vidx[np.where(kind == 0, ids, ids % len(vidx))]
+            grad = np.zeros((len(r), 3))  # d r / d vertex, from the root translation columns
+            for a, col in enumerate(self._root_loc):
+                grad += np.where(cols == col, J, 0.0).sum(axis=1)[:, None] * self._root_loc_axes[a]
+            Js = m.columns(frames, v, self._vlink[v], grad)
+            u = r * r
+            cp2, c2 = float(stage.cauchy_push) ** 2, float(stage.cauchy) ** 2
+            w_push = 1.0 / (1.0 + u / cp2) if cp2 > 0 else np.ones_like(u)
+            w = np.where(kind == 0, w_push, C.W_PULL / (1.0 + u / c2))
+            wJs = w[:, None] * Js
+            A[P:, P:] += Js.T @ wJs
+            b[P:] += wJs.T @ r
+            # the cross block: the rows' sparse pose columns (unique within a row) against their
+            # slack columns
+            Jq = np.zeros((len(r), P + 1))
+            rows = np.arange(len(r))
+            cc = np.where(cols < 0, P, cols)
+            for j in range(cols.shape[1]):
+                Jq[rows, cc[:, j]] += J[:, j]
+            A[:P, P:] = Jq[:, :P].T @ wJs
+        A[P:, :P] = A[:P, P:].T
+        pr, pj = self._prior_terms(q)
+        if len(pr):
+            A[:P, :P] += pj.T @ pj
+            b[:P] += pj.T @ pr
+            c += 0.5 * float(pr @ pr)
+        A[P:, P:] += np.diag(m.prior)
+        b[P:] += m.prior * theta
+        c += 0.5 * float(m.prior @ (theta * theta))
+        self._rows_key = None  # the buffers hold rows of this slack, which the key does not name
+        return c, A, b
+
+    def _slack_vertex_index(self, frames, stage):
+        """The surface vertex of each of the kernel's vertices (the objective's ``_rows_at``: the
+        stage's model subset, then the arm beyond the hull's cut left out)."""
+        idx = np.arange(self.surface.n_vertices)[:: max(1, int(stage.subset))]
+        beyond = self._arm_beyond(frames, self._slack_verts(frames))
+        if beyond is not None:
+            beyond = beyond[:: max(1, int(stage.subset))]
+            if beyond.any():
+                idx = idx[~beyond]
+        return idx
+
+    def _slack_verts(self, frames):
+        m = self._slack_model()
+        return pose_points_nb(frames, m.local(self.surface.local, self._theta), self._vlink)
+
+    def _slack_stage(self, iters=None):
+        """Generator: the joint pose-and-slack LM (module doc) from the current pose, slack 0,
+        for ``iters`` iterations (default :data:`SLACK_ITERS`)."""
+        iters = SLACK_ITERS if iters is None else int(iters)
+        m = self._slack_model()
+        stage = self.stages[-1]
+        theta = np.zeros(m.n)
+        q = self._q.copy()
+        P = self.P
+        lo = np.concatenate([self._lo, m.lo])
+        hi = np.concatenate([self._hi, m.hi])
+        bounded = np.concatenate([self._bounded, np.ones(m.n, bool)])
+        cur = self._slack_normal_equations(q, theta, stage)
+        lam = C.LAMBDA_START
+        for _ in range(iters):
+            yield
+            cost, A, b = cur
+            x = np.concatenate([q, theta])
+            free = ~(bounded & (((x <= lo + 1e-9) & (b > 0)) | ((x >= hi - 1e-9) & (b < 0))))
+            idx = np.flatnonzero(free)
+            Af = A[np.ix_(idx, idx)]
+            d = np.diag(Af).copy()
+            floor = 1e-9 * max(float(d.max()), 1e-12)
+            step = np.zeros(len(idx))
+            M = np.ascontiguousarray(Af + np.diag(lam * (d + floor) + floor))
+            if not solve_spd(M, np.ascontiguousarray(-b[idx]), step):
+                lam *= C.LAMBDA_UP_SINGULAR
+                continue
+            delta = np.zeros(P + m.n)
+            delta[idx] = step
+            q2, _ = self.apply_step(q, 1.0, delta[:P])
+            t2 = np.clip(theta + delta[P:], m.lo, m.hi)
+            new = self._slack_normal_equations(q2, t2, stage)
+            self.iteration += 1
+            if new[0] <= cost:
+                moved = float(np.abs(q2 - q).max())
+                rel = (cost - new[0]) / max(cost, 1e-12)
+                q, theta, cur = q2, t2, new
+                lam = max(lam / C.LAMBDA_DOWN, C.LAMBDA_MIN)
+                if rel <= C.STOP_REL and moved < C.STOP_STEP:
+                    break
+            else:
+                lam *= C.LAMBDA_UP
+                if lam > C.MAX_LAMBDA:
+                    break
+        self._theta = theta
+        self._q = q
+        self._cur = None
+        self.slack_values = dict(zip(m.names, (1.0 + theta).tolist()))
