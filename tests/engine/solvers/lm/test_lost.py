@@ -11,7 +11,7 @@ from engine.model.kinematics import forward_nb
 from engine.model.rig import load_rig
 from engine.model.surface import build_surface, posed_vertices
 from engine.solvers import fit, make_fit, run_to_end
-from engine.solvers.lm import config
+from engine.solvers.lm import config, slack
 from engine.synth import subjects
 from engine.synth.poses import make_pose
 from engine.synth.raster import simulate
@@ -134,7 +134,8 @@ def test_the_widening_keeps_to_its_budget_and_never_returns_worse(fist_scene, mo
     res = run_to_end(job)
     used, cost, _ = job._widen_from
     assert res.widened
-    assert used < res.iterations <= used + max(config.WIDEN_MIN_ITERS, config.WIDEN_FACTOR * used)
+    budget = max(config.WIDEN_MIN_ITERS, config.WIDEN_FACTOR * used)
+    assert used < res.iterations <= used + budget + slack.SLACK_ITERS  # then the slack's stage
     assert res.cost <= cost
     cut = run_to_end(make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS, max_iter=used + 20))
     assert cut.iterations <= used + 20 and cut.cost <= cost  # cut short: the best finished fit
