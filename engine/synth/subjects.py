@@ -6,10 +6,17 @@ A fit scored on silhouettes of the very surface it fits says little about a pers
 - **proportions** (:func:`random_subject`): hand length 160-210 mm; every finger segment's
   length x U(0.90, 1.10); every digit's thickness x U(0.85, 1.15) (one factor per digit, times
   U(0.97, 1.03) per link); palm width (the x of the metacarpal bases) x U(0.92, 1.08);
-- **a forearm**: a tapered elliptic tube from a wrist pivot 8 mm proximal of the crease back along
-  the hand's -Y for 2.2 hand lengths (about 420 mm: it leaves the picture of the default layouts),
-  half-width/half-thickness 27/17 mm at the wrist to 38/32 mm at the far end (x hand length / 189),
-  turned by a wrist flexion (about the hand's X) and deviation (about its Z) in degrees;
+- **a forearm**: a tapered elliptic tube back along the hand's -Y for 2.2 hand lengths (about
+  420 mm: it leaves the picture of the default layouts), half-width/half-thickness 27/17 mm at the
+  wrist to 38/32 mm at the far end, turned by a wrist flexion (about the hand's X) and deviation
+  (about its Z) in degrees about a pivot 8 mm proximal of the crease (all x hand length / 189).
+  Its round end starts ``arm_start_mm`` proximal of the crease: within the carpus's own round end
+  (6 mm proximal), so the wrist's outline is continuous, as a real wrist's is (the arm of sessions
+  3-6 started at the pivot, 2 mm short of the carpus: a gap no wrist has, 7 mm behind the rig's
+  arm). :func:`random_subject` draws the arm too, as people's arms differ: the start
+  U(-4, 6) mm (the rig's arm: 1 mm), each wrist radius x U(0.90, 1.10) and each far radius
+  x U(0.90, 1.10) (so the taper varies), from a stream of its own (the hand of a seed is the same
+  with or without the arm);
 - **an organic surface** (``organic=True``): not the rig's capsules at all, but the zero level set
   of a smooth union (polynomial smooth-min, blend ``BLEND_MM``) of the links' capsules, knuckle
   spheres at every finger joint (flesh), a palm pad and a thenar bulge on the palmar side, and
@@ -49,6 +56,12 @@ FOREARM_LENGTH_MM = 420.0
 FOREARM_WRIST_RADII_MM = (27.0, 17.0)
 FOREARM_FAR_RADII_MM = (38.0, 32.0)
 FOREARM_PIECES = 4
+#: Where the forearm's round end starts, proximal of the crease (mm for a 189 mm hand), and the
+#: ranges of :func:`random_subject`'s arm (module doc): start, wrist radii and far radii factors.
+FOREARM_START_MM = 1.0
+FOREARM_START_RANGE_MM = (-4.0, 6.0)
+FOREARM_WRIST_SCALE_RANGE = (0.90, 1.10)
+FOREARM_FAR_SCALE_RANGE = (0.90, 1.10)
 #: Wrist flexion and deviation limits (anatomical: flexion/extension about -70..80, deviation
 #: about -30..20; a subject's forearm is drawn within these).
 WRIST_LIMITS_DEG = ((-70.0, 80.0), (-30.0, 20.0))
@@ -73,6 +86,11 @@ class Subject:
     segment_scale: dict = field(default_factory=dict)
     thickness_scale: dict = field(default_factory=dict)
     palm_width: float = 1.0
+    #: the forearm (module doc): start of its round end proximal of the crease (mm at 189 mm), and
+    #: factors on its (half-width, half-thickness) at the wrist and at the far end
+    arm_start_mm: float = FOREARM_START_MM
+    arm_wrist_scale: tuple = (1.0, 1.0)
+    arm_far_scale: tuple = (1.0, 1.0)
 
     @property
     def hand_length_mm(self) -> float:
@@ -94,8 +112,12 @@ def make_subject(
     forearm: bool = True,
     organic: bool = False,
     name: str = "subject",
+    arm_start_mm: float = FOREARM_START_MM,
+    arm_wrist_scale=(1.0, 1.0),
+    arm_far_scale=(1.0, 1.0),
 ) -> Subject:
-    """A subject from explicit factors (link name -> factor; links not named keep 1.0)."""
+    """A subject from explicit factors (link name -> factor; links not named keep 1.0; the arm's
+    start in mm at 189 mm and its (width, thickness) factors at the wrist and the far end)."""
     data = _rig_data(base)
     names = [lk["name"] for lk in data["link"]]
     seg = dict(segment_scale or {})
@@ -109,6 +131,14 @@ def make_subject(
                 raise HandHullError(f"{what}[{k!r}] = {v!r}: use a factor from 0.5 to 2")
     if not (math.isfinite(palm_width) and 0.5 <= palm_width <= 2.0):
         raise HandHullError(f"palm_width = {palm_width!r}: use a factor from 0.5 to 2")
+    if not (isinstance(arm_start_mm, (int, float)) and -20.0 <= arm_start_mm <= 20.0):
+        raise HandHullError(f"arm_start_mm = {arm_start_mm!r}: use -20 to 20 mm")
+    arm_scales = []
+    for what, v in (("arm_wrist_scale", arm_wrist_scale), ("arm_far_scale", arm_far_scale)):
+        v = tuple(float(x) for x in np.ravel(v))
+        if len(v) != 2 or not all(math.isfinite(x) and 0.5 <= x <= 2.0 for x in v):
+            raise HandHullError(f"{what} = {v!r}: use two factors from 0.5 to 2")
+        arm_scales.append(v)
     for lk in data["link"]:
         n = lk["name"]
         if "parent" not in lk:  # the palm's own width
@@ -123,7 +153,9 @@ def make_subject(
             h = [float(x) for x in lk["head"]]
             lk["head"] = [h[0] * palm_width, h[1], h[2]]
     rig = parse_rig(data, side=side, hand_length_mm=hand_length_mm, source=f"<subject {name}>")
-    return Subject(name, rig, forearm, organic, seg, thick, float(palm_width))
+    return Subject(
+        name, rig, forearm, organic, seg, thick, float(palm_width), float(arm_start_mm), *arm_scales
+    )
 
 
 def random_subject(seed: int, *, forearm: bool = True, organic: bool = False, side: str = "R") -> Subject:
@@ -138,7 +170,11 @@ def random_subject(seed: int, *, forearm: bool = True, organic: bool = False, si
             if n.split(".")[0] == d:
                 seg[n] = float(rng.uniform(*SEGMENT_SCALE_RANGE))
                 thick[n] = float(g * rng.uniform(0.97, 1.03))
+    arm = np.random.default_rng([7919, int(seed), 1])  # the arm's own stream: the same hand
     return make_subject(
+        arm_start_mm=float(arm.uniform(*FOREARM_START_RANGE_MM)),
+        arm_wrist_scale=arm.uniform(*FOREARM_WRIST_SCALE_RANGE, 2),
+        arm_far_scale=arm.uniform(*FOREARM_FAR_SCALE_RANGE, 2),
         side=side,
         hand_length_mm=float(rng.uniform(*HAND_LENGTH_RANGE_MM)),
         segment_scale=seg,
@@ -192,25 +228,27 @@ def _wrist_frame(rig: Rig, frames: np.ndarray, wrist_deg) -> np.ndarray:
     return frames[0] @ pivot @ turn
 
 
-def _forearm_pieces(rig: Rig):
-    """(y0, y1, rx, rz) of the forearm's capsules in its own frame (running along -Y)."""
-    s = rig.hand_length_mm / 189.0
+def _forearm_pieces(subject: Subject):
+    """(y0, y1, rx, rz) of the forearm's capsules in its own frame (running along -Y from the
+    pivot; the first one's round end reaches ``arm_start_mm`` proximal of the crease)."""
+    s = subject.rig.hand_length_mm / 189.0
     L = FOREARM_LENGTH_MM * s
+    w0 = np.multiply(FOREARM_WRIST_RADII_MM, subject.arm_wrist_scale)
+    w1 = np.multiply(FOREARM_FAR_RADII_MM, subject.arm_far_scale)
+    tip = (FOREARM_PIVOT_MM - subject.arm_start_mm) * s  # the round end's tip, from the pivot
     out = []
     for k in range(FOREARM_PIECES):
         a = (k + 0.5) / FOREARM_PIECES
-        rx = (FOREARM_WRIST_RADII_MM[0] + a * (FOREARM_FAR_RADII_MM[0] - FOREARM_WRIST_RADII_MM[0])) * s
-        rz = (FOREARM_WRIST_RADII_MM[1] + a * (FOREARM_FAR_RADII_MM[1] - FOREARM_WRIST_RADII_MM[1])) * s
-        r = min(rx, rz)
-        y1 = -k * L / FOREARM_PIECES - (r if k == 0 else 0.0)  # the first cap ends at the pivot
+        rx, rz = (float(w0[i] + a * (w1[i] - w0[i])) * s for i in range(2))
+        y1 = -k * L / FOREARM_PIECES + (tip - min(rx, rz) if k == 0 else 0.0)
         out.append((-(k + 1) * L / FOREARM_PIECES, y1, rx, rz))
     return out
 
 
-def _forearm_mesh(rig: Rig, F: np.ndarray):
+def _forearm_mesh(subject: Subject, F: np.ndarray):
     verts, faces, off = [], [], 0
-    res = rig.surface
-    for y0, y1, rx, rz in _forearm_pieces(rig):
+    res = subject.rig.surface
+    for y0, y1, rx, rz in _forearm_pieces(subject):
         v, f = capsule(rx, rz, y0, y1, res["segments"], res["cap_rings"], res["ring_spacing_mm"] * 2)
         verts.append(v @ F[:3, :3].T + F[:3, 3])
         faces.append(f + off)
@@ -226,11 +264,11 @@ def subject_mesh(subject: Subject, q, wrist_deg=(0.0, 0.0), base=None):
     frames = forward_nb(rig, q, base)
     F = _wrist_frame(rig, frames, wrist_deg) if subject.forearm else None
     if subject.organic:
-        return _organic_mesh(rig, frames, F)
+        return _organic_mesh(subject, frames, F)
     s = build_surface(rig)
     verts, faces = [posed_vertices(s, frames)], [s.faces.astype(np.int64)]
     if F is not None:
-        fv, ff = _forearm_mesh(rig, F)
+        fv, ff = _forearm_mesh(subject, F)
         faces.append(ff + len(verts[0]))
         verts.append(fv)
     return np.concatenate(verts), np.concatenate(faces).astype(np.int32)
@@ -271,8 +309,9 @@ def boundary_noise(masks, px: int, rng) -> list:
 # -- the organic surface ----------------------------------------------------------------------
 
 
-def _primitives(rig: Rig, frames: np.ndarray, F):
+def _primitives(subject: Subject, frames: np.ndarray, F):
     """Capsules (frame (4, 4), y0, y1, rx, rz) whose smooth union is the organic hand."""
+    rig = subject.rig
     prims = []
     s = rig.hand_length_mm / 189.0
     for i in range(rig.n_links):
@@ -299,7 +338,7 @@ def _primitives(rig: Rig, frames: np.ndarray, F):
         )
         prims.append((bulge, -12.0 * s, 12.0 * s, 15.0 * s, 13.0 * s))
     if F is not None:
-        for y0, y1, rx, rz in _forearm_pieces(rig):
+        for y0, y1, rx, rz in _forearm_pieces(subject):
             prims.append((F, y0, y1, rx, rz))
     return prims
 
@@ -354,10 +393,10 @@ def _weld(verts, faces, seam):
     return verts[used], new[faces]
 
 
-def _organic_mesh(rig: Rig, frames: np.ndarray, F):
+def _organic_mesh(subject: Subject, frames: np.ndarray, F):
     from skimage.measure import marching_cubes
 
-    prims = _primitives(rig, frames, F)
+    prims = _primitives(subject, frames, F)
     Ms = np.ascontiguousarray([p[0] for p in prims], dtype=np.float64)
     y0, y1, rx, rz = (np.array([p[k] for p in prims], np.float64) for k in range(1, 5))
     # bounding box of every primitive's end points plus its largest radius and a margin

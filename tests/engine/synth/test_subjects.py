@@ -89,6 +89,35 @@ def test_the_forearm_leaves_the_picture_and_follows_the_wrist():
         S.subject_masks(s, q, CAMS, wrist_deg=(120.0, 0.0))
 
 
+def test_forearms_differ_in_their_documented_ranges_and_meet_the_hand():
+    """The arm's start and radii are drawn per subject (module doc) from a stream of their own (the
+    hand is the same with or without it), and its round end reaches into the carpus's: the
+    wrist's outline is continuous, as a real wrist's is (no gap between hand and arm)."""
+    starts, wrist, far = [], [], []
+    for seed in range(40):
+        a, b = S.random_subject(seed, forearm=True), S.random_subject(seed, forearm=False)
+        assert np.array_equal(a.rig.lengths, b.rig.lengths) and np.array_equal(a.rig.radius, b.rig.radius)
+        starts.append(a.arm_start_mm)
+        wrist += list(a.arm_wrist_scale)
+        far += list(a.arm_far_scale)
+        q = a.rig.zero_pose()
+        v, _ = S.subject_mesh(a, q)
+        s = build_surface(a.rig)
+        n = s.n_vertices
+        scale = a.rig.hand_length_mm / 189.0
+        # at rest the hand runs along +Y from the crease at its root: the arm's nearest point
+        np.testing.assert_allclose(v[n:, 1].max(), -a.arm_start_mm * scale, atol=1e-9)
+        assert v[n:, 1].max() > v[:n, 1].min()  # it overlaps the carpus's round end
+    lo, hi = S.FOREARM_START_RANGE_MM
+    assert lo <= min(starts) < lo + 2 and hi - 2 < max(starts) <= hi
+    for vals, (lo, hi) in ((wrist, S.FOREARM_WRIST_SCALE_RANGE), (far, S.FOREARM_FAR_SCALE_RANGE)):
+        assert lo <= min(vals) < lo + 0.03 and hi - 0.03 < max(vals) <= hi
+    with pytest.raises(HandHullError, match="arm_start_mm"):
+        S.make_subject(arm_start_mm=50.0)
+    with pytest.raises(HandHullError, match="arm_far_scale"):
+        S.make_subject(arm_far_scale=(1.0, 3.0))
+
+
 def test_the_organic_surface_is_closed_and_outward_and_not_the_rig():
     s = S.random_subject(5, forearm=False)
     o = S.random_subject(5, forearm=False, organic=True)
