@@ -50,3 +50,8 @@ class CalibrationError(HandHullError):
 class OutputError(HandHullError):
     """An output file or folder cannot be written (a file in the way, no space, no permission);
     the message names the path."""
+
+
+class Cancelled(Exception):
+    """A long call was stopped by its caller's ``cancel`` (e.g. :func:`engine.cameras.calib.calibrate`);
+    it returns nothing and wrote nothing. Not a :class:`HandHullError`: the input was not wrong."""

@@ -121,7 +121,9 @@ class Bars:
         b.update(done - b.n)
 
     def solve(self, stage, done, total):
-        desc = {"intrinsics": "per camera", "joint": "joint solve"}.get(stage, stage)
+        if stage == "done":
+            return
+        desc = {"intrinsics": "per camera", "joint": "joint solve", "final": "final pass"}.get(stage, stage)
         b = self._bar(stage, total, "camera" if stage == "intrinsics" else "iter", desc)
         b.update(done - b.n)
 

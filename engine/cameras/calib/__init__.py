@@ -39,11 +39,11 @@ Modules: :mod:`.board` (the board and its files), :mod:`.detect` (corners in ima
 views), :mod:`.select` (view selection), :mod:`.percam` (per-camera calibration), :mod:`.solve`
 (:func:`calibrate`), :mod:`.sparse` and :mod:`.joint` (the joint bundle adjustment),
 :mod:`.bundle` (the dense refinement of before, the benchmark's baseline), :mod:`.quality` and
-:mod:`.report` (diagnostics, results and the printed table). The names below are the package's
-public interface.
+:mod:`.report` (diagnostics, results and the printed table), :mod:`.progress` (the solve's stages,
+one fraction of it, and its cancel). The names below are the package's public interface.
 """
 
-from ...errors import CalibrationError
+from ...errors import CalibrationError, Cancelled
 from .board import (
     DEFAULT_DICTIONARY,
     DEFAULT_MARKER_FRACTION,
@@ -62,6 +62,7 @@ from .detect import (
     detect,
     detect_folder,
 )
+from .progress import SolveProgress
 from .report import CalibrationResult, CameraReport, format_report
 from .select import select_views
 from .solve import DEFAULT_MAX_VIEWS, DEFAULT_MIN_CORNERS, DEFAULT_MIN_VIEWS, calibrate, change_world
@@ -78,8 +79,10 @@ __all__ = [
     "CalibrationError",
     "CalibrationResult",
     "CameraReport",
+    "Cancelled",
     "Detection",
     "FolderDetection",
+    "SolveProgress",
     "board_image",
     "calibrate",
     "camera_views",

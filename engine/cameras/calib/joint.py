@@ -68,7 +68,10 @@ def joint_refine(
     cam_pose : {camera: (R, t)} world -> camera; view_pose : {view: (R, t)} board -> world
     intr : {camera: (9,) [fx, fy, cx, cy, k1, k2, p1, p2, k3]}
     anchor : ("board", view) or ("camera", name): the gauge, held fixed.
-    progress : callable(i, n, cost) or None
+    progress : callable(stage, i, n) or None
+        After each solver iteration: stage ``"joint"`` in the first solve, ``"final"`` in the
+        second, ``i`` of the cap ``n`` (:mod:`.progress`); an exception it raises (a cancel)
+        stops the solve.
     tangential_alpha : float or None
         Significance level of the test of each camera's p1, p2 (:data:`TANGENTIAL_ALPHA`); None
         keeps them free in every camera.
@@ -94,7 +97,15 @@ def joint_refine(
         free[c] = free_mask(refine_intrinsics, distortion, k3, pose, tangential)
     state = (cam_pose, view_pose, intr)
     state, residuals, weights, done, z = _solve(
-        cams, obs, state, free, anchor, loss_px, iterations, progress, statistics=tangential_alpha is not None
+        cams,
+        obs,
+        state,
+        free,
+        anchor,
+        loss_px,
+        iterations,
+        _stage(progress, "joint"),
+        tangential_alpha is not None,
     )
     drop = []
     if tangential_alpha is not None:
@@ -110,7 +121,7 @@ def joint_refine(
     if bad or drop:  # outliers down-weighted so far: the final pass leaves them out
         kept = {k: o for k, o in obs.items() if k not in bad}
         state2, res2, w2, more, _ = _solve(
-            cams, kept, state, free, anchor, loss_px, iterations, progress, statistics=False
+            cams, kept, state, free, anchor, loss_px, iterations, _stage(progress, "final"), False
         )
         cp, vp, it = state2
         vp = {**state[1], **vp}  # a view seen by its outlier camera alone keeps its pose
@@ -120,6 +131,11 @@ def joint_refine(
             w2[k] = 1.0 / (1.0 + np.sum(r**2, axis=1) / loss_px**2)
         state, residuals, weights, done = (cp, vp, it), res2, w2, done + more
     return (*state, residuals, weights, done, tan)
+
+
+def _stage(progress, stage):
+    """:func:`.sparse.solve_joint`'s ``progress(i, n, cost)`` as ``progress(stage, i, n)``."""
+    return None if progress is None else (lambda i, n, _cost: progress(stage, i, n))
 
 
 def _compose(cp, vp):

@@ -14,6 +14,7 @@ from .board import Board
 from .bundle import _bundle, _project
 from .joint import TANGENTIAL_ALPHA, joint_refine
 from .percam import DEFAULT_INIT_VIEWS, _intrinsics, _pose_views, _spans
+from .progress import checkpoint
 from .quality import camera_quality, shared_counts
 from .report import CalibrationResult, CameraReport
 from .select import select_views
@@ -113,6 +114,7 @@ def calibrate(
     loss_px: float = CAUCHY_PX,
     tangential_alpha: float | None = TANGENTIAL_ALPHA,
     progress=None,
+    cancel=None,
 ) -> CalibrationResult:
     """Intrinsics per camera, then every camera in one world frame, then one joint solve.
 
@@ -150,8 +152,14 @@ def calibrate(
     loss_px : float
         Scale of the joint solve's Cauchy loss, px (:mod:`.sparse`).
     progress : callable or None
-        ``progress(stage, done, total)`` with stage ``"intrinsics"`` (cameras) or ``"joint"``
-        (solver iterations; ``total`` is the cap, the solve may stop sooner).
+        ``progress(stage, done, total)`` after each camera (``"intrinsics"``), each iteration of
+        the joint solve's first and second pass (``"joint"``, ``"final"``; ``total`` is the cap,
+        a pass may stop sooner) and at the end (``"done"``): :mod:`.progress`.
+        :class:`.progress.SolveProgress` turns these into one rising fraction of the whole solve.
+    cancel : callable or None
+        ``cancel() -> bool`` (e.g. ``threading.Event().is_set``), asked at each of those points;
+        True stops the solve there with :class:`engine.errors.Cancelled` (within one camera or
+        one solver iteration).
 
     Returns
     -------
@@ -176,6 +184,7 @@ def calibrate(
             f"got {tangential_alpha!r}"
         )
     _check_detections(detections, sizes, board)
+    tick = checkpoint(progress, cancel)
     obj = board.object_points()
     flags = (cv2.CALIB_FIX_K3 if fix_k3 else 0) | (cv2.CALIB_ZERO_TANGENT_DIST if fix_tangential else 0)
     if zero_distortion:
@@ -222,8 +231,8 @@ def calibrate(
             dropped=dropped,
         )
         reports[c].usable = len(good[c])
-        if progress is not None:
-            progress("intrinsics", n + 1, len(cams))
+        if tick is not None:
+            tick("intrinsics", n + 1, len(cams))
     views_by_cam = {c: set(poses[c]) for c in cams}
     anchor = _anchor(world, world_view, cams, views_by_cam)
     cam_pose, view_pose = _chain(cams, poses, anchor)
@@ -243,7 +252,6 @@ def calibrate(
     intr = {c: np.concatenate([[K[c][0, 0], K[c][1, 1], K[c][0, 2], K[c][1, 2]], dist[c]]) for c in cams}
     iterations = 0
     if method == "joint":
-        step = None if progress is None else (lambda i, n, _cost: progress("joint", i, n))
         cam_pose, view_pose, intr, res, weights, iterations, tangential = joint_refine(
             cams,
             obs,
@@ -257,7 +265,7 @@ def calibrate(
             tangential=not fix_tangential,
             tangential_alpha=tangential_alpha,
             loss_px=loss_px,
-            progress=step,
+            progress=tick,
         )
         for c in cams:
             reports[c].tangential = {"statistic": tangential[c][0], "kept": tangential[c][1]}
@@ -278,9 +286,12 @@ def calibrate(
             for k, (o, i) in obs.items()
         }
         weights = {k: np.ones(len(r)) for k, r in res.items()}
-    return _result(
+    out = _result(
         cams, sizes, intr, cam_pose, view_pose, obs, res, weights, reports, anchor, method, iterations
     )
+    if tick is not None:
+        tick("done", 1, 1)
+    return out
 
 
 def _compose(cp, vp):

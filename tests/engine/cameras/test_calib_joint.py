@@ -473,7 +473,7 @@ def test_cli_report_folder_and_progress(tmp_path, board, small_rig, capsys):
     stages = []
     calib.calibrate(dets, sizes, board, progress=lambda s, d, n: stages.append((s, d, n)))
     assert [s for s in stages if s[0] == "intrinsics"] == [("intrinsics", k, 3) for k in (1, 2, 3)]
-    assert stages[-1][0] == "joint" and stages[-1][1] >= 2
+    assert stages[-1] == ("done", 1, 1) and max(d for s, d, _ in stages if s == "joint") >= 2
 
 
 # -- the benchmark -------------------------------------------------------------------------------
