@@ -4,14 +4,16 @@
 :class:`engine.cameras.calib.FolderDetection`), then solves with the engine's public
 :func:`engine.cameras.calib.calibrate` in a worker thread (the solve is one call; the timer keeps
 ticking, so the UI stays live and Esc is heard), then writes ``cameras.json`` (atomically) and
-imports the cameras. :class:`CutSilhouettesJob` steps the engine's
-:class:`engine.capture.silhouettes.CutJob` (one frame of every camera per step).
+imports the cameras. The bar follows the solve through the engine's
+:class:`engine.cameras.calib.SolveProgress`; Esc sets the solve's ``cancel`` event, which stops it
+at the engine's next checkpoint (after a camera or a solver iteration), and the job waits for its
+thread. :class:`CutSilhouettesJob` steps the engine's :class:`engine.capture.silhouettes.CutJob`
+(one frame of every camera per step).
 
 Nothing is half-written: ``cameras.json`` and the cameras appear only after a solve that
 finished, the masks folder only after its last frame (the engine's temporary folder is removed on
-a cancel or a failure). A solve that Esc interrupts runs on to its end in its thread (it cannot be
-stopped inside) and its result is dropped. Each job is one unit of :class:`.base.Job`
-(``frames == [0]``): it counts as done, and so as a change of the scene, only when it finished.
+a cancel or a failure). Each job is one unit of :class:`.base.Job` (``frames == [0]``): it counts
+as done, and so as a change of the scene, only when it finished.
 """
 
 from __future__ import annotations
@@ -23,6 +25,9 @@ from .base import Job
 
 #: Seconds a step waits for the solve's thread before giving the UI back.
 SOLVE_WAIT_S = 0.05
+#: Seconds a cancelled job waits for its solve to reach the engine's next checkpoint: one
+#: camera's calibrateCamera on 20 views or one joint iteration, well under a second.
+STOP_WAIT_S = 5.0
 #: Share of the progress bar given to reading the views (the solve and import take the rest).
 DETECT_SHARE = 0.8
 
@@ -71,6 +76,8 @@ class CalibrateJob(_OneUnitJob):
         self.phase = "reading the board views"
         self._thread = None
         self._solved = None
+        self._stop = threading.Event()
+        self._solve_progress = calib.SolveProgress()
         self.res = self.objects = None
 
     @property
@@ -79,11 +86,20 @@ class CalibrateJob(_OneUnitJob):
             return 1.0
         if not self.detection.finished:
             return DETECT_SHARE * self.detection.progress
-        return DETECT_SHARE + (1 - DETECT_SHARE) * 0.5
+        return DETECT_SHARE + (1 - DETECT_SHARE) * self._solve_progress.fraction
+
+    def cancel(self) -> None:
+        super().cancel()
+        self._stop.set()  # the solve stops at its next checkpoint, before the next step
 
     def _solve(self, detections, sizes):
         try:
-            self._solved = ("ok", self.calib.calibrate(detections, sizes, self.board))
+            res = self.calib.calibrate(
+                detections, sizes, self.board, progress=self._solve_progress, cancel=self._stop.is_set
+            )
+            self._solved = ("ok", res)
+        except self.calib.Cancelled as e:
+            self._solved = ("cancelled", e)
         except BaseException as e:  # handed to the main thread's step
             self._solved = ("error", e)
 
@@ -102,7 +118,7 @@ class CalibrateJob(_OneUnitJob):
         if self._thread.is_alive():
             return True
         kind, value = self._solved
-        if kind == "error":
+        if kind != "ok":  # an error (a cancel ends the job before this step)
             raise value
         from ..convert.cameras import check_importable
 
@@ -115,6 +131,9 @@ class CalibrateJob(_OneUnitJob):
         return False
 
     def _cleanup(self):
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(STOP_WAIT_S)  # no solve left running behind a cancel or a failure
         self.detection.close()
 
     def summary(self) -> str:

@@ -1,8 +1,11 @@
 """*Calibrate* and *Cut Silhouettes* as modal jobs (issue 13): ticked to the end they give what the
 engine gives for the same folders (cameras equal to ``calibrate(detect_folder(...))``, masks equal
-to ``cut_folder``'s), with progress rising in the panel's setting and the status bar; Esc at any
-point (reading the views, during the solve, mid-cut) or a failure writes nothing and imports
-nothing. Board views are ray-cast renders of the engine calibration tests (exact truth)."""
+to ``cut_folder``'s), with progress rising in the panel's setting and the status bar (through the
+solve too); Esc at any point (reading the views, during the solve, mid-cut) or a failure writes
+nothing and imports nothing, and a cancelled solve stops at its next checkpoint. Board views are
+ray-cast renders of the engine calibration tests (exact truth)."""
+
+import threading
 
 import bpy
 import cv2
@@ -10,6 +13,7 @@ import numpy as np
 import pytest
 
 import addon
+from addon.jobs.realcams import DETECT_SHARE
 from addon.ui.ops.base import RUNNING
 from addon.ui.ops.realcams import HANDHULL_OT_calibrate, HANDHULL_OT_cut_silhouettes
 from engine.cameras import calib
@@ -118,6 +122,7 @@ def test_calibrate_runs_modal_and_equals_the_engine(board_views):
     ups = [v for v in wm.progress if isinstance(v, int)]
     assert wm.progress[0] == "begin" and wm.progress[-1] == "end" and len(set(ups)) > 5
     assert ups == sorted(ups) and ups[-1] == 100
+    assert len({v for v in ups if 100 * DETECT_SHARE < v < 100}) >= 3  # the bar moves during the solve
     s = bpy.context.scene.handhull
     assert (
         RUNNING == []
@@ -134,18 +139,42 @@ def test_calibrate_runs_modal_and_equals_the_engine(board_views):
     assert _cameras_in_scene() == [c.name for c in truth]
 
 
-@pytest.mark.parametrize("when", ["reading", "solving"])
+def _hold_solve_at(job, where):
+    """Make ``job``'s solve wait at its progress event ``where`` (stage, done) until the job is
+    cancelled; the Event returned is set once it waits there."""
+    held = threading.Event()
+
+    def hold(stage, done, total):
+        if (stage, done) == where:
+            held.set()
+            job._stop.wait(60)
+
+    job._solve_progress = calib.SolveProgress(then=hold)
+    return held
+
+
+@pytest.mark.parametrize("when", ["reading", "solving", ("intrinsics", 2), ("joint", 2)])
 def test_calibrate_cancelled_writes_and_imports_nothing(board_views, when):
     root, _ = board_views
     out = _set_calib(root)
     op, wm, job = start_modal(HANDHULL_OT_calibrate, budget_s=0.0)
     if when == "reading":
         _tick_until(op, lambda: job.detection.done >= 5)
-    else:
+    elif when == "solving":
         _tick_until(op, lambda: job._thread is not None)
+    else:
+        held = _hold_solve_at(job, when)
+        _tick_until(op, held.is_set)
+        assert op.modal(bpy.context, TIMER) == {"RUNNING_MODAL"}  # a tick while the solve waits
+        fraction = job._solve_progress.fraction
+        bar = 100 * (DETECT_SHARE + (1 - DETECT_SHARE) * fraction)
+        assert 0 < fraction < 1 and abs(wm.progress[-1] - bar) <= 0.5  # the bar is where the solve is
     assert op.modal(bpy.context, ESC) == {"CANCELLED"}
-    if when == "solving":
-        job._thread.join()  # the solve ends in its thread; its result is dropped
+    if when != "reading":  # the solve stopped at its next checkpoint, and the job waited for it
+        assert not job._thread.is_alive() and job._solved[0] == "cancelled"
+        assert job._solve_progress.stage != "done"
+    if isinstance(when, tuple):
+        assert str(job._solved[1]).startswith(f"calibration cancelled during {when[0]} ({when[1]} of ")
     assert not out.exists() and _cameras_in_scene() == []
     s = bpy.context.scene.handhull
     phase = "reading the board views" if when == "reading" else "solving"
