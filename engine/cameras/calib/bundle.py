@@ -33,6 +33,11 @@ def _project(obj, R, t, intr):
     return np.column_stack([intr[0] * xd + intr[2], intr[1] * yd + intr[3]])
 
 
+def _compose(cp, vp):
+    """Board -> camera of a camera pose (world -> camera) and a board pose (board -> world)."""
+    return cp[0] @ vp[0], cp[0] @ vp[1] + cp[1]
+
+
 def _apply(pose, delta):
     R, t = pose
     return _rodrigues(delta[:3]) @ R, t + delta[3:6]
@@ -59,9 +64,7 @@ def _bundle(cams, obs, cam_pose, view_pose, intr, world, refine_intrinsics, fix_
 
     def pair_res(c, v, cp, vp, ic):
         o, img = obs[(c, v)]
-        Rv, tv = vp
-        Rc, tc = cp
-        return (_project(o, Rc @ Rv, Rc @ tv + tc, ic) - img).ravel()
+        return (_project(o, *_compose(cp, vp), ic) - img).ravel()
 
     def all_res(cp, vp, it):
         return {k: pair_res(k[0], k[1], cp[k[0]], vp[k[1]], it[k[0]]) for k in obs}

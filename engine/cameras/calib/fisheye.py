@@ -5,11 +5,12 @@ Units mm and px; frames as in :mod:`engine.cameras.calib`. (1) Per camera ``cv2.
 rejection (the pinhole calibration's rule and code, :func:`.percam.drop_outlier_corners`).
 (2) The board pose of every view from that calibration. (3) A breadth-first walk over views seen
 by two cameras chains the poses into every camera's pose in the world frame (the pinhole
-calibration's :func:`.solve._chain`). (4) A joint refinement of every camera pose, board pose and
-(by default) every camera's intrinsics: Levenberg-Marquardt on the pixel residuals through the fisheye model,
-Huber-weighted (:data:`HUBER_PX`), numeric Jacobians per observation, each step solved by the
-Schur complement over the board poses (dense over the cameras' unknowns, 6 x 6 blocks per board
-pose); at most :data:`MAX_VIEWS` views a camera are kept (spread evenly over the view ids).
+calibration's :func:`.solve._chain_all`, with its checks of the input and its world anchor).
+(4) A joint refinement of every camera pose, board pose and (by default) every camera's
+intrinsics: Levenberg-Marquardt on the pixel residuals through the fisheye model, Huber-weighted
+(:data:`HUBER_PX`), numeric Jacobians per observation, each step solved by the Schur complement
+over the board poses (dense over the cameras' unknowns, 6 x 6 blocks per board pose); at most
+:data:`MAX_VIEWS` views a camera are kept (spread evenly over the view ids).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from ...model.rotations import rotation_vector
 from ..camera import make_camera
 from ..fisheye import project_fisheye
 from .percam import drop_outlier_corners
-from .solve import _chain
+from .solve import _anchor, _chain_all, _check_detections, check_counts
 
 #: Residuals over this are down-weighted (Huber), px: well above refined-corner noise.
 HUBER_PX = 1.0
@@ -56,22 +57,6 @@ def _calibrate(name, op, ip, size):
     if not (np.isfinite(K).all() and np.isfinite(D).all()):
         raise CalibrationError(f"camera {name!r}: fisheye calibration diverged (NaN); add varied views")
     return K, D.ravel(), rv, tv
-
-
-def _check(detections, sizes, board, min_corners, min_views):
-    for name, v, lo in (("min_corners", min_corners, 4), ("min_views", min_views, 1)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-            raise CalibrationError(f"{name} must be an integer >= {lo}, got {v!r}")
-    if not isinstance(detections, dict) or not detections:
-        raise CalibrationError("no cameras to calibrate")
-    for cam, views in detections.items():
-        if cam not in sizes:
-            raise CalibrationError(f"camera {cam!r}: image size unknown")
-        for view, d in views.items():
-            if d.corners.shape != (len(d.ids), 2) or not np.isfinite(d.corners).all():
-                raise CalibrationError(f"camera {cam!r} view {view}: corners must be (n, 2) finite pixels")
-            if len(d.ids) and (d.ids.min() < 0 or d.ids.max() >= board.n_corners):
-                raise CalibrationError(f"camera {cam!r} view {view}: corner id outside the board")
 
 
 def _per_camera(name, views, size, obj, min_views, min_corners):
@@ -237,7 +222,8 @@ def calibrate_fisheye(
     calibration in the joint refinement. The cameras come back with ``lens="fisheye"``."""
     from .report import CalibrationResult, CameraReport
 
-    _check(detections, sizes, board, min_corners, min_views)
+    check_counts(min_corners, min_views)
+    _check_detections(detections, sizes, board)
     obj = board.object_points()
     cams = sorted(detections)
     intr, poses, kept, reports = {}, {}, {}, {}
@@ -256,24 +242,8 @@ def calibrate_fisheye(
             rms_px=rms,
             dropped=dropped,
         )
-    if world == "board":
-        seen = sorted(set().union(*(set(poses[c]) for c in cams)))
-        if world_view is None:
-            world_view = max(seen, key=lambda v: (sum(v in poses[c] for c in cams), -seen.index(v)))
-        elif world_view not in seen:
-            raise CalibrationError(f"world view {world_view!r} is not a usable view of any camera")
-        anchor = ("board", world_view)
-    elif isinstance(world, str) and world.startswith("camera:") and world[7:] in cams:
-        anchor = ("camera", world[7:])
-    else:
-        raise CalibrationError(f"world must be 'board' or 'camera:<name>' of a camera here, got {world!r}")
-    cam_pose, view_pose = _chain(cams, poses, anchor)
-    lost = [c for c in cams if c not in cam_pose]
-    if lost:
-        raise CalibrationError(
-            f"camera {lost[0]!r} never sees the board in a view shared with the cameras linked to the "
-            "world: capture views where the board is seen by it and another camera at the same moment"
-        )
+    anchor = _anchor(world, world_view, cams, {c: set(poses[c]) for c in cams})
+    cam_pose, view_pose = _chain_all(cams, poses, anchor)
     obs = {
         (c, v): (obj[kept[c][v].ids], kept[c][v].corners)
         for c in cams

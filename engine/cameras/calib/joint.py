@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from .bundle import _project
+from .bundle import _compose, _project
 from .quality import outlier_pairs
 from .sparse import CAUCHY_PX, MAX_ITERATIONS, TANGENTIAL, JointProblem, solve_joint
 
@@ -136,10 +136,6 @@ def joint_refine(
 def _stage(progress, stage):
     """:func:`.sparse.solve_joint`'s ``progress(i, n, cost)`` as ``progress(stage, i, n)``."""
     return None if progress is None else (lambda i, n, _cost: progress(stage, i, n))
-
-
-def _compose(cp, vp):
-    return cp[0] @ vp[0], cp[0] @ vp[1] + cp[1]
 
 
 def _solve(cams, obs, state, free, anchor, loss_px, iterations, progress, statistics=True):

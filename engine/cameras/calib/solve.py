@@ -11,7 +11,7 @@ import numpy as np
 from ...errors import CalibrationError
 from ..camera import make_camera
 from .board import Board
-from .bundle import _bundle, _project
+from .bundle import _bundle, _compose, _project
 from .joint import TANGENTIAL_ALPHA, joint_refine
 from .percam import DEFAULT_INIT_VIEWS, _intrinsics, _pose_views, _spans
 from .progress import checkpoint
@@ -27,6 +27,8 @@ DEFAULT_MIN_VIEWS = 3
 
 
 def _check_detections(detections, sizes, board):
+    """Refuse detections :func:`calibrate` (and :mod:`.fisheye`) cannot use: no cameras, a camera
+    without an image size, corners not (n, 2) finite, corner ids off the board."""
     if not isinstance(detections, dict) or not detections:
         raise CalibrationError("no cameras to calibrate")
     for cam, views in detections.items():
@@ -83,6 +85,19 @@ def _chain(cams, poses, world):
                     Ri, ti = _pose_inv(Rv, tv)
                     cam_pose[c] = (Rcv @ Ri, Rcv @ ti + tcv)
                     changed = True
+    return cam_pose, view_pose
+
+
+def _chain_all(cams, poses, anchor):
+    """:func:`_chain`, refusing a camera it cannot link to the world (:class:`CalibrationError`)."""
+    cam_pose, view_pose = _chain(cams, poses, anchor)
+    lost = [c for c in cams if c not in cam_pose]
+    if lost:
+        raise CalibrationError(
+            f"camera {lost[0]!r} never sees the board in a view shared with the cameras linked to the "
+            f"world ({', '.join(c for c in cams if c in cam_pose)}): capture views where the board is "
+            "seen by it and at least one other camera at the same moment"
+        )
     return cam_pose, view_pose
 
 
@@ -235,14 +250,7 @@ def calibrate(
             tick("intrinsics", n + 1, len(cams))
     views_by_cam = {c: set(poses[c]) for c in cams}
     anchor = _anchor(world, world_view, cams, views_by_cam)
-    cam_pose, view_pose = _chain(cams, poses, anchor)
-    lost = [c for c in cams if c not in cam_pose]
-    if lost:
-        raise CalibrationError(
-            f"camera {lost[0]!r} never sees the board in a view shared with the cameras linked to the "
-            f"world ({', '.join(c for c in cams if c in cam_pose)}): capture views where the board is "
-            "seen by it and at least one other camera at the same moment"
-        )
+    cam_pose, view_pose = _chain_all(cams, poses, anchor)
     obs = {}
     for c in cams:
         for v in sorted(views_by_cam[c]):
@@ -292,11 +300,6 @@ def calibrate(
     if tick is not None:
         tick("done", 1, 1)
     return out
-
-
-def _compose(cp, vp):
-    """Board -> camera of a camera pose (world -> camera) and a board pose (board -> world)."""
-    return cp[0] @ vp[0], cp[0] @ vp[1] + cp[1]
 
 
 def _anchor(world, world_view, cams, views_by_cam):

@@ -137,8 +137,12 @@ def test_bad_fisheye_input_refused(rig_and_result):
     few = {c: dict(list(v.items())[:2]) for c, v in dets.items()}
     with pytest.raises(CalibrationError, match="only 2 usable views"):
         calibrate_fisheye(few, sizes, BOARD)
-    with pytest.raises(CalibrationError, match="world must be"):
+    with pytest.raises(CalibrationError, match="world camera 'nobody' is not one of cam01, cam02"):
         calibrate_fisheye(dets, sizes, BOARD, world="camera:nobody")
+    with pytest.raises(CalibrationError, match="world must be 'board' or 'camera:<name>'"):
+        calibrate_fisheye(dets, sizes, BOARD, world="table")
+    with pytest.raises(CalibrationError, match="min_views must be an integer >= 1"):
+        calibrate_fisheye(dets, sizes, BOARD, min_views=0)
     bad = {c: dict(v) for c, v in dets.items()}
     k = next(iter(bad["cam01"]))
     bad["cam01"][k] = Detection(bad["cam01"][k].ids, bad["cam01"][k].corners * np.nan)
