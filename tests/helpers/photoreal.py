@@ -56,6 +56,7 @@ from addon.convert.posing import apply_pose
 from addon.convert.rig import build_rig
 from addon.core.runtime import engine_module
 from addon.core.units import to_blender
+from tests.helpers.addon_scene import true_pose  # the operator tests' pose: fingers 5-35 deg
 
 #: Test-size defaults: small images, few cameras and samples keep a full run near a minute.
 SIZE = (320, 240)
@@ -260,17 +261,6 @@ def render_cameras(scene, cam_objs, paths, samples, noise_dn, rng, seed0=0):
 
 # ---------------------------------------------------------------------------------------------
 # ground truth
-
-
-def true_pose(rig):
-    """The test pose: fingers flexed 5-35 deg, the wrist turned a little (fixed values)."""
-    rng = np.random.default_rng(5)
-    q = rig.zero_pose()
-    for k, name in enumerate(rig.dof_names):
-        if k >= 6 and name.endswith("flex"):
-            q[k] = np.clip(rng.uniform(5, 35), rig.dof_min[k], rig.dof_max[k])
-    q[3:6] = (10.0, -5.0, 15.0)
-    return q
 
 
 def _sees(cam, board, Rb, tb):

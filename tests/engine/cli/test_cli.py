@@ -207,23 +207,8 @@ def test_the_help_lists_every_command_in_order(capsys):
         main(["--help"])
     assert e.value.code == 0
     out = capsys.readouterr().out
-    commands = (
-        "rig",
-        "cameras",
-        "simulate",
-        "surface",
-        "carve",
-        "track",
-        "takes",
-        "shape",
-        "calib",
-        "silhouettes",
-        "run",
-        "fit",
-    )
-    commands += ("export", "table1", "bench", "warmup")
     listed = [m.group(1) for m in re.finditer(r"^    (\S+)", out, re.M)]
-    assert listed == list(commands)
+    assert listed == list(TOP)
 
 
 def test_rig_list_dofs_with_the_forearm(capsys):
