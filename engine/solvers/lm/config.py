@@ -63,12 +63,27 @@ SEARCH_PER_START = 5
 #: error and 1.1-1.7 with its mask noise; a wrong finger or orientation gives 4 or more. A gate
 #: that is not met only costs search time.
 SEARCH_GATE = 2.0
-#: The same gate on the final objective (full resolution, mm^2 per contour point): 0.07-0.11 at
-#: the true pose with exact masks, 0.3-0.4 with calibration error, 0.5-0.8 with mask noise, and
-#: 0.35-0.75 with one digit wrong by 5-10 mm on exact masks. Above it the finger search runs once
-#: more at the next coarser level and the better of the two refined fits is kept (so noisy data
-#: pays that search; exact data with a wrong digit gets it).
-FINAL_GATE = 0.4
+#: The same gate on the final objective (full resolution, mm^2 per contour point), relative to
+#: the silhouettes' own noise floor (engine/solvers/lm/lost.py ``noise_floor``): FLOOR_EXACT +
+#: FLOOR_ROUGH x (the outline's roughness in mm, ``outline_roughness`` with a Gaussian of
+#: ROUGH_SIGMA_PX)^2 is what a correct fit of the rig's hand leaves (measured at the truth, 8
+#: cameras 640x480, natural poses of seed 7: 0.09-0.10 on exact masks, 0.32-0.38 with 1 px of
+#: outline noise, whose roughness is 0.58 px), and the gate is FINAL_MARGIN above it plus
+#: FINAL_NOISE_MARGIN times the roughness's share of the floor (the noise's per-camera offset,
+#: dilated or eroded as a whole, does not show in the roughness: the truth of the half-fist with
+#: 1 px of noise leaves 0.41 where the floor says 0.32). An absolute
+#: gate (0.4 until session 7) let a digit wrong by 5-10 mm pass on exact masks (0.35-0.75) and
+#: told nothing once noise put correct fits near it. Above the gate the finger search runs once
+#: more at the next coarser level and the better of the two refined fits is kept, and a fit with
+#: its anatomy suspect or its objective concentrated on a few contour points (CONCENTRATED_RATIO)
+#: gets the widened search.
+FLOOR_EXACT, FLOOR_ROUGH, ROUGH_SIGMA_PX = 0.09, 2.4, 1.0
+FINAL_MARGIN, FINAL_NOISE_MARGIN = 0.06, 0.25
+#: A fit whose final objective per contour point is more than CONCENTRATED_RATIO times the median
+#: squared distance of its outline from the model is carried by a few contour points: a digit
+#: wrong (seed 7 natural, exact masks: a middle finger 42 deg off at 8.3; correct fits of the rig's
+#: hand at most 2.7, exact or with 1 px of noise).
+CONCENTRATED_RATIO = 3.0
 #: Finger search (module doc): per-digit shape hypotheses, a coarse grid over each digit's range.
 #: Fingers: MP flexion {0, 45, 85} x (PIP, DIP) {(0, 0), (50, 30), (100, 60)}, and the straight
 #: finger abducted either way; the thumb: CM flexion {0, 50} x CM abduction {0, 40} x (MP, IP)
@@ -149,11 +164,12 @@ LOST_COUPLING_DEG = 5.0
 #: rule by at most 1.4 deg, a tangle that went unflagged by 27.
 LOST_ABD_DEG = 10.0
 #: Softer anatomical bounds (engine/solvers/lm/lost.py ``suspect``): a fit from rest whose final
-#: objective is above FINAL_GATE and whose fingers pass one of these also gets the widened search
-#: (it is not flagged lost). True poses of the rig's hand (natural, seed 7) exceed the abduction
-#: rule by at most 1.4 deg; silent tangles of the same set (poses 37 and 84: finger mean 8.4 and
-#: 9.6 deg) overlap by 3.1 and 4.0 mm, exceed the abduction rule by 6.4 and 10 deg and the
-#: coupling band by up to 4 deg, where their truths are at most 0.8 mm, -8.7 deg and -28 deg.
+#: objective is above the final gate (FINAL_MARGIN) and whose fingers pass one of these also gets
+#: the widened search (it is not flagged lost). True poses of the rig's hand (natural, seed 7)
+#: exceed the abduction rule by at most 1.4 deg; silent tangles of the same set (poses 37 and
+#: 84: finger mean 8.4 and 9.6 deg) overlap by 3.1 and 4.0 mm, exceed the abduction rule by 6.4
+#: and 10 deg and the coupling band by up to 4 deg, where their truths are at most 0.8 mm, -8.7
+#: deg and -28 deg.
 SUSPECT_CONTACT_MM, SUSPECT_COUPLING_DEG, SUSPECT_ABD_DEG = 3.5, 0.0, 3.0
 #: The DIP follows the PIP (the oblique retinacular ligament and the one flexor profundus: natural
 #: hands keep the DIP near 2/3 of the PIP, a soft prior, not a rule; ../shared/notes/method.md):
@@ -180,11 +196,16 @@ W_DIP = 0.01
 WIDEN_FACTOR, WIDEN_MIN_ITERS, WIDEN_ORIENTATIONS = 2.0, 200, 3
 HAND_CURLS = ((0.0, 0.0, 0.0), (30.0, 35.0, 25.0), (60.0, 70.0, 45.0), (85.0, 100.0, 65.0))
 HAND_TRY, HAND_ITERS = 3, 8
+#: The widened search's first attempt: the kept fit turned 180 deg about each of its own axes,
+#: each given the search's short coarse fit; the best turn gets the finger search only if its
+#: coarse objective is within TURN_KEEP times the kept fit's (a turn of a right orientation
+#: scores several times worse).
+TURN_KEEP = 1.5
 #: The widened search's polish (the finger search once more from its kept fit, one level below
-#: full resolution) runs unless that fit's final objective per contour point is below this:
-#: 0.07-0.11 at the true pose on exact masks; issue 12's half-fist with its ring finger hidden
-#: and wrong (DIP 40 deg off) is at 0.37, below FINAL_GATE.
-POLISH_GATE = 0.2
+#: full resolution) runs unless that fit's final objective per contour point is less than
+#: POLISH_MARGIN above the noise floor (FLOOR_EXACT ...): issue 12's half-fist with its ring
+#: finger hidden and wrong (DIP 40 deg off) is at 0.37 on exact masks, the truth at 0.07-0.11.
+POLISH_MARGIN = 0.03
 #: Hull mode (no masks): hull surface points used by the pull.
 HULL_POINTS = 1500
 #: The kept partial voxels put the hull's surface voxel centres about half a voxel outside the

@@ -40,7 +40,7 @@ from ..base import check_fit_inputs, check_frame_overlap, hull_lost, joint_sets
 from . import config as C
 from .config import Stage, silhouette_stage
 from .kernels_fit import solve_spd
-from .lost import lost_measures, suspect, verdict
+from .lost import concentrated, lost_measures, noise_floor, suspect, verdict
 from .objective import Objective
 from .prepare import hull_surface_points, model_arrays, prepare_silhouettes
 from .result import LMResult
@@ -276,10 +276,17 @@ class LMFit(Objective, GlobalSearch, Widening):
         if self.mode == "silhouette" and self.searching:
             n_contour = int(self._levels[self._search_stage.factor]["c_off"][-1])
             self._gate = C.SEARCH_GATE * max(n_contour, 1)
-        self._final_gate = None
+        # the final gate and the polish's, per contour point above the masks' own noise floor
+        self._final_gate = self._polish_gate = self.noise_floor = None
+        self._n_final = 1
         if self.mode == "silhouette" and self.searching:
-            n_contour = int(self._levels[self.stages[-1].factor]["c_off"][-1])
-            self._final_gate = C.FINAL_GATE * max(n_contour, 1)
+            lv = self._levels[self.stages[-1].factor]
+            self._n_final = max(int(lv["c_off"][-1]), 1)
+            self.noise_floor = noise_floor(masks, lv["mm_per_px"] * float(lv["inv_f"]))
+            noise = self.noise_floor - C.FLOOR_EXACT  # the outline noise's share of the floor
+            gate = self.noise_floor + C.FINAL_MARGIN + C.FINAL_NOISE_MARGIN * noise
+            self._final_gate = gate * self._n_final
+            self._polish_gate = (self.noise_floor + C.POLISH_MARGIN) * self._n_final
         self._digit_shapes = per_rig(rig, "digit_shapes", digit_shapes)
         self._digit_pairs = per_rig(rig, "digit_pairs", digit_pairs)
         self.widened = False  # the widened search ran (engine.solvers.lm.widen)
@@ -408,14 +415,18 @@ class LMFit(Objective, GlobalSearch, Widening):
 
     def _looks_lost(self, cost, q, s) -> bool:
         """Does the fit from rest need the widened search: the fit's own lost rule
-        (:mod:`engine.solvers.lm.lost`) at (q, s), or a final objective above the final gate with
-        the fingers' anatomy suspect (:func:`~engine.solvers.lm.lost.suspect`); the hull mode has
-        none of its own (its result takes the hull rule)."""
+        (:mod:`engine.solvers.lm.lost`) at (q, s), or a final objective above the final gate (the
+        masks' noise floor and FINAL_MARGIN) with the fingers' anatomy suspect
+        (:func:`~engine.solvers.lm.lost.suspect`) or the objective concentrated on a few contour
+        points (:func:`~engine.solvers.lm.lost.concentrated`); the hull mode has none of its own
+        (its result takes the hull rule)."""
         if self.mode != "silhouette":
             return False
         m = lost_measures(self, q, s)
         above = self._final_gate is not None and cost > self._final_gate
-        return bool(verdict(m)) or (above and bool(suspect(m)))
+        if bool(verdict(m)):
+            return True
+        return above and (bool(suspect(m)) or concentrated(m, cost / self._n_final))
 
     # -- steppable interface -------------------------------------------------------------------
     @property

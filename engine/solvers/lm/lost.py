@@ -67,6 +67,8 @@ right, and the prior puts it back where the images say nothing.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ...model.kinematics import forward_nb
@@ -82,6 +84,8 @@ def lost_measures(fit, q, s=1.0) -> dict:
     dict
         ``far_outside`` (the largest share over the digits), ``digit`` (which digit that is),
         ``unexplained`` (share of the counted contour points), ``counted`` (how many counted),
+        ``pull_median2`` (the median of their squared distances to the model's outline, mm^2:
+        what a fit leaves on most of the outline, :func:`concentrated`),
         ``overlap_mm`` and ``overlap`` (the deepest pair), ``coupling_deg``, ``abd_deg`` and
         ``abd_digit`` (the anatomical tests of the module doc).
     """
@@ -92,12 +96,14 @@ def lost_measures(fit, q, s=1.0) -> dict:
         if share > worst:
             worst, digit = share, name
     n = int(counted.sum())
+    pull2 = pull[counted] ** 2
     depth, link_a, link_b = fit._contact.max_depth(forward_nb(fit.rig, np.asarray(q, np.float64), fit.base))
     return {
         "far_outside": worst,
         "digit": digit,
         "unexplained": float((pull[counted] > C.LOST_PULL_MM).sum() / max(n, 1)),
         "counted": n,
+        "pull_median2": float(np.median(pull2)) if n else 0.0,
         "overlap_mm": depth,
         "overlap": (link_a, link_b),
         "coupling_deg": max(
@@ -255,3 +261,56 @@ def suspect(measures: dict) -> str:
     if measures.get("abd_deg", -1.0) > C.SUSPECT_ABD_DEG:
         why.append("abduction")
     return ", ".join(why)
+
+
+def outline_roughness(masks, sigma_px=None) -> np.ndarray:
+    """Per mask, how rough its outline is: the area (px) by which it differs from itself smoothed
+    (a Gaussian of ``sigma_px``, default ROUGH_SIGMA_PX, thresholded at one half) over the length
+    (px) of the smoothed outline, i.e. the mean distance (full-resolution px) of the outline from
+    a smooth one. A rasterised silhouette gives about 0.01, 1 px of outline noise
+    (:func:`engine.synth.subjects.boundary_noise`) about 0.58, 2 px about 1.0.
+
+    Parameters
+    ----------
+    masks : list of (h, w) arrays (nonzero = hand)
+
+    Returns
+    -------
+    (c,) float64, px
+    """
+    import cv2
+
+    sigma = C.ROUGH_SIGMA_PX if sigma_px is None else float(sigma_px)
+    pad = int(math.ceil(4 * sigma)) + 1
+    out = np.zeros(len(masks))
+    for c, m in enumerate(masks):
+        m8 = (np.asarray(m) > 0).astype(np.uint8)
+        x, y, w, h = cv2.boundingRect(m8)
+        if w == 0 or h == 0:
+            continue
+        y0, x0 = max(y - pad, 0), max(x - pad, 0)
+        crop = m8[y0 : y + h + pad, x0 : x + w + pad].astype(np.float32)
+        smooth = (cv2.GaussianBlur(crop, (0, 0), sigma) > 0.5).astype(np.uint8)
+        contours, _ = cv2.findContours(smooth, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+        length = sum(cv2.arcLength(k, True) for k in contours)
+        out[c] = float(np.abs(smooth.astype(np.float32) - crop).sum()) / max(length, 1.0)
+    return out
+
+
+def noise_floor(masks, mm_per_px) -> float:
+    """The final objective per observed contour point (mm^2) that a correct fit of the rig's own
+    hand leaves on these silhouettes: FLOOR_EXACT (the rasterised outline against the model's) plus
+    FLOOR_ROUGH times the mean over the cameras of the outline's roughness
+    (:func:`outline_roughness`) squared in mm (``mm_per_px`` (c,): full-resolution pixel size at
+    the hand). The final gate is this plus FINAL_MARGIN (config)."""
+    r = outline_roughness(masks) * np.asarray(mm_per_px, np.float64)
+    return float(C.FLOOR_EXACT + C.FLOOR_ROUGH * np.mean(r * r))
+
+
+def concentrated(measures: dict, cost_per_point: float) -> bool:
+    """Is the fit's objective carried by a few contour points (a digit wrong) rather than spread
+    over the whole outline (noise, another hand's shape): its final objective per contour point
+    more than CONCENTRATED_RATIO times the median squared distance of the outline from the model
+    (``pull_median2``). Correct fits of the rig's hand stay at or below 2.7, with exact masks or
+    1 px of outline noise."""
+    return cost_per_point > C.CONCENTRATED_RATIO * max(measures.get("pull_median2", 0.0), 1e-9)

@@ -131,6 +131,24 @@ class Widening:
         _, q2 = yield from self._finger_search(q, cost, stage, gate=self._gate)
         return q2
 
+    def _turn_search(self, q, stage, s):
+        """Generator: the kept fit ``q`` turned 180 deg about each of its own axes (a hand turned
+        over has nearly the same outline), each given the short coarse fit at ``stage``; the best
+        turn gets the finger search if its objective is within TURN_KEEP times the kept fit's at
+        ``stage``. Returns the pose it ends at, or None (no turn came near)."""
+        c_kept = self._normal_equations(q, s, stage)[0]
+        best = None
+        for axis in range(3):
+            c, q2, _ = yield from self._short_fit(
+                self._turned(q, axis), stage, held_iters=C.SEARCH_GLOBAL_ITERS, s=s
+            )
+            if best is None or c < best[0]:
+                best = (c, q2)
+        if best[0] > C.TURN_KEEP * c_kept:
+            return None
+        _, q3 = yield from self._finger_search(best[1], best[0], stage, s=s, gate=self._gate)
+        return q3
+
     def _polish(self, k):
         """Generator: the finger search at stage ``k`` from the track's pose, refined from there;
         returns the final objective (the track holds the polished fit)."""
@@ -145,8 +163,9 @@ class Widening:
         """The widened search's attempts in order: (generator returning a start pose, the stage
         of the schedule its refinement starts from)."""
         k = max(len(self.stages) - 2, 0)
-        st, s = self.stages[k], self._s
-        for q in self._hand_starts(self._q.copy(), st, s):
+        st, s, kept = self.stages[k], self._s, self._q.copy()  # each attempt moves the track
+        yield self._turn_search(kept, self._search_stage, s), 0
+        for q in self._hand_starts(kept, st, s):
             yield self._hand_search(q, st, s), k
         # the normal search's short fits by objective, then the kept starts it never reached
         pool = [(c, q) for c, _, q in sorted(self._search_finals, key=lambda t: (t[0], t[1]))]
@@ -175,6 +194,8 @@ class Widening:
             ok, q = yield from self._within(start, limit)
             if not ok:
                 break
+            if q is None:  # an attempt that found nothing worth refining (no turn came near)
+                continue
             self._begin_track(q, best[2])
             ok, c = yield from self._within(self._refine(k), limit)
             if not ok:
@@ -186,7 +207,7 @@ class Widening:
         # the polish: the kept fit's fingers searched once more one level below full resolution,
         # the others now right (a digit hidden in a fist, wrong by less than the gate sees); not
         # for a fit already below POLISH_GATE (exact masks, the hand found)
-        polish = self._final_gate is None or best[0] > self._final_gate * C.POLISH_GATE / C.FINAL_GATE
+        polish = self._polish_gate is None or best[0] > self._polish_gate
         if polish:
             k = max(len(self.stages) - 2, 0)
             self._begin_track(best[1], best[2])

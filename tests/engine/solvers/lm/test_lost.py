@@ -234,7 +234,7 @@ def test_a_dip_hidden_in_a_fist_follows_its_pip():
     assert e1.mean() < e0.mean() + 0.3 and e1.max() < e0.max() + 2.5
 
 
-def test_suspect_fingers_above_the_final_gate_get_the_widened_search(fist_scene):
+def test_suspect_fingers_above_the_final_gate_get_the_widened_search(fist_scene, monkeypatch):
     """A tangle the lost rule lets pass (a finger abducted a little beyond what its flexion
     allows) is not flagged, but with the final objective above the final gate it is widened."""
     from engine.solvers.lm.lost import lost_measures, suspect, verdict
@@ -249,6 +249,55 @@ def test_suspect_fingers_above_the_final_gate_get_the_widened_search(fist_scene)
     assert verdict(m) == "" and "abduction" in suspect(m)
     above, below = 1.01 * f._final_gate, 0.99 * f._final_gate
     assert f._looks_lost(above, bad, 1.0) and not f._looks_lost(below, bad, 1.0)
-    assert not f._looks_lost(above, q, 1.0)
+    # the truth's anatomy is not suspect: above the gate it is widened only when that objective is
+    # concentrated on a few contour points (the truth's own is spread: test below)
+    monkeypatch.setattr(config, "CONCENTRATED_RATIO", np.inf)
+    assert f._looks_lost(above, bad, 1.0) and not f._looks_lost(above, q, 1.0)
     m["overlap_mm"], m["coupling_deg"], m["abd_deg"] = config.SUSPECT_CONTACT_MM + 0.1, 1.0, 0.0
     assert suspect(m) == "overlap, coupling"
+
+
+def _cost_per_point(f, q):
+    """The final objective per contour point of fit ``f``'s last stage at ``q``."""
+    return f._normal_equations(np.asarray(q, np.float64), 1.0, f.stages[-1])[0] / f._n_final
+
+
+def test_the_final_gate_follows_the_masks_noise_floor(fist_scene):
+    """The noise floor estimated from the masks' outline roughness predicts what the truth leaves
+    (exact masks and 1 px of outline noise), and the final gate stands above it by FINAL_MARGIN and
+    a share of the noise (FINAL_NOISE_MARGIN): the truth passes it either way, where an absolute
+    gate is either too loose on exact masks or too tight on noisy ones."""
+    from engine.solvers.lm.lost import outline_roughness
+
+    q, masks, hull = fist_scene
+    noisy = subjects.boundary_noise(masks, 1, np.random.default_rng(3))
+    r0, r1 = outline_roughness(masks), outline_roughness(noisy)
+    assert r0.max() < 0.05 and 0.4 < r1.min() and r1.max() < 0.8  # px
+    for m in (masks, noisy):
+        f = make_fit(carve(m, CAMS, level=8), RIG, surface=SURF, masks=m, cameras=CAMS)
+        truth = _cost_per_point(f, q)
+        assert abs(f.noise_floor - truth) < 0.1, (f.noise_floor, truth)
+        gate = f._final_gate / f._n_final
+        noise = f.noise_floor - config.FLOOR_EXACT
+        assert gate == pytest.approx(f.noise_floor + config.FINAL_MARGIN + config.FINAL_NOISE_MARGIN * noise)
+        assert truth < gate and not f._looks_lost(truth * f._n_final, q, 1.0)
+    assert f.noise_floor > 2.5 * make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS).noise_floor
+
+
+def test_a_hidden_digit_the_absolute_gate_let_pass_gets_the_widened_search(fist_scene):
+    """The half-fist's ring finger curled wrongly inside the fist (its DIP 40 deg too far): on
+    exact masks its objective is under the old absolute gate (0.4 per contour point) and the
+    lost rule and the anatomy see nothing, yet it is several times the noise floor and carried by
+    a few contour points, so the fit from rest widens its search."""
+    from engine.solvers.lm.lost import concentrated, lost_measures, suspect, verdict
+
+    q, masks, hull = fist_scene
+    f = make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS)
+    bad = q.copy()
+    bad[RIG.dof_index("ring.dip.flex")] += 40.0  # 90 for 50, inside the fist: no outline shows it
+    c_bad, c_true = _cost_per_point(f, bad), _cost_per_point(f, q)
+    m = lost_measures(f, bad)
+    assert verdict(m) == "" and suspect(m) == ""
+    assert c_true < f.noise_floor + config.FINAL_MARGIN < c_bad < 0.4
+    assert concentrated(m, c_bad) and not concentrated(lost_measures(f, q), c_true)
+    assert f._looks_lost(c_bad * f._n_final, bad, 1.0) and not f._looks_lost(c_true * f._n_final, q, 1.0)
