@@ -26,12 +26,13 @@ from a wrong one by a factor of 4 or more on exact masks):
    also tried swapped (two fingers that took each other's place cannot be undone one at a time).
    Up to two sweeps over the digits, then a short LM on everything.
 
-The lowest objective is refined coarse to fine. If the final objective is still above
-FINAL_GATE the finger search runs once more at the next coarser level from the refined pose,
-and the better of the two refined fits is kept. The gates only end work early: a fit that never
-meets them runs every step (noisy masks do; the search then costs more time, not accuracy).
-With an init pose (tracking) no search is made. The benchmark reports how often the search still
-fails (``failed_gt20mm``): mostly random poses whose fingers cross each other.
+The lowest objective is refined coarse to fine. If the final objective is still above the final
+gate (the masks' noise floor and a margin, :func:`engine.solvers.lm.lost.noise_floor`) the finger
+search runs once more at the next coarser level from the refined pose, and the better of the two
+refined fits is kept. The gates only end work early: a fit that never meets them runs every step
+(noisy masks do; the search then costs more time, not accuracy). With an init pose (tracking) no
+search is made. The benchmark reports how often the search still fails (``failed_gt20mm``): mostly
+random poses whose fingers cross each other.
 """
 
 from __future__ import annotations

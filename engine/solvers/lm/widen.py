@@ -13,6 +13,11 @@ than the tangle the LM has settled in. Natural hands curl their fingers together
 search, within a budget of WIDEN_FACTOR times the LM iterations the normal path used (at least
 WIDEN_MIN_ITERS, never past the fit's ``max_iter``), tries in order:
 
+0. *the hand turned over*: the kept fit turned 180 deg about each of its own axes (palm for back
+   has nearly the same outline), each given the search's short coarse fit; the best of the three
+   gets the finger search only if its coarse objective is within TURN_KEEP times the kept fit's
+   (a right orientation's turns score several times worse, so this costs about 30 coarse LM
+   iterations when it finds nothing);
 1. *the fingers' joint hypotheses* at the refined orientation: every combination of HAND_CURLS
    (straight, a third, two thirds, fully curled; DIP about 2/3 PIP) for the four fingers at once,
    abductions 0, is scored (256 objective evaluations without a Jacobian, about the time of 80 LM
@@ -24,21 +29,24 @@ WIDEN_MIN_ITERS, never past the fit's ``max_iter``), tries in order:
    starts; a start it never reached gets its short coarse fit first).
 
 Every attempt ends in a refinement to full resolution and is compared by the final objective; the
-lowest is kept. The widening stops early only when the kept fit's final objective passes
-FINAL_GATE (the hand is found: no longer looking lost is not enough, a finger can still be
+lowest is kept. The widening stops early only when the kept fit's final objective passes the
+final gate (the masks' noise floor and FINAL_MARGIN, :func:`engine.solvers.lm.lost.noise_floor`;
+the hand is found: no longer looking lost is not enough, a finger can still be
 wrong by less than the lost rule sees); otherwise it runs every attempt the budget allows, and
 when the budget runs out the best finished attempt (or the normal path's fit) is restored.
 
-3. *the polish*: unless the kept fit is below POLISH_GATE, the finger search once more from it at
-   the level before full resolution, refined, kept if its final objective is lower. A digit
-   hidden in a fist can only be found once its neighbours are right: in issue 12's half-fist the
-   first joint hypothesis ends with every digit right but the ring (its DIP 40 deg off, the
-   objective 4 times the truth's, yet below FINAL_GATE); the polish finds it (the truth's
-   objective, every finger within 1.3 deg).
+3. *the polish*: unless the kept fit is less than POLISH_MARGIN above the noise floor, the finger
+   search once more from it at the level before full resolution, refined, kept if its final
+   objective is lower. A digit hidden in a fist can only be found once its neighbours are right: in
+   issue 12's half-fist the first joint hypothesis ends with every digit right but the ring (its
+   DIP 40 deg off, the objective 4 times the truth's, yet below the absolute gate of 0.4 used until
+   session 7); the polish finds it (the truth's objective, every finger within 1.3 deg).
 
-The widening runs on a fit that looks lost, and on one whose final objective is above FINAL_GATE
-with its fingers' anatomy suspect (:func:`engine.solvers.lm.lost.suspect`); any other fit never
-gets here, so its result is the normal path's, unchanged.
+The widening runs on a fit that looks lost, and on one whose final objective is above the final
+gate with its fingers' anatomy suspect (:func:`engine.solvers.lm.lost.suspect`) or with that
+objective concentrated on a few contour points (:func:`engine.solvers.lm.lost.concentrated`: a
+digit wrong inside the silhouette, which neither sticks out nor leaves an outline unexplained);
+any other fit never gets here, so its result is the normal path's, unchanged.
 """
 
 from __future__ import annotations
@@ -81,7 +89,7 @@ class Widening:
     Uses the fit's LM track (``_begin_track``, ``_q``, ``_s``, ``converged``, ``iteration``,
     ``max_iter``), the search (``_short_fit``, ``_finger_search``, ``_search_finals``), the
     schedule (``stages``, ``_refine``), the objective (``_pose_cost``, ``_normal_equations``) and
-    the final gate (``_final_gate``).
+    the gates (``_final_gate``, ``_polish_gate``).
     """
 
     def _within(self, gen, limit):
@@ -203,10 +211,10 @@ class Widening:
             if c < best[0]:
                 best = (c, self._q.copy(), self._s, self.converged)
             if self._final_gate is not None and best[0] <= self._final_gate:
-                break  # found: the final objective of a hand that fits (FINAL_GATE)
+                break  # found: the final objective of a hand that fits (the final gate)
         # the polish: the kept fit's fingers searched once more one level below full resolution,
         # the others now right (a digit hidden in a fist, wrong by less than the gate sees); not
-        # for a fit already below POLISH_GATE (exact masks, the hand found)
+        # for a fit already near the noise floor (POLISH_MARGIN: the hand found)
         polish = self._polish_gate is None or best[0] > self._polish_gate
         if polish:
             k = max(len(self.stages) - 2, 0)
