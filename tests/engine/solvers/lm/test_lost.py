@@ -301,3 +301,31 @@ def test_a_hidden_digit_the_absolute_gate_let_pass_gets_the_widened_search(fist_
     assert c_true < f.noise_floor + config.FINAL_MARGIN < c_bad < 0.4
     assert concentrated(m, c_bad) and not concentrated(lost_measures(f, q), c_true)
     assert f._looks_lost(c_bad * f._n_final, bad, 1.0) and not f._looks_lost(c_true * f._n_final, q, 1.0)
+
+
+def _drive(gen):
+    """Run a fit's generator (one LM iteration per ``next()``) to its end; returns its value."""
+    while True:
+        try:
+            next(gen)
+        except StopIteration as stop:
+            return stop.value
+
+
+def test_the_widening_turns_a_hand_fitted_upside_down_back_over(fist_scene):
+    """The widened search's first attempt: a fit turned 180 deg about one of the hand's own axes
+    comes back within a few degrees of the truth's orientation; the truth's own turns score far
+    worse than the truth, so a right orientation costs that attempt its short coarse fits only."""
+    from engine.model.rotations import angle_between_deg
+
+    q, masks, hull = fist_scene
+    f = make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS)
+    stage = f._search_stage
+    assert _drive(f._turn_search(q.copy(), stage, 1.0)) is None
+    for axis in (0, 2):  # palm for back, fingers pointing the other way
+        over = f._turned(q, axis)
+        R0, R1 = (forward_nb(RIG, x)[0, :3, :3] for x in (q, over))
+        assert angle_between_deg(R0, R1) > 170
+        back = _drive(f._turn_search(over, stage, 1.0))
+        assert back is not None
+        assert angle_between_deg(R0, forward_nb(RIG, back)[0, :3, :3]) < 10
