@@ -13,6 +13,11 @@ than the tangle the LM has settled in. Natural hands curl their fingers together
 search, within a budget of WIDEN_FACTOR times the LM iterations the normal path used (at least
 WIDEN_MIN_ITERS, never past the fit's ``max_iter``), tries in order:
 
+0. *the hand turned over*: the kept fit turned 180 deg about each of its own axes (palm for back
+   has nearly the same outline), each given the search's short coarse fit; the best of the three
+   gets the finger search only if its coarse objective is within TURN_KEEP times the kept fit's
+   (a right orientation's turns score several times worse, so this costs about 30 coarse LM
+   iterations when it finds nothing);
 1. *the fingers' joint hypotheses* at the refined orientation: every combination of HAND_CURLS
    (straight, a third, two thirds, fully curled; DIP about 2/3 PIP) for the four fingers at once,
    abductions 0, is scored (256 objective evaluations without a Jacobian, about the time of 80 LM
@@ -24,21 +29,24 @@ WIDEN_MIN_ITERS, never past the fit's ``max_iter``), tries in order:
    starts; a start it never reached gets its short coarse fit first).
 
 Every attempt ends in a refinement to full resolution and is compared by the final objective; the
-lowest is kept. The widening stops early only when the kept fit's final objective passes
-FINAL_GATE (the hand is found: no longer looking lost is not enough, a finger can still be
+lowest is kept. The widening stops early only when the kept fit's final objective passes the
+final gate (the masks' noise floor and FINAL_MARGIN, :func:`engine.solvers.lm.lost.noise_floor`;
+the hand is found: no longer looking lost is not enough, a finger can still be
 wrong by less than the lost rule sees); otherwise it runs every attempt the budget allows, and
 when the budget runs out the best finished attempt (or the normal path's fit) is restored.
 
-3. *the polish*: unless the kept fit is below POLISH_GATE, the finger search once more from it at
-   the level before full resolution, refined, kept if its final objective is lower. A digit
-   hidden in a fist can only be found once its neighbours are right: in issue 12's half-fist the
-   first joint hypothesis ends with every digit right but the ring (its DIP 40 deg off, the
-   objective 4 times the truth's, yet below FINAL_GATE); the polish finds it (the truth's
-   objective, every finger within 1.3 deg).
+3. *the polish*: unless the kept fit is less than POLISH_MARGIN above the noise floor, the finger
+   search once more from it at the level before full resolution, refined, kept if its final
+   objective is lower. A digit hidden in a fist can only be found once its neighbours are right: in
+   issue 12's half-fist the first joint hypothesis ends with every digit right but the ring (its
+   DIP 40 deg off, the objective 4 times the truth's, yet below the absolute gate of 0.4 used until
+   session 7); the polish finds it (the truth's objective, every finger within 1.3 deg).
 
-The widening runs on a fit that looks lost, and on one whose final objective is above FINAL_GATE
-with its fingers' anatomy suspect (:func:`engine.solvers.lm.lost.suspect`); any other fit never
-gets here, so its result is the normal path's, unchanged.
+The widening runs on a fit that looks lost, and on one whose final objective is above the final
+gate with its fingers' anatomy suspect (:func:`engine.solvers.lm.lost.suspect`) or with that
+objective concentrated on a few contour points (:func:`engine.solvers.lm.lost.concentrated`: a
+digit wrong inside the silhouette, which neither sticks out nor leaves an outline unexplained);
+any other fit never gets here, so its result is the normal path's, unchanged.
 """
 
 from __future__ import annotations
@@ -81,7 +89,7 @@ class Widening:
     Uses the fit's LM track (``_begin_track``, ``_q``, ``_s``, ``converged``, ``iteration``,
     ``max_iter``), the search (``_short_fit``, ``_finger_search``, ``_search_finals``), the
     schedule (``stages``, ``_refine``), the objective (``_pose_cost``, ``_normal_equations``) and
-    the final gate (``_final_gate``).
+    the gates (``_final_gate``, ``_polish_gate``).
     """
 
     def _within(self, gen, limit):
@@ -131,6 +139,24 @@ class Widening:
         _, q2 = yield from self._finger_search(q, cost, stage, gate=self._gate)
         return q2
 
+    def _turn_search(self, q, stage, s):
+        """Generator: the kept fit ``q`` turned 180 deg about each of its own axes (a hand turned
+        over has nearly the same outline), each given the short coarse fit at ``stage``; the best
+        turn gets the finger search if its objective is within TURN_KEEP times the kept fit's at
+        ``stage``. Returns the pose it ends at, or None (no turn came near)."""
+        c_kept = self._normal_equations(q, s, stage)[0]
+        best = None
+        for axis in range(3):
+            c, q2, _ = yield from self._short_fit(
+                self._turned(q, axis), stage, held_iters=C.SEARCH_GLOBAL_ITERS, s=s
+            )
+            if best is None or c < best[0]:
+                best = (c, q2)
+        if best[0] > C.TURN_KEEP * c_kept:
+            return None
+        _, q3 = yield from self._finger_search(best[1], best[0], stage, s=s, gate=self._gate)
+        return q3
+
     def _polish(self, k):
         """Generator: the finger search at stage ``k`` from the track's pose, refined from there;
         returns the final objective (the track holds the polished fit)."""
@@ -145,8 +171,9 @@ class Widening:
         """The widened search's attempts in order: (generator returning a start pose, the stage
         of the schedule its refinement starts from)."""
         k = max(len(self.stages) - 2, 0)
-        st, s = self.stages[k], self._s
-        for q in self._hand_starts(self._q.copy(), st, s):
+        st, s, kept = self.stages[k], self._s, self._q.copy()  # each attempt moves the track
+        yield self._turn_search(kept, self._search_stage, s), 0
+        for q in self._hand_starts(kept, st, s):
             yield self._hand_search(q, st, s), k
         # the normal search's short fits by objective, then the kept starts it never reached
         pool = [(c, q) for c, _, q in sorted(self._search_finals, key=lambda t: (t[0], t[1]))]
@@ -175,6 +202,8 @@ class Widening:
             ok, q = yield from self._within(start, limit)
             if not ok:
                 break
+            if q is None:  # an attempt that found nothing worth refining (no turn came near)
+                continue
             self._begin_track(q, best[2])
             ok, c = yield from self._within(self._refine(k), limit)
             if not ok:
@@ -182,11 +211,11 @@ class Widening:
             if c < best[0]:
                 best = (c, self._q.copy(), self._s, self.converged)
             if self._final_gate is not None and best[0] <= self._final_gate:
-                break  # found: the final objective of a hand that fits (FINAL_GATE)
+                break  # found: the final objective of a hand that fits (the final gate)
         # the polish: the kept fit's fingers searched once more one level below full resolution,
         # the others now right (a digit hidden in a fist, wrong by less than the gate sees); not
-        # for a fit already below POLISH_GATE (exact masks, the hand found)
-        polish = self._final_gate is None or best[0] > self._final_gate * C.POLISH_GATE / C.FINAL_GATE
+        # for a fit already near the noise floor (POLISH_MARGIN: the hand found)
+        polish = self._polish_gate is None or best[0] > self._polish_gate
         if polish:
             k = max(len(self.stages) - 2, 0)
             self._begin_track(best[1], best[2])
