@@ -79,8 +79,30 @@ levels (level 8: 70 % of the 187,000 node-view tests at level 8 itself, 22 % at 
 parent and view the kernel projects the 27 points of its children's corner lattice (for a
 camera without distortion in one straight pass, the 8 children's boxes as separable minima and
 maxima) and tests each child still alive with one rectangle count when ``pad_px`` is 1; at the
-finest level of a level-8 carve the projection is about 40 % of the level and the counts and
-state updates the rest (34 ns a node-view test, one thread, on the shared machine). Levels with
+finest level of a level-8 carve the projection was about 40 % of the level and the counts and
+state updates the rest (34 ns a node-view test, one thread, on the shared machine).
+
+Affine boxes (issue 15, session 7). For a camera without distortion, a parent's 8 children get
+the boxes of the first-order expansion of the projection about the parent's centre, grown by a
+bound on the second-order rest (:func:`engine.voxels.carve_kernels._affine_frame` has the
+derivation: the pixel error is at most ``sum_a |du_a| T / (1 - T)``, T the parent's depth
+spread over its depth), used when that bound is at most ``affine_max_px`` (default 1/8 px;
+about 0.03 px for 2 mm children at 500 mm), so one division per parent and view instead of 27.
+The grown box holds the exact box of the corners, so every EMPTY or FULL answer is one the
+exact projection gives too: the hull is a superset of the exact one (every exact voxel kept;
+``partial="drop"`` a subset), larger by 0.3 % of the voxels at levels 7-8 and 0.1 % at 9 on the
+benchmark hand (``affine_max_px=0`` gives the exact hull, bit for bit the naive twin's). The
+finest level, when no camera has distortion and the default pads, runs parent by parent
+(:func:`engine.voxels.carve_kernels._classify_leaves`): the children's states stay in two bit
+masks over the parent's views, and the count's outcome updates them without a data-dependent
+branch. Measured in one process alternating the old kernels, the new ones and ``cv2.integral``
+(one thread's CPU time, load average 20-30 from the other sessions): the finest level of a
+level-8 carve went from 5.5x to 3.0x ``cv2.integral`` and of a level-9 one from 17x to 9x; the
+whole carve from about 11x to 8.5x at level 8 and 30x to 20x at level 9. What remains at level
+8: the levels above the finest (about 40 %, view by view as before), the finest level's
+rectangle counts, and the tables (0.6x). Tried and not kept: a parent-by-parent kernel for every
+level (it keeps each child's views in memory; slower than view by view at the coarse levels);
+float32 (the affine boxes had already removed the divisions it would have sped up). Levels with
 fewer than ``PARALLEL_MIN_PARENTS`` partial parents run on one thread, so coarse levels never
 pay a parallel launch; the larger ones schedule one block of ``CHUNK_PARENTS`` parents per
 chunk, so a thread that loses its core holds the others up by one block.
@@ -98,7 +120,7 @@ from ..cameras.camera import Camera
 from ..cameras.projection import NEAR_MM
 from ..capture.masks import validate_masks
 from ..errors import CameraError, MaskError
-from .carve_kernels import carve_octree
+from .carve_kernels import AFFINE_MAX_PX, carve_octree
 from .hull import Hull, HullError
 from .sat import cropped_tables
 
@@ -292,6 +314,7 @@ def carve(
     pad_px: float = DEFAULT_PAD_PX,
     chunk: int = CHUNK_PARENTS,
     parallel_min: int = PARALLEL_MIN_PARENTS,
+    affine_max_px: float = AFFINE_MAX_PX,
 ) -> Hull:
     """Carve the visual hull of silhouettes with an octree.
 
@@ -315,6 +338,10 @@ def carve(
         Partial parents per parallel work item (speed only; results do not depend on it).
     parallel_min : int
         Levels with fewer partial parents run on one thread (speed only, as ``chunk``).
+    affine_max_px : float
+        Largest bound (px, 0 to 1) on the error of a node's affine projection for which its
+        box is the affine one grown by the bound (see the module doc); 0 projects every corner
+        exactly (the hull is then a subset of the default one, by at most a fraction of a percent).
 
     Returns
     -------
@@ -330,6 +357,12 @@ def carve(
     for name, v in (("chunk", chunk), ("parallel_min", parallel_min)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise HullError(f"{name} must be a positive integer, got {v!r}")
+    if (
+        isinstance(affine_max_px, bool)
+        or not isinstance(affine_max_px, (int, float))
+        or not 0.0 <= affine_max_px <= 1.0
+    ):
+        raise HullError(f"affine_max_px must be a number from 0 to 1 px, got {affine_max_px!r}")
     level = int(level)
     root_edge_mm = float(root_edge_mm)
     if not isinstance(masks, (list, tuple)):
@@ -357,6 +390,7 @@ def carve(
             float(pad_px),
             max(float(pad_px), FULL_PAD_PX),
             NEAR_MM,
+            float(affine_max_px),
             level,
             int(chunk),
             int(parallel_min),

@@ -226,8 +226,17 @@ CHILD_BASE = np.array([(k & 1) + 3 * ((k >> 1) & 1) + 9 * ((k >> 2) & 1) for k i
 CORNER_STEP = CHILD_BASE.copy()
 CHILD_POINTS = np.array([sum(1 << int(b + o) for o in CORNER_STEP) for b in CHILD_BASE], np.int64)
 #: Children still alive for the straight projection of all 27 lattice points (fewer: only the
-#: points they need, one by one).
+#: points they need, one by one); used where the affine boxes are not (distortion, near plane,
+#: a margin over AFFINE_MAX_PX).
 FAST_MIN_ALIVE = 4
+#: Largest bound (px) on the second-order term for which a pinhole view's children get affine
+#: boxes (:func:`_affine_lattice`); over it, the exact projection. The bound is about 0.03 px for
+#: 2 mm children at 500 mm (f = 830 px) and 4 times more per coarser level, so the boxes of the
+#: finest levels are affine and those of the coarse levels (a few thousand nodes) exact.
+AFFINE_MAX_PX = 0.125
+#: Added to the affine bound (px): covers the rounding of the affine arithmetic in float64
+#: (about 1e-12 px at these magnitudes) many times over.
+AFFINE_SLACK_PX = 1e-7
 
 
 @njit(cache=True, inline="always")
@@ -280,6 +289,61 @@ def _pinhole_lattice(x0, y0, z0, e00, e01, e02, e10, e11, e12, e20, e21, e22, fx
     return zmin
 
 
+@njit(cache=True, inline="always")
+def _affine_frame(xm, ym, zm, e00, e01, e02, e10, e11, e12, e20, e21, e22, fx, fy, cx, cy, zs, near):
+    """A parent's children's boxes in a camera without distortion from the parent's centre
+    (camera frame xm, ym, zm) and its first-order expansion, padded by a bound on the rest.
+
+    Lattice point n of the children's corners is M + d with d = sum_a s_a e_a, s_a in {-1, 0, 1}
+    (M the parent's centre, e_a the child edges, zs = sum_a |e_a.z|). With x_m = X_M / Z_M,
+    t = d_z / Z_M and delta = (d_x - x_m d_z) / Z_M, exactly x = x_m + delta / (1 + t), so
+    x - (x_m + delta) = -delta t / (1 + t) and, as |t| <= T = zs / Z_M and |delta| <=
+    sum_a |delta_a|, the pixel error of the affine image u_m + sum_a s_a du_a is at most
+    ``sum_a |du_a| T / (1 - T)`` (likewise for v). Each child's affine box (its 8 corners are
+    lattice points) grown by that bound and AFFINE_SLACK_PX therefore holds the exact box of its
+    corners, so a rectangle test on it is conservative: EMPTY or FULL only where the exact box
+    gives the same, a superset hull (engine.voxels.carve).
+
+    Returns (bound px, ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2) for
+    :func:`_affine_child`; bound -1 when some lattice point may lie at or before the near plane.
+    """
+    if zm - zs <= near:
+        return -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    iz = 1.0 / zm
+    xn = xm * iz
+    yn = ym * iz
+    g = zs * iz
+    g = g / (1.0 - g)
+    du0 = fx * (e00 - xn * e02) * iz
+    du1 = fx * (e10 - xn * e12) * iz
+    du2 = fx * (e20 - xn * e22) * iz
+    dv0 = fy * (e01 - yn * e02) * iz
+    dv1 = fy * (e11 - yn * e12) * iz
+    dv2 = fy * (e21 - yn * e22) * iz
+    mu = (abs(du0) + abs(du1) + abs(du2)) * g
+    mv = (abs(dv0) + abs(dv1) + abs(dv2)) * g
+    um = fx * xn + cx
+    vm = fy * yn + cy
+    # child k = a + 2 b + 4 c spans s_a in {a - 1, a}: its box is the centre's plus
+    # a du0 + b du1 + c du2, from [um - sum max(du, 0), um - sum min(du, 0)]
+    ulo = um - mu - AFFINE_SLACK_PX - max(du0, 0.0) - max(du1, 0.0) - max(du2, 0.0)
+    uhi = um + mu + AFFINE_SLACK_PX - min(du0, 0.0) - min(du1, 0.0) - min(du2, 0.0)
+    vlo = vm - mv - AFFINE_SLACK_PX - max(dv0, 0.0) - max(dv1, 0.0) - max(dv2, 0.0)
+    vhi = vm + mv + AFFINE_SLACK_PX - min(dv0, 0.0) - min(dv1, 0.0) - min(dv2, 0.0)
+    return max(mu, mv), ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2
+
+
+@njit(cache=True, inline="always")
+def _affine_child(k, ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2):
+    """(umin, umax, vmin, vmax) px of child k's box from :func:`_affine_frame`."""
+    a = float(k & 1)
+    b = float((k >> 1) & 1)
+    c = float((k >> 2) & 1)
+    su = a * du0 + b * du1 + c * du2
+    sv = a * dv0 + b * dv1 + c * dv2
+    return ulo + su, uhi + su, vlo + sv, vhi + sv
+
+
 @njit(cache=True)
 def _classify_block(
     p_lo,
@@ -296,14 +360,15 @@ def _classify_block(
     pad,
     pad_full,
     near,
+    affine_max,
     scratch,
     state,
     views_out,
     ntests,
 ):
     """Classify the children of parents p_lo..p_hi - 1 (see :func:`_classify_children`), view by
-    view (one view's table is read at a time); scratch (4, 27) float64 holds the projected
-    lattice (x, y normalised; u, v pixels)."""
+    view (one view's table is read at a time); scratch (12, 27) float64 holds the projected
+    lattice (x, y normalised; u, v pixels) and :func:`_pinhole_lattice`'s work space."""
     xs = scratch[0]
     ys = scratch[1]
     us = scratch[2]
@@ -328,6 +393,7 @@ def _classify_block(
         cx = intr[c, 2]
         cy = intr[c, 3]
         has_dist = dinfo[c, 0] != 0.0
+        zs = abs(e02) + abs(e12) + abs(e22)
         for p in range(p_lo, p_hi):
             if (pviews[p] & bit) == 0:
                 continue
@@ -346,6 +412,44 @@ def _classify_block(
             x0 = base[c, 0] + fi * e00 + fj * e10 + fk * e20
             y0 = base[c, 1] + fi * e01 + fj * e11 + fk * e21
             z0 = base[c, 2] + fi * e02 + fj * e12 + fk * e22
+            if not has_dist and affine_max > 0.0:  # the affine boxes with their bound
+                bound, ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2 = _affine_frame(
+                    x0 + e00 + e10 + e20,
+                    y0 + e01 + e11 + e21,
+                    z0 + e02 + e12 + e22,
+                    e00,
+                    e01,
+                    e02,
+                    e10,
+                    e11,
+                    e12,
+                    e20,
+                    e21,
+                    e22,
+                    fx,
+                    fy,
+                    cx,
+                    cy,
+                    zs,
+                    near,
+                )
+                if 0.0 <= bound <= affine_max:
+                    for k in range(8):
+                        q = q0 + k
+                        if state[q] == EMPTY:
+                            continue
+                        ntests[q] += 1
+                        umin, umax, vmin, vmax = _affine_child(
+                            k, ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2
+                        )
+                        r = _rect_state(umin, umax, vmin, vmax, pad, c, sizes, sats, pad, pad_full)
+                        if r == EMPTY:
+                            state[q] = EMPTY
+                            views_out[q] = 0
+                        elif r == PARTIAL:
+                            state[q] = PARTIAL
+                            views_out[q] |= bit
+                    continue
             if not has_dist and alive >= FAST_MIN_ALIVE:  # else only the points needed
                 zmin = _pinhole_lattice(
                     x0, y0, z0, e00, e01, e02, e10, e11, e12, e20, e21, e22, fx, fy, cx, cy, scratch
@@ -451,6 +555,157 @@ def _classify_block(
                     views_out[q] |= bit
 
 
+@njit(cache=True)
+def _classify_leaves(
+    p_lo,
+    p_hi,
+    pijk,
+    pviews,
+    base,
+    E,
+    intr,
+    dist,
+    dinfo,
+    sizes,
+    sats,
+    pad,
+    pad_full,
+    near,
+    affine_max,
+    scratch,
+    state,
+    views_out,
+    ntests,
+):
+    """:func:`_classify_block` at the finest level when no camera has distortion, parent by
+    parent: its children's states stay in two bit masks over the views it is partial in (no
+    views are kept: the finest level has no children), written once. A parent with a view whose
+    affine bound exceeds ``affine_max`` (or with a lattice point near the plane) is left to
+    :func:`_classify_block`. The same boxes, tests and order of views as
+    :func:`_classify_block`, so the same states and counts bit for bit; ``ntests`` of a parent's
+    children are all counted on its first child (only their sum is kept)."""
+    for p in range(p_lo, p_hi):
+        alive = 255
+        part = 0
+        nt = 0
+        fi = 2.0 * pijk[p, 0]
+        fj = 2.0 * pijk[p, 1]
+        fk = 2.0 * pijk[p, 2]
+        pv = pviews[p]
+        for c in range(base.shape[0]):
+            if ((pv >> c) & 1) == 0:
+                continue
+            e00 = E[c, 0, 0]
+            e01 = E[c, 0, 1]
+            e02 = E[c, 0, 2]
+            e10 = E[c, 1, 0]
+            e11 = E[c, 1, 1]
+            e12 = E[c, 1, 2]
+            e20 = E[c, 2, 0]
+            e21 = E[c, 2, 1]
+            e22 = E[c, 2, 2]
+            x0 = base[c, 0] + fi * e00 + fj * e10 + fk * e20
+            y0 = base[c, 1] + fi * e01 + fj * e11 + fk * e21
+            z0 = base[c, 2] + fi * e02 + fj * e12 + fk * e22
+            bound, ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2 = _affine_frame(
+                x0 + e00 + e10 + e20,
+                y0 + e01 + e11 + e21,
+                z0 + e02 + e12 + e22,
+                e00,
+                e01,
+                e02,
+                e10,
+                e11,
+                e12,
+                e20,
+                e21,
+                e22,
+                intr[c, 0],
+                intr[c, 1],
+                intr[c, 2],
+                intr[c, 3],
+                abs(e02) + abs(e12) + abs(e22),
+                near,
+            )
+            if not 0.0 <= bound <= affine_max:
+                alive = -1
+                break
+            h = sizes[c, 0]
+            w = sizes[c, 1]
+            for k in range(8):
+                if ((alive >> k) & 1) == 0:
+                    continue
+                nt += 1
+                umin, umax, vmin, vmax = _affine_child(k, ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2)
+                lo_x = umin - pad
+                hi_x = umax + pad
+                lo_y = vmin - pad
+                hi_y = vmax + pad
+                if lo_x > -1.0 and lo_y > -1.0 and hi_x < w and hi_y < h:
+                    # _rect_state's first count with pad_full == pad, its outcome as bits (no
+                    # data-dependent branch): EMPTY at no foreground, FULL at all of it
+                    c0 = int(math.ceil(lo_x))
+                    c1 = int(math.floor(hi_x))
+                    r0 = int(math.ceil(lo_y))
+                    r1 = int(math.floor(hi_y))
+                    count = _count(c, r0, r1, c0, c1, sizes, sats)
+                    none = count == 0
+                    partial = not none and count != (c1 - c0 + 1) * (r1 - r0 + 1)
+                    alive &= ~(int(none) << k)
+                    part |= int(partial) << k
+                    continue
+                r = _rect_state(umin, umax, vmin, vmax, pad, c, sizes, sats, pad, pad_full)
+                if r == EMPTY:
+                    alive &= ~(1 << k)
+                elif r == PARTIAL:
+                    part |= 1 << k
+            if alive == 0:
+                break
+        if alive < 0:
+            _classify_block(
+                p,
+                p + 1,
+                pijk,
+                pviews,
+                base,
+                E,
+                intr,
+                dist,
+                dinfo,
+                sizes,
+                sats,
+                pad,
+                pad_full,
+                near,
+                affine_max,
+                scratch,
+                state,
+                views_out,
+                ntests,
+            )
+            continue
+        for k in range(8):
+            q = 8 * p + k
+            views_out[q] = 0
+            ntests[q] = 0
+            if ((alive >> k) & 1) == 0:
+                state[q] = EMPTY
+            elif ((part >> k) & 1) != 0:
+                state[q] = PARTIAL
+            else:
+                state[q] = FULL
+        ntests[8 * p] = nt
+
+
+@njit(cache=True, inline="always")
+def _all_pinhole(dinfo):
+    """True when no camera has distortion (then :func:`_classify_leaves` classifies the finest level)."""
+    for c in range(dinfo.shape[0]):
+        if dinfo[c, 0] != 0.0:
+            return False
+    return True
+
+
 @njit(parallel=True, cache=True)
 def _classify_children(
     pijk,
@@ -465,6 +720,8 @@ def _classify_children(
     pad,
     pad_full,
     near,
+    affine_max,
+    leaves,
     chunk,
     state,
     views_out,
@@ -485,6 +742,29 @@ def _classify_children(
     nchunk = (npar + chunk - 1) // chunk
     for ch in prange(nchunk):
         scratch = np.empty((12, 27))
+        if leaves:
+            _classify_leaves(
+                ch * chunk,
+                min(npar, (ch + 1) * chunk),
+                pijk,
+                pviews,
+                base,
+                E,
+                intr,
+                dist,
+                dinfo,
+                sizes,
+                sats,
+                pad,
+                pad_full,
+                near,
+                affine_max,
+                scratch,
+                state,
+                views_out,
+                ntests,
+            )
+            continue
         _classify_block(
             ch * chunk,
             min(npar, (ch + 1) * chunk),
@@ -500,6 +780,7 @@ def _classify_children(
             pad,
             pad_full,
             near,
+            affine_max,
             scratch,
             state,
             views_out,
@@ -509,7 +790,21 @@ def _classify_children(
 
 @njit(cache=True)
 def carve_octree(
-    base, E_all, intr, dist, dinfo, sizes, sats, pad, pad_full, near, level, chunk, parallel_min, keep_partial
+    base,
+    E_all,
+    intr,
+    dist,
+    dinfo,
+    sizes,
+    sats,
+    pad,
+    pad_full,
+    near,
+    affine_max,
+    level,
+    chunk,
+    parallel_min,
+    keep_partial,
 ):
     """Every level of the octree in one call (no interpreter between levels), then the output.
 
@@ -517,6 +812,9 @@ def carve_octree(
     module doc. Levels with at least ``parallel_min`` partial parents run
     :func:`_classify_children` (work items of ``chunk`` parents; the caller sets numba's
     parallel chunk size, :func:`engine.voxels.carve.carve` 1 item), smaller ones on this thread.
+    ``affine_max`` (px): pinhole views give a parent's children affine boxes when the bound of
+    :func:`_affine_frame` is at most this (0: every corner projected); the finest level then
+    runs :func:`_classify_leaves` when no camera has distortion and ``pad_full == pad``.
 
     Returns
     -------
@@ -527,6 +825,7 @@ def carve_octree(
     """
     counts = np.zeros((level + 1, 5), np.int64)
     scratch = np.empty((12, 27))  # of the levels run on this thread
+    pinhole = _all_pinhole(dinfo)
     ijk = np.zeros((1, 3), np.int32)
     state = np.empty(1, np.int8)
     views = np.empty(1, np.int64)
@@ -552,6 +851,7 @@ def carve_octree(
         views = np.empty(n, np.int64)
         ntests = np.empty(n, np.int32)
         E = E_all[lev]
+        leaves = lev == level and pinhole and affine_max > 0.0 and pad_full == pad
         if parents.shape[0] >= parallel_min:
             _classify_children(
                 parents,
@@ -566,12 +866,36 @@ def carve_octree(
                 pad,
                 pad_full,
                 near,
+                affine_max,
+                leaves,
                 chunk,
                 state,
                 views,
                 ntests,
             )
-        elif n:  # a small level on this thread: no parallel launch
+        elif n and leaves:  # a small level on this thread: no parallel launch
+            _classify_leaves(
+                0,
+                parents.shape[0],
+                parents,
+                pviews,
+                base,
+                E,
+                intr,
+                dist,
+                dinfo,
+                sizes,
+                sats,
+                pad,
+                pad_full,
+                near,
+                affine_max,
+                scratch,
+                state,
+                views,
+                ntests,
+            )
+        elif n:
             _classify_block(
                 0,
                 parents.shape[0],
@@ -587,6 +911,7 @@ def carve_octree(
                 pad,
                 pad_full,
                 near,
+                affine_max,
                 scratch,
                 state,
                 views,

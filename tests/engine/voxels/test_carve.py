@@ -126,7 +126,17 @@ def test_kernel_matches_naive_twin(seed, partial, pad):
     masks = blob_masks(rng, cams)
     origin = TARGET - 128 + rng.uniform(-10, 10, 3)
     level = 4 + seed % 2
-    hull = carve(masks, cams, level=level, partial=partial, root_edge_mm=256.0, origin_mm=origin, pad_px=pad)
+    # the exact corner projection (affine_max_px=0); the default's affine boxes: test below
+    hull = carve(
+        masks,
+        cams,
+        level=level,
+        partial=partial,
+        root_edge_mm=256.0,
+        origin_mm=origin,
+        pad_px=pad,
+        affine_max_px=0.0,
+    )
     states, voxels = naive_carve(masks, cams, level, partial, 256.0, origin, pad=pad)
     assert node_dict(hull) == states
     assert voxel_set(hull) == voxels
@@ -137,6 +147,51 @@ def test_kernel_matches_naive_twin(seed, partial, pad):
         assert (hull.node_level[kids] == hull.node_level[q] + 1).all()
         assert (hull.node_ijk[kids] == 2 * hull.node_ijk[q] + OFFSETS).all()
     assert (hull.node_state[hull.node_child >= 0] == PARTIAL).all()
+
+
+def test_affine_boxes_hold_the_exact_corner_boxes():
+    """_affine_frame's boxes, grown by its bound, hold the box of the 8 projected corners of
+    every child, for random cameras, node sizes and depths down to near the plane."""
+    rng = np.random.default_rng(11)
+    worst = 0.0
+    for _ in range(400):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        e = q * rng.uniform(0.05, 20.0)  # rows: child edges in the camera frame
+        zs = np.abs(e[:, 2]).sum()
+        m = np.array([rng.uniform(-300, 300), rng.uniform(-300, 300), rng.uniform(zs + 2.0, 900.0)])
+        fx, fy, cx, cy = rng.uniform(100, 2000), rng.uniform(100, 2000), 320.0, 240.0
+        out = carve_kernels._affine_frame(*m, *e.ravel(), fx, fy, cx, cy, zs, 1.0)
+        bound = out[0]
+        assert bound >= 0.0
+        p0 = m - e.sum(axis=0)  # the parent's min corner
+        for k in range(8):
+            kk = np.array([k & 1, (k >> 1) & 1, (k >> 2) & 1])
+            corners = np.array([p0 + (kk + OFFSETS[j]) @ e for j in range(8)])
+            u = fx * corners[:, 0] / corners[:, 2] + cx
+            v = fy * corners[:, 1] / corners[:, 2] + cy
+            umin, umax, vmin, vmax = carve_kernels._affine_child(k, *out[1:])
+            assert umin <= u.min() and u.max() <= umax and vmin <= v.min() and v.max() <= vmax
+            # and no looser than the bound: the affine box is the exact one to within it
+            worst = max(worst, (u.min() - umin) / (bound + 1e-7), (umax - u.max()) / (bound + 1e-7))
+    assert worst <= 2.0 + 1e-9
+    # a lattice point at or before the near plane: no affine boxes
+    e = np.eye(3) * 5.0
+    assert (
+        carve_kernels._affine_frame(0.0, 0.0, 14.0, *e.ravel(), 500.0, 500.0, 0.0, 0.0, 15.0, 1.0)[0] == -1.0
+    )
+
+
+@pytest.mark.parametrize("level", [6, 8])
+@pytest.mark.parametrize("partial", ["keep", "drop"])
+def test_affine_hull_is_a_tight_superset_of_the_exact_one(hand, level, partial):
+    """The default (affine boxes at fine nodes) only turns exact EMPTY or FULL answers partial:
+    with ``keep`` its voxels hold the exact hull's, with ``drop`` they lie in them, and they
+    differ by well under 1 %."""
+    cams, masks, _ = hand
+    exact = voxel_set(carve(masks, cams, level=level, partial=partial, affine_max_px=0.0))
+    default = voxel_set(carve(masks, cams, level=level, partial=partial))
+    assert exact <= default if partial == "keep" else default <= exact
+    assert len(exact ^ default) <= 0.01 * len(exact)
 
 
 def test_inherited_views_equal_retesting_without_distortion():
