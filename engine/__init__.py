@@ -3,7 +3,8 @@
 Pure numpy + numba, never imports Blender. Public functions are imported lazily, so
 ``import engine`` is cheap and does not load numba until a kernel is needed. Importing it sets
 the environment defaults of :mod:`engine.runtime` (OpenMP waits passively, OpenBLAS runs one
-thread), before numba starts its threads.
+thread, numba's pool is twice the cores unless numba was imported first), before numba starts
+its threads.
 """
 
 from importlib import import_module

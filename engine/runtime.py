@@ -32,20 +32,27 @@ a host that runs kernels from threads of its own (a threaded Dask worker) calls 
   competes with numba's. Measured at load average 18: a 31x31 ``np.linalg.solve`` took 11.9 ms
   with OpenBLAS's 2 threads and 27 us with one; a 4x4 inverse 22 us and 9 us. (Inside Blender
   numpy is loaded before the add-on, so this default does not reach it.)
-- **Threads: all cores** (numba's default; ``NUMBA_NUM_THREADS`` or the add-on's preference
-  lower it). Results do not depend on the count (tests/engine/tracking/test_track_threads.py).
-  Twice the cores would win beside busy processes (issue 15, ``bench load`` with 1, 2 and 4
-  threads, one run at load average 15-18, chunk 16: loaded 4-thread carve / fit / raster 0.98 /
-  0.99 / 0.75 the loaded 1-thread time, 2 threads 1.28 / 0.91 / 0.94, quiet about the same), but
-  a ``NUMBA_NUM_THREADS`` default set here broke 40 tests of tests/engine/voxels and
-  tests/engine/bench in one pytest process ("Cannot set NUMBA_NUM_THREADS to a different value
-  once the threads have been launched": numba re-reads the variable when it compiles, and the
-  value it saw had changed after its pool started), so it stays a lead.
+- **Threads: twice the cores** (``NUMBA_NUM_THREADS``, :data:`THREADS_PER_CORE`; the user's
+  value, or the add-on's preference, wins). Beside busy processes a thread that loses its core
+  holds up only its own chunks while the other threads take the rest, so more threads than cores
+  win under load (issue 15, ``bench load`` with 1, 2 and 4 threads, one run at load average
+  15-18, chunk 16: loaded 4-thread carve / fit / raster 0.98 / 0.99 / 0.75 the loaded 1-thread
+  time, 2 threads 1.28 / 0.91 / 0.94; quiet about the same). Results do not depend on the count
+  (tests/engine/tracking/test_track_threads.py; tests/engine/test_runtime.py checks the pool).
+  numba reads the variable when it is imported and again at every compile, and refuses a value
+  that changed after its pool started ("Cannot set NUMBA_NUM_THREADS to a different value once
+  the threads have been launched": a default set here unconditionally broke 40 tests in one
+  pytest process, issue 15). So :func:`configure` sets it only while numba is not imported yet:
+  on the command line (``python -m engine`` imports the engine first), in the tests
+  (``tests/conftest.py`` calls it before any test module imports numba) and wherever the engine
+  is imported before numba. A host that imported numba first keeps numba's own default (all
+  cores), as before.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 
 #: OpenMP's wait policy (read by GNU and LLVM OpenMP when numba loads its OpenMP layer).
 WAIT_POLICY = "PASSIVE"
@@ -53,6 +60,8 @@ WAIT_POLICY = "PASSIVE"
 BLAS_THREADS = "1"
 #: Iterations per chunk of a parallel loop (``numba.set_parallel_chunksize``).
 CHUNKSIZE = 16
+#: numba's pool, per core (``NUMBA_NUM_THREADS`` default; see the module doc).
+THREADS_PER_CORE = 2
 
 
 def configure() -> dict:
@@ -60,10 +69,15 @@ def configure() -> dict:
 
     Effective only before numba launches its threads (its first parallel kernel): the engine
     calls it on import, so only code that ran a kernel before importing the engine escapes it.
+    ``NUMBA_NUM_THREADS`` is set only while numba is not imported (see the module doc); the
+    returned dict has it only when it is set.
     """
     os.environ.setdefault("OMP_WAIT_POLICY", WAIT_POLICY)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", BLAS_THREADS)
-    return {k: os.environ[k] for k in ("OMP_WAIT_POLICY", "OPENBLAS_NUM_THREADS")}
+    if "numba" not in sys.modules:
+        os.environ.setdefault("NUMBA_NUM_THREADS", str(THREADS_PER_CORE * (os.cpu_count() or 1)))
+    keys = ("OMP_WAIT_POLICY", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS")
+    return {k: os.environ[k] for k in keys if k in os.environ}
 
 
 configure()

@@ -15,6 +15,13 @@ import pytest
 os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
 os.environ.setdefault("OPENCV_LOG_LEVEL", "SILENT")
 
+# The engine's thread policy (numba's pool size among it) before any test module imports numba:
+# numba refuses a pool size that changes after its threads start (engine.runtime), and which
+# test module comes first must not decide the pool.
+from engine import runtime  # noqa: E402
+
+runtime.configure()
+
 
 @pytest.fixture
 def blender_reset():

@@ -96,3 +96,33 @@ def test_the_chunk_size_changes_no_result():
     for chunk in (1, CHUNKSIZE):
         for a, b in zip(out[0], out[chunk]):
             assert np.array_equal(a, b)
+
+
+POOL = """
+{first}
+import numba, numpy as np
+from engine.voxels.contain import contains_parallel
+occ = np.ones((4, 4, 4), np.uint8); out = np.zeros(64, bool)
+contains_parallel(np.random.default_rng(0).random((64, 3)) * 8, np.zeros(3), 2.0, occ, out)
+numba.njit(lambda x: x + 1)(1)  # a compile after the pool started re-reads NUMBA_NUM_THREADS
+print(numba.config.NUMBA_NUM_THREADS, numba.get_num_threads(), int(out.sum()))
+"""
+
+
+def _pool(first, env=None):
+    env = {**{k: v for k, v in os.environ.items() if k not in INHERITED}, **(env or {})}
+    code = POOL.format(first=first)
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    return tuple(map(int, out.stdout.split()))
+
+
+def test_the_engine_sizes_numba_pool_only_before_numba_is_imported():
+    from engine.runtime import THREADS_PER_CORE
+
+    cores = os.cpu_count()
+    inside = 64  # every point of the 8 mm cube lies in the all-full grid
+    assert _pool("import engine") == (THREADS_PER_CORE * cores, THREADS_PER_CORE * cores, inside)
+    # numba first: its own default stays, and compiling later does not fail over a changed value
+    assert _pool("import numba\nimport engine") == (cores, cores, inside)
+    assert _pool("import engine", {"NUMBA_NUM_THREADS": "1"}) == (1, 1, inside)  # the user's wins
