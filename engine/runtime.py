@@ -37,7 +37,8 @@ a host that runs kernels from threads of its own (a threaded Dask worker) calls 
   holds up only its own chunks while the other threads take the rest, so more threads than cores
   win under load (issue 15, ``bench load`` with 1, 2 and 4 threads, one run at load average
   15-18, chunk 16: loaded 4-thread carve / fit / raster 0.98 / 0.99 / 0.75 the loaded 1-thread
-  time, 2 threads 1.28 / 0.91 / 0.94; quiet about the same). Results do not depend on the count
+  time, 2 threads 1.28 / 0.91 / 0.94; quiet about the same; session 7, one run at load average
+  36-45: 4 threads 1.03 / 0.84 / 0.48, 2 threads 1.36 / 0.83 / 0.92). Results do not depend on the count
   (tests/engine/tracking/test_track_threads.py; tests/engine/test_runtime.py checks the pool).
   numba reads the variable when it is imported and again at every compile, and refuses a value
   that changed after its pool started ("Cannot set NUMBA_NUM_THREADS to a different value once

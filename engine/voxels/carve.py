@@ -86,23 +86,26 @@ Affine boxes (issue 15, session 7). For a camera without distortion, a parent's 
 the boxes of the first-order expansion of the projection about the parent's centre, grown by a
 bound on the second-order rest (:func:`engine.voxels.carve_kernels._affine_frame` has the
 derivation: the pixel error is at most ``sum_a |du_a| T / (1 - T)``, T the parent's depth
-spread over its depth), used when that bound is at most ``affine_max_px`` (default 1/8 px;
-about 0.03 px for 2 mm children at 500 mm), so one division per parent and view instead of 27.
+spread over its depth), used when that bound is at most ``affine_max_px`` (opt-in, 1/4 px =
+``AFFINE_MAX_PX``; about 0.03 px for 2 mm children at 500 mm), so one division per parent and
+view instead of 27 (the default stays exact: ``DEFAULT_AFFINE_MAX_PX`` says why).
 The grown box holds the exact box of the corners, so every EMPTY or FULL answer is one the
 exact projection gives too: the hull is a superset of the exact one (every exact voxel kept;
-``partial="drop"`` a subset), larger by 0.3 % of the voxels at levels 7-8 and 0.1 % at 9 on the
-benchmark hand (``affine_max_px=0`` gives the exact hull, bit for bit the naive twin's). The
-finest level, when no camera has distortion and the default pads, runs parent by parent
+``partial="drop"`` a subset), larger by 0.8 % of the voxels at level 7, 0.3 % at 8 and 0.1 %
+at 9 on the benchmark hand (``affine_max_px=0`` gives the exact hull, bit for bit the naive twin's). The
+finest level, when no camera has distortion and the default pads, then runs parent by parent
 (:func:`engine.voxels.carve_kernels._classify_leaves`): the children's states stay in two bit
 masks over the parent's views, and the count's outcome updates them without a data-dependent
-branch. Measured in one process alternating the old kernels, the new ones and ``cv2.integral``
+branch. Measured in one process alternating the exact kernels, the affine ones and ``cv2.integral``
 (one thread's CPU time, load average 20-30 from the other sessions): the finest level of a
 level-8 carve went from 5.5x to 3.0x ``cv2.integral`` and of a level-9 one from 17x to 9x; the
-whole carve from about 11x to 8.5x at level 8 and 30x to 20x at level 9. What remains at level
+whole carve from 11.3x to 8.4x at level 8 (0.75 the old time), 36x to 22x at level 9 (0.62),
+4.6x to 3.6x at level 7 (0.78), and 2.4x to 2.6x at level 6 (exact there: its bound exceeds the
+default, and the finest level pays for trying). What remains at level
 8: the levels above the finest (about 40 %, view by view as before), the finest level's
 rectangle counts, and the tables (0.6x). Tried and not kept: a parent-by-parent kernel for every
-level (it keeps each child's views in memory; slower than view by view at the coarse levels);
-float32 (the affine boxes had already removed the divisions it would have sped up). Levels with
+level (each child's views in memory: slower than view by view, at 1/8 px also at level 7). Not
+tried: float32 (the affine boxes already removed the divisions it would have sped up). Levels with
 fewer than ``PARALLEL_MIN_PARENTS`` partial parents run on one thread, so coarse levels never
 pay a parallel launch; the larger ones schedule one block of ``CHUNK_PARENTS`` parents per
 chunk, so a thread that loses its core holds the others up by one block.
@@ -120,7 +123,7 @@ from ..cameras.camera import Camera
 from ..cameras.projection import NEAR_MM
 from ..capture.masks import validate_masks
 from ..errors import CameraError, MaskError
-from .carve_kernels import AFFINE_MAX_PX, carve_octree
+from .carve_kernels import AFFINE_MAX_PX, carve_octree  # noqa: F401 (AFFINE_MAX_PX: the opt-in value)
 from .hull import Hull, HullError
 from .sat import cropped_tables
 
@@ -153,6 +156,12 @@ PARALLEL_MIN_PARENTS = 1024
 MAX_CAMERAS = 64
 #: Growth of the sampled undistorted image box (relative), covering the border between samples.
 UNDISTORT_BOX_GROWTH = 0.02
+#: ``affine_max_px`` by default: 0, every corner projected (the exact hull). The affine boxes
+#: (``affine_max_px=AFFINE_MAX_PX``, 1/4 px) carve in 0.75x / 0.62x the time at levels 8 / 9,
+#: but their 0.3 % larger hull turned one fit from rest of ``bench accuracy --subjects rig
+#: --poses 8 --seed 3`` (pose 7) from 7.4 to 21 deg worst finger error (mean over the 8 poses
+#: 1.31 -> 1.46 deg, median 0.99 -> 0.91; tracking rows within 0.01), so they are opt-in.
+DEFAULT_AFFINE_MAX_PX = 0.0
 
 # ---------------------------------------------------------------------------------------------
 # camera preparation (wrapper side)
@@ -314,7 +323,7 @@ def carve(
     pad_px: float = DEFAULT_PAD_PX,
     chunk: int = CHUNK_PARENTS,
     parallel_min: int = PARALLEL_MIN_PARENTS,
-    affine_max_px: float = AFFINE_MAX_PX,
+    affine_max_px: float = DEFAULT_AFFINE_MAX_PX,
 ) -> Hull:
     """Carve the visual hull of silhouettes with an octree.
 
@@ -340,8 +349,9 @@ def carve(
         Levels with fewer partial parents run on one thread (speed only, as ``chunk``).
     affine_max_px : float
         Largest bound (px, 0 to 1) on the error of a node's affine projection for which its
-        box is the affine one grown by the bound (see the module doc); 0 projects every corner
-        exactly (the hull is then a subset of the default one, by at most a fraction of a percent).
+        box is the affine one grown by the bound (see the module doc; ``AFFINE_MAX_PX`` = 1/4 is
+        the measured choice); 0 (default) projects every corner exactly. The affine hull holds
+        the exact one and exceeds it by a fraction of a percent.
 
     Returns
     -------

@@ -230,10 +230,11 @@ CHILD_POINTS = np.array([sum(1 << int(b + o) for o in CORNER_STEP) for b in CHIL
 #: a margin over AFFINE_MAX_PX).
 FAST_MIN_ALIVE = 4
 #: Largest bound (px) on the second-order term for which a pinhole view's children get affine
-#: boxes (:func:`_affine_lattice`); over it, the exact projection. The bound is about 0.03 px for
-#: 2 mm children at 500 mm (f = 830 px) and 4 times more per coarser level, so the boxes of the
-#: finest levels are affine and those of the coarse levels (a few thousand nodes) exact.
-AFFINE_MAX_PX = 0.125
+#: boxes (:func:`_affine_frame`); over it, the exact projection. The bound is about 0.03 px for
+#: 2 mm children at 500 mm (f = 930 px) and 4 times more per coarser level, so the boxes of the
+#: finest two levels are affine and those of the coarse ones (a few thousand nodes) exact
+#: (1/8 px left most of level 7 exact, and the finest level of a level-7 carve slower than exact).
+AFFINE_MAX_PX = 0.25
 #: Added to the affine bound (px): covers the rounding of the affine arithmetic in float64
 #: (about 1e-12 px at these magnitudes) many times over.
 AFFINE_SLACK_PX = 1e-7

@@ -184,14 +184,19 @@ def test_affine_boxes_hold_the_exact_corner_boxes():
 @pytest.mark.parametrize("level", [6, 8])
 @pytest.mark.parametrize("partial", ["keep", "drop"])
 def test_affine_hull_is_a_tight_superset_of_the_exact_one(hand, level, partial):
-    """The default (affine boxes at fine nodes) only turns exact EMPTY or FULL answers partial:
-    with ``keep`` its voxels hold the exact hull's, with ``drop`` they lie in them, and they
-    differ by well under 1 %."""
-    cams, masks, _ = hand
-    exact = voxel_set(carve(masks, cams, level=level, partial=partial, affine_max_px=0.0))
-    default = voxel_set(carve(masks, cams, level=level, partial=partial))
-    assert exact <= default if partial == "keep" else default <= exact
-    assert len(exact ^ default) <= 0.01 * len(exact)
+    """Affine boxes at fine nodes only turn exact EMPTY or FULL answers partial: with ``keep``
+    their voxels hold the exact hull's (the default), with ``drop`` they lie in them, and they
+    differ, by well under 1 %."""
+    cams, masks, verts = hand
+    exact = carve(masks, cams, level=level, partial=partial)
+    affine = carve(masks, cams, level=level, partial=partial, affine_max_px=carve_kernels.AFFINE_MAX_PX)
+    a, b = voxel_set(exact), voxel_set(affine)
+    assert a <= b if partial == "keep" else b <= a
+    assert len(a ^ b) <= 0.01 * len(a)
+    if level == 8:
+        assert a != b  # (the finest level is affine there: the test compares two different carves)
+    if partial == "keep":
+        assert affine.contains(verts).all()
 
 
 def test_inherited_views_equal_retesting_without_distortion():
