@@ -40,7 +40,7 @@ from ..base import check_fit_inputs, check_frame_overlap, hull_lost, joint_sets
 from . import config as C
 from .config import Stage, silhouette_stage
 from .kernels_fit import solve_spd
-from .lost import concentrated, lost_measures, noise_floor, suspect, verdict
+from .lost import final_gates, lost_measures, verdict
 from .objective import Objective
 from .prepare import hull_surface_points, model_arrays, prepare_silhouettes
 from .result import LMResult
@@ -276,22 +276,15 @@ class LMFit(SlackStage, Objective, GlobalSearch, Widening):
                 Stage(1, n_it[1], cauchy[1], C.HULL_STRIDE[1], 1, 0.0),
             ]
             self._search_stage = Stage(1, 0, cauchy[0], C.HULL_SEARCH_STRIDE, 1, 0.0)
-        # the search's gate, per observed contour point at the search level (none in hull mode)
-        self._gate = None
-        if self.mode == "silhouette" and self.searching:
-            n_contour = int(self._levels[self._search_stage.factor]["c_off"][-1])
-            self._gate = C.SEARCH_GATE * max(n_contour, 1)
-        # the final gate and the polish's, per contour point above the masks' own noise floor
-        self._final_gate = self._polish_gate = self.noise_floor = None
+        # the search's gate and the final and polish gates, per observed contour point (silhouettes)
+        self._gate = self._final_gate = self._polish_gate = self.noise_floor = None
         self._n_final = 1
         if self.mode == "silhouette" and self.searching:
+            self._gate = C.SEARCH_GATE * max(int(self._levels[self._search_stage.factor]["c_off"][-1]), 1)
             lv = self._levels[self.stages[-1].factor]
             self._n_final = max(int(lv["c_off"][-1]), 1)
-            self.noise_floor = noise_floor(masks, lv["mm_per_px"] * float(lv["inv_f"]))
-            noise = self.noise_floor - C.FLOOR_EXACT  # the outline noise's share of the floor
-            gate = self.noise_floor + C.FINAL_MARGIN + C.FINAL_NOISE_MARGIN * noise
-            self._final_gate = gate * self._n_final
-            self._polish_gate = (self.noise_floor + C.POLISH_MARGIN) * self._n_final
+            self.noise_floor, final, polish = final_gates(masks, lv["mm_per_px"] * float(lv["inv_f"]))
+            self._final_gate, self._polish_gate = final * self._n_final, polish * self._n_final
         self._digit_shapes = per_rig(rig, "digit_shapes", digit_shapes)
         self._digit_pairs = per_rig(rig, "digit_pairs", digit_pairs)
         self.widened = False  # the widened search ran (engine.solvers.lm.widen)
@@ -426,21 +419,6 @@ class LMFit(SlackStage, Objective, GlobalSearch, Widening):
         self._rows_key = (q.tobytes(), float(s), stage.factor, stage.stride, stage.subset)
         self._rows_out = out
         return out
-
-    def _looks_lost(self, cost, q, s) -> bool:
-        """Does the fit from rest need the widened search: the fit's own lost rule
-        (:mod:`engine.solvers.lm.lost`) at (q, s), or a final objective above the final gate (the
-        masks' noise floor and FINAL_MARGIN) with the fingers' anatomy suspect
-        (:func:`~engine.solvers.lm.lost.suspect`) or the objective concentrated on a few contour
-        points (:func:`~engine.solvers.lm.lost.concentrated`); the hull mode has none of its own
-        (its result takes the hull rule)."""
-        if self.mode != "silhouette":
-            return False
-        m = lost_measures(self, q, s)
-        above = self._final_gate is not None and cost > self._final_gate
-        if bool(verdict(m)):
-            return True
-        return above and (bool(suspect(m)) or concentrated(m, cost / self._n_final))
 
     # -- steppable interface -------------------------------------------------------------------
     @property

@@ -307,6 +307,16 @@ def noise_floor(masks, mm_per_px) -> float:
     return float(C.FLOOR_EXACT + C.FLOOR_ROUGH * np.mean(r * r))
 
 
+def final_gates(masks, mm_per_px) -> tuple[float, float, float]:
+    """(noise floor, final gate, polish gate) per contour point (mm^2) for these silhouettes: the
+    final gate is FINAL_MARGIN plus FINAL_NOISE_MARGIN times the outline noise's share above the
+    floor (:func:`noise_floor`), never above FINAL_GATE_MAX (the absolute gate of session 6: the
+    floor may only tighten it, see config); the polish runs POLISH_MARGIN above the floor."""
+    floor = noise_floor(masks, mm_per_px)
+    gate = floor + C.FINAL_MARGIN + C.FINAL_NOISE_MARGIN * (floor - C.FLOOR_EXACT)
+    return floor, min(gate, C.FINAL_GATE_MAX), floor + C.POLISH_MARGIN
+
+
 def concentrated(measures: dict, cost_per_point: float) -> bool:
     """Is the fit's objective carried by a few contour points (a digit wrong) rather than spread
     over the whole outline (noise, another hand's shape): its final objective per contour point

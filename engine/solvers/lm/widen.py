@@ -59,6 +59,7 @@ from ...model.kinematics import forward_nb
 from ...model.rig import Rig
 from ...model.rotations import angle_between_deg
 from . import config as C
+from .lost import concentrated, lost_measures, suspect, verdict
 
 
 def hand_hypotheses(rig: Rig):
@@ -91,6 +92,21 @@ class Widening:
     schedule (``stages``, ``_refine``), the objective (``_pose_cost``, ``_normal_equations``) and
     the gates (``_final_gate``, ``_polish_gate``).
     """
+
+    def _looks_lost(self, cost, q, s) -> bool:
+        """Does the fit from rest need the widened search: the fit's own lost rule
+        (:mod:`engine.solvers.lm.lost`) at (q, s), or a final objective above the final gate (the
+        masks' noise floor and FINAL_MARGIN) with the fingers' anatomy suspect
+        (:func:`~engine.solvers.lm.lost.suspect`) or the objective concentrated on a few contour
+        points (:func:`~engine.solvers.lm.lost.concentrated`); the hull mode has none of its own
+        (its result takes the hull rule)."""
+        if self.mode != "silhouette":
+            return False
+        m = lost_measures(self, q, s)
+        above = self._final_gate is not None and cost > self._final_gate
+        if bool(verdict(m)):
+            return True
+        return above and (bool(suspect(m)) or concentrated(m, cost / self._n_final))
 
     def _within(self, gen, limit):
         """Generator: drive ``gen`` (yielding as it does) until it returns, -> (True, its value),

@@ -267,7 +267,7 @@ def test_the_final_gate_follows_the_masks_noise_floor(fist_scene):
     """The noise floor estimated from the masks' outline roughness predicts what the truth leaves
     (exact masks and 1 px of outline noise), and the final gate stands above it by FINAL_MARGIN and
     a share of the noise (FINAL_NOISE_MARGIN): the truth passes it either way, where an absolute
-    gate is either too loose on exact masks or too tight on noisy ones."""
+    gate is either too loose on exact masks or too tight on noisy ones (capped at FINAL_GATE_MAX)."""
     from engine.solvers.lm.lost import outline_roughness
 
     q, masks, hull = fist_scene
@@ -280,8 +280,12 @@ def test_the_final_gate_follows_the_masks_noise_floor(fist_scene):
         assert abs(f.noise_floor - truth) < 0.1, (f.noise_floor, truth)
         gate = f._final_gate / f._n_final
         noise = f.noise_floor - config.FLOOR_EXACT
-        assert gate == pytest.approx(f.noise_floor + config.FINAL_MARGIN + config.FINAL_NOISE_MARGIN * noise)
-        assert truth < gate and not f._looks_lost(truth * f._n_final, q, 1.0)
+        free = f.noise_floor + config.FINAL_MARGIN + config.FINAL_NOISE_MARGIN * noise
+        assert gate == pytest.approx(min(free, config.FINAL_GATE_MAX))
+        # the truth is never widened (nor flagged); on exact masks it is under the gate too (with
+        # noise the gate is capped at FINAL_GATE_MAX, and above it the fit only gets the polish)
+        assert not f._looks_lost(truth * f._n_final, q, 1.0)
+        assert truth < gate or m is noisy, (truth, gate)
     assert f.noise_floor > 2.5 * make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS).noise_floor
 
 
