@@ -38,7 +38,7 @@ $(STAMP): requirements.txt pyproject.toml | $(PY)
 venv: $(STAMP)  ## create .venv with the pinned packages (and the `handhull` command)
 
 test: $(STAMP) .venv-bpy$(BPY_CI)/.installed  ## install and run the whole test suite (bpy 5.0.1), then the add-on tests on bpy 4.2 LTS
-	$(PY) -m pytest
+	$(PY) -m pytest --durations=25
 	$(PY) tools/test_blender.py .venv-bpy$(BPY_CI) -- --ignore=tests/addon/test_photoreal.py
 
 test-blender: $(STAMP) $(BPY_OTHER:%=.venv-bpy%/.installed)  ## the add-on tests, installed zip included, on bpy 4.2 LTS, 4.5 LTS and 5.0
