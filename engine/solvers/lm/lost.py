@@ -302,19 +302,17 @@ def noise_floor(masks, mm_per_px) -> float:
     hand leaves on these silhouettes: FLOOR_EXACT (the rasterised outline against the model's) plus
     FLOOR_ROUGH times the mean over the cameras of the outline's roughness
     (:func:`outline_roughness`) squared in mm (``mm_per_px`` (c,): full-resolution pixel size at
-    the hand). The final gate is this plus FINAL_MARGIN (config)."""
+    the hand). The polish's gate is this plus POLISH_MARGIN (config)."""
     r = outline_roughness(masks) * np.asarray(mm_per_px, np.float64)
     return float(C.FLOOR_EXACT + C.FLOOR_ROUGH * np.mean(r * r))
 
 
 def final_gates(masks, mm_per_px) -> tuple[float, float, float]:
     """(noise floor, final gate, polish gate) per contour point (mm^2) for these silhouettes: the
-    final gate is FINAL_MARGIN plus FINAL_NOISE_MARGIN times the outline noise's share above the
-    floor (:func:`noise_floor`), never above FINAL_GATE_MAX (the absolute gate of session 6: the
-    floor may only tighten it, see config); the polish runs POLISH_MARGIN above the floor."""
+    final gate is the absolute FINAL_GATE (config says why it does not follow the floor); the
+    polish runs POLISH_MARGIN above the floor (:func:`noise_floor`)."""
     floor = noise_floor(masks, mm_per_px)
-    gate = floor + C.FINAL_MARGIN + C.FINAL_NOISE_MARGIN * (floor - C.FLOOR_EXACT)
-    return floor, min(gate, C.FINAL_GATE_MAX), floor + C.POLISH_MARGIN
+    return floor, C.FINAL_GATE, floor + C.POLISH_MARGIN
 
 
 def concentrated(measures: dict, cost_per_point: float) -> bool:

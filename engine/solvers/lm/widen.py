@@ -30,7 +30,7 @@ WIDEN_MIN_ITERS, never past the fit's ``max_iter``), tries in order:
 
 Every attempt ends in a refinement to full resolution and is compared by the final objective; the
 lowest is kept. The widening stops early only when the kept fit's final objective passes the
-final gate (the masks' noise floor and FINAL_MARGIN, :func:`engine.solvers.lm.lost.noise_floor`;
+final gate (FINAL_GATE, :func:`engine.solvers.lm.lost.final_gates`;
 the hand is found: no longer looking lost is not enough, a finger can still be
 wrong by less than the lost rule sees); otherwise it runs every attempt the budget allows, and
 when the budget runs out the best finished attempt (or the normal path's fit) is restored.
@@ -95,8 +95,8 @@ class Widening:
 
     def _looks_lost(self, cost, q, s) -> bool:
         """Does the fit from rest need the widened search: the fit's own lost rule
-        (:mod:`engine.solvers.lm.lost`) at (q, s), or a final objective above the final gate (the
-        masks' noise floor and FINAL_MARGIN) with the fingers' anatomy suspect
+        (:mod:`engine.solvers.lm.lost`) at (q, s), or a final objective above the final gate
+        (FINAL_GATE) with the fingers' anatomy suspect
         (:func:`~engine.solvers.lm.lost.suspect`) or the objective concentrated on a few contour
         points (:func:`~engine.solvers.lm.lost.concentrated`); the hull mode has none of its own
         (its result takes the hull rule)."""

@@ -265,9 +265,8 @@ def _cost_per_point(f, q):
 
 def test_the_final_gate_follows_the_masks_noise_floor(fist_scene):
     """The noise floor estimated from the masks' outline roughness predicts what the truth leaves
-    (exact masks and 1 px of outline noise), and the final gate stands above it by FINAL_MARGIN and
-    a share of the noise (FINAL_NOISE_MARGIN): the truth passes it either way, where an absolute
-    gate is either too loose on exact masks or too tight on noisy ones (capped at FINAL_GATE_MAX)."""
+    (exact masks and 1 px of outline noise), the polish's gate stands POLISH_MARGIN above it, and
+    the truth is never widened."""
     from engine.solvers.lm.lost import outline_roughness
 
     q, masks, hull = fist_scene
@@ -280,32 +279,13 @@ def test_the_final_gate_follows_the_masks_noise_floor(fist_scene):
         assert abs(f.noise_floor - truth) < 0.1, (f.noise_floor, truth)
         gate = f._final_gate / f._n_final
         noise = f.noise_floor - config.FLOOR_EXACT
-        free = f.noise_floor + config.FINAL_MARGIN + config.FINAL_NOISE_MARGIN * noise
-        assert gate == pytest.approx(min(free, config.FINAL_GATE_MAX))
+        assert gate == config.FINAL_GATE and noise >= 0.0
+        assert f._polish_gate / f._n_final == pytest.approx(f.noise_floor + config.POLISH_MARGIN)
         # the truth is never widened (nor flagged); on exact masks it is under the gate too (with
-        # noise the gate is capped at FINAL_GATE_MAX, and above it the fit only gets the polish)
+        # noise it may be just above it, and then the fit only gets the second finger search)
         assert not f._looks_lost(truth * f._n_final, q, 1.0)
         assert truth < gate or m is noisy, (truth, gate)
     assert f.noise_floor > 2.5 * make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS).noise_floor
-
-
-def test_a_hidden_digit_the_absolute_gate_let_pass_gets_the_widened_search(fist_scene):
-    """The half-fist's ring finger curled wrongly inside the fist (its DIP 40 deg too far): on
-    exact masks its objective is under the old absolute gate (0.4 per contour point) and the
-    lost rule and the anatomy see nothing, yet it is several times the noise floor and carried by
-    a few contour points, so the fit from rest widens its search."""
-    from engine.solvers.lm.lost import concentrated, lost_measures, suspect, verdict
-
-    q, masks, hull = fist_scene
-    f = make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS)
-    bad = q.copy()
-    bad[RIG.dof_index("ring.dip.flex")] += 40.0  # 90 for 50, inside the fist: no outline shows it
-    c_bad, c_true = _cost_per_point(f, bad), _cost_per_point(f, q)
-    m = lost_measures(f, bad)
-    assert verdict(m) == "" and suspect(m) == ""
-    assert c_true < f.noise_floor + config.FINAL_MARGIN < c_bad < 0.4
-    assert concentrated(m, c_bad) and not concentrated(lost_measures(f, q), c_true)
-    assert f._looks_lost(c_bad * f._n_final, bad, 1.0) and not f._looks_lost(c_true * f._n_final, q, 1.0)
 
 
 def _drive(gen):
