@@ -335,6 +335,45 @@ def _affine_frame(xm, ym, zm, e00, e01, e02, e10, e11, e12, e20, e21, e22, fx, f
 
 
 @njit(cache=True, inline="always")
+def _parent_affine(E, base, intr, c, fi, fj, fk, near):
+    """:func:`_affine_frame` of the parent whose lowest corner is lattice point (fi, fj, fk) (in
+    child edges) in camera ``c``: the parent's centre is that corner plus one child edge along
+    each axis. The one place both classifiers compute it, so their boxes agree bit for bit."""
+    e00 = E[c, 0, 0]
+    e01 = E[c, 0, 1]
+    e02 = E[c, 0, 2]
+    e10 = E[c, 1, 0]
+    e11 = E[c, 1, 1]
+    e12 = E[c, 1, 2]
+    e20 = E[c, 2, 0]
+    e21 = E[c, 2, 1]
+    e22 = E[c, 2, 2]
+    x0 = base[c, 0] + fi * e00 + fj * e10 + fk * e20
+    y0 = base[c, 1] + fi * e01 + fj * e11 + fk * e21
+    z0 = base[c, 2] + fi * e02 + fj * e12 + fk * e22
+    return _affine_frame(
+        x0 + e00 + e10 + e20,
+        y0 + e01 + e11 + e21,
+        z0 + e02 + e12 + e22,
+        e00,
+        e01,
+        e02,
+        e10,
+        e11,
+        e12,
+        e20,
+        e21,
+        e22,
+        intr[c, 0],
+        intr[c, 1],
+        intr[c, 2],
+        intr[c, 3],
+        abs(e02) + abs(e12) + abs(e22),
+        near,
+    )
+
+
+@njit(cache=True, inline="always")
 def _affine_child(k, ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2):
     """(umin, umax, vmin, vmax) px of child k's box from :func:`_affine_frame`."""
     a = float(k & 1)
@@ -394,7 +433,6 @@ def _classify_block(
         cx = intr[c, 2]
         cy = intr[c, 3]
         has_dist = dinfo[c, 0] != 0.0
-        zs = abs(e02) + abs(e12) + abs(e22)
         for p in range(p_lo, p_hi):
             if (pviews[p] & bit) == 0:
                 continue
@@ -414,25 +452,8 @@ def _classify_block(
             y0 = base[c, 1] + fi * e01 + fj * e11 + fk * e21
             z0 = base[c, 2] + fi * e02 + fj * e12 + fk * e22
             if not has_dist and affine_max > 0.0:  # the affine boxes with their bound
-                bound, ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2 = _affine_frame(
-                    x0 + e00 + e10 + e20,
-                    y0 + e01 + e11 + e21,
-                    z0 + e02 + e12 + e22,
-                    e00,
-                    e01,
-                    e02,
-                    e10,
-                    e11,
-                    e12,
-                    e20,
-                    e21,
-                    e22,
-                    fx,
-                    fy,
-                    cx,
-                    cy,
-                    zs,
-                    near,
+                bound, ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2 = _parent_affine(
+                    E, base, intr, c, fi, fj, fk, near
                 )
                 if 0.0 <= bound <= affine_max:
                     for k in range(8):
@@ -596,37 +617,8 @@ def _classify_leaves(
         for c in range(base.shape[0]):
             if ((pv >> c) & 1) == 0:
                 continue
-            e00 = E[c, 0, 0]
-            e01 = E[c, 0, 1]
-            e02 = E[c, 0, 2]
-            e10 = E[c, 1, 0]
-            e11 = E[c, 1, 1]
-            e12 = E[c, 1, 2]
-            e20 = E[c, 2, 0]
-            e21 = E[c, 2, 1]
-            e22 = E[c, 2, 2]
-            x0 = base[c, 0] + fi * e00 + fj * e10 + fk * e20
-            y0 = base[c, 1] + fi * e01 + fj * e11 + fk * e21
-            z0 = base[c, 2] + fi * e02 + fj * e12 + fk * e22
-            bound, ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2 = _affine_frame(
-                x0 + e00 + e10 + e20,
-                y0 + e01 + e11 + e21,
-                z0 + e02 + e12 + e22,
-                e00,
-                e01,
-                e02,
-                e10,
-                e11,
-                e12,
-                e20,
-                e21,
-                e22,
-                intr[c, 0],
-                intr[c, 1],
-                intr[c, 2],
-                intr[c, 3],
-                abs(e02) + abs(e12) + abs(e22),
-                near,
+            bound, ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2 = _parent_affine(
+                E, base, intr, c, fi, fj, fk, near
             )
             if not 0.0 <= bound <= affine_max:
                 alive = -1
