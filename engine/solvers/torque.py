@@ -184,6 +184,7 @@ class TorqueFit:
         self._grid = (g0, float(hull.voxel_size_mm), occ)
         self._arm_cut = ArmCut(rig, self.surface, hull)
         self._hand = hand_vertices(rig, self.surface)
+        self._n_hand, self._all_hand = int(self._hand.sum()), bool(self._hand.all())  # (no forearm)
         # convergence ratio bookkeeping: which links each joint's related vertices lie on
         self._joint_links = self.sets.descendant[self.sets.link].astype(np.int64)
         self._joint_links[0] = 1
@@ -192,6 +193,7 @@ class TorqueFit:
         frames, verts, inside = self._evaluate()
         check_frame_overlap(hull, verts)
         self._cache = (frames, verts, inside)
+        self._q_evaluated = self.q.copy()  # the pose self._cache was evaluated at
 
     # -- state -------------------------------------------------------------------------------
     def _evaluate(self):
@@ -227,11 +229,16 @@ class TorqueFit:
         if not self._hist_inside:
             return {"outside": np.array([]), "ratio": np.array([]), "angles": np.array(self._hist_q)}
         ins = np.array(self._hist_inside)
+        # inside vertices per link over each link's vertices as one slice of columns (a surface
+        # lists its vertices in link order: no reordering then), not a mask per link: 3x faster
+        order = np.argsort(self._vlink, kind="stable")
+        by_link = ins if (order == np.arange(len(order))).all() else ins[:, order]
+        bounds = np.searchsorted(self._vlink[order], np.arange(self.rig.n_links + 1))
         per_link = np.zeros((ins.shape[0], self.rig.n_links), np.int64)
         for link in range(self.rig.n_links):
-            per_link[:, link] = ins[:, self._vlink == link].sum(axis=1)
+            per_link[:, link] = np.count_nonzero(by_link[:, bounds[link] : bounds[link + 1]], axis=1)
         return {
-            "outside": (~ins[:, self._hand]).sum(axis=1),
+            "outside": self._n_hand - np.count_nonzero(ins if self._all_hand else ins[:, self._hand], axis=1),
             "ratio": (per_link @ self._joint_links.T) / self._joint_totals,
             "angles": np.array(self._hist_q),
         }
@@ -250,20 +257,20 @@ class TorqueFit:
         frames, verts, inside = self._cache
         self._record(inside)
         outside = ~inside
-        force = np.zeros_like(verts)
-        sel = outside & self.palm
-        if self.stage in ("global", "both") and sel.any():  # only the global stage uses them
-            force[sel] = self._nearest(verts[sel]) - verts[sel]
         moved = False
         if self.stage in ("global", "both"):
-            moved_g = self._global_step(frames, verts, outside, force)
+            moved_g = self._global_step(frames, verts, outside)
             if self.stage == "global" and not moved_g:
                 self.stage = "fingers"
             moved |= moved_g
         if self.stage in ("fingers", "both"):
-            moved |= self._finger_step(frames, verts, outside, force)
+            moved |= self._finger_step(frames, verts, outside)
         self.iteration += 1
-        self._cache = self._evaluate()
+        if not np.array_equal(self.q, self._q_evaluated):
+            # an iteration whose steps all stopped (a focus moving down a chain with no torque)
+            # leaves the pose, so the model's evaluation stands (about half of a late iteration)
+            self._cache = self._evaluate()
+            self._q_evaluated = self.q.copy()
         if not moved and self.stage != "global":
             self.done, self.converged = True, True
         elif self.iteration >= self.max_iter:
@@ -276,6 +283,9 @@ class TorqueFit:
     def _torques(self, frames, verts, outside, active):
         rig = self.rig
         torque = np.zeros(rig.n_dofs)
+        outside_idx = np.flatnonzero(outside)
+        if not len(outside_idx) or not active.any():  # no vertex, or no DOF, to feel a torque
+            return torque
         axes, pivots = dof_axes_nb(rig, self.q, frames, self.base)
         reach = np.radians(self.search_deg)
         up = np.minimum(np.radians(rig.dof_max - self.q), reach)
@@ -284,7 +294,7 @@ class TorqueFit:
         _joint_torques(
             verts,
             self._vlink,
-            np.flatnonzero(outside),
+            outside_idx,
             self._dof_link,
             axes,
             pivots,
@@ -330,7 +340,7 @@ class TorqueFit:
             self.q[k] = new
         return moved
 
-    def _finger_step(self, frames, verts, outside, force) -> bool:
+    def _finger_step(self, frames, verts, outside) -> bool:
         running = self.finger & (self.state == RUNNING)
         if self.joint_order == "focused":
             focus = [chain[pos] for chain, pos in zip(self.chains, self.focus) if pos < len(chain)]
@@ -363,13 +373,13 @@ class TorqueFit:
                     moved = False
         return moved
 
-    def _global_step(self, frames, verts, outside, force) -> bool:
+    def _global_step(self, frames, verts, outside) -> bool:
         sel = outside & self.palm
         if not sel.any():
             return False
         arch = self.palm_arch & (self.state == RUNNING)
         arch_moved = self._apply_steps(arch, self._torques(frames, verts, sel, arch)) if arch.any() else False
-        f = force[sel]
+        f = self._nearest(verts[sel]) - verts[sel]  # each outside palm vertex's pull to the hull
         wrist = frames[0, :3, 3]
         F = f.sum(axis=0)
         T = np.cross(verts[sel] - wrist, f).sum(axis=0)

@@ -293,3 +293,28 @@ def test_containment_is_hull_contains():
     assert np.count_nonzero(torque) >= 3
     twin = _torques_with_hull_contains(job, frames, verts, ~inside, active)
     np.testing.assert_allclose(torque, twin, rtol=1e-12, atol=1e-9)
+
+
+def test_history_counts_match_a_direct_count_and_do_not_depend_on_vertex_order():
+    """The per-iteration history (outside counts, each joint's share of related vertices inside)
+    equals a direct count from the recorded containment, and stays the same when the surface's
+    vertices are listed in another order (the per-link counts read link order)."""
+    q, hull = _hull({"index.mp.flex": 30.0, "ring.pip.flex": 25.0}, level=7)
+    job = make_fit(hull, RIG, solver="torque", surface=SURF)
+    while job.step():
+        pass
+    ins = np.array(job._hist_inside)
+    related = joint_sets(RIG, SURF).related  # (joints, vertices)
+    hist = job.result().history
+    assert ins.shape[0] == job.iteration + 1 and ins.any(axis=1).all() and not ins.all()
+    np.testing.assert_array_equal(hist["outside"], (~ins).sum(axis=1))
+    np.testing.assert_allclose(
+        hist["ratio"], (ins[:, None, :] & related).sum(2) / related.sum(1), rtol=0, atol=1e-15
+    )
+    perm = np.random.default_rng(5).permutation(SURF.n_vertices)
+    job._vlink = job._vlink[perm]
+    job._hist_inside = [row[perm] for row in job._hist_inside]
+    job._hand = job._hand[perm]
+    shuffled = job._history()
+    np.testing.assert_array_equal(shuffled["outside"], hist["outside"])
+    np.testing.assert_array_equal(shuffled["ratio"], hist["ratio"])
