@@ -1,6 +1,7 @@
 """What :class:`engine.tracking.sequence.SequenceJob` keeps of the frame it is tracking
-(:class:`FrameState`), the masks it reads ahead (:class:`ReadAhead`), and what it asks of a
-solver by name (its options, its residual)."""
+(:class:`FrameState`), the LM's shape slack it carries from frame to frame (:class:`SlackCarry`),
+the masks it reads ahead (:class:`ReadAhead`), and what it asks of a solver by name (its options,
+its residual)."""
 
 from __future__ import annotations
 
@@ -114,3 +115,27 @@ class ReadAhead:
         pending, self._pending = self._pending, None
         if pending is not None:
             pending[1].join()
+
+
+class SlackCarry:
+    """The LM's shape slack a tracker carries from frame to frame (:mod:`engine.solvers.lm.slack`:
+    the digits' length and thickness factors - 1, the result's ``slack``).
+
+    ``update(result)`` takes a frame's slack (a fit that was not lost; a result without one, e.g.
+    the slack turned off, changes nothing); ``start()`` is the next fit's ``slack_start`` (None
+    before the first). ``frames`` counts the updates. A new tracker starts empty: the carry never
+    crosses from one job (a chunk) to another.
+    """
+
+    def __init__(self):
+        self.theta = None
+        self.frames = 0
+
+    def start(self):
+        return None if self.theta is None else self.theta.copy()
+
+    def update(self, result) -> None:
+        t = getattr(result, "slack", None)
+        if t is not None:
+            self.theta = np.array(t, np.float64)
+            self.frames += 1

@@ -120,6 +120,20 @@ def is_lost(outside, residual_mm, lost_outside=LOST_OUTSIDE, lost_residual_mm=LO
     return outside > lost_outside or residual_mm > lost_residual_mm
 
 
+def frame_lost(res, outside, residual, lost_outside, lost_residual_mm) -> str:
+    """The tracker's lost rule (:mod:`engine.tracking.sequence`): why the fit ``res`` of quality
+    (``outside``, ``residual``) looks lost, ``""`` if it does not. A fit of the silhouettes has its
+    own verdict, a fit of the hull alone the hull rule (:func:`is_lost`) at these thresholds."""
+    if getattr(res, "fitted_to", "hull") == "silhouettes":
+        return res.lost_reason or ("lost" if res.lost else "")
+    if not is_lost(outside, residual, lost_outside, lost_residual_mm):
+        return ""
+    return (
+        f"{100 * outside:.1f} % of the surface outside the voxel model, {residual:.2f} mm RMS "
+        f"outside (thresholds {100 * lost_outside:g} %, {lost_residual_mm:g} mm)"
+    )
+
+
 def better(a, b) -> bool:
     """Is a fit of quality ``a`` = (outside, residual_mm) better than one of quality ``b``?
 

@@ -49,6 +49,14 @@ on when they run out of the pictures as an arm does), as ``python -m engine trac
 and Blender's *Estimate* do. ``init`` is then moved onto that rig by DOF name
 (:func:`engine.model.pose.convert_pose`: wrist DOFs it lacks are 0).
 
+The LM's shape slack (:mod:`engine.solvers.lm.slack`) is the same person's from frame to frame:
+the job carries it (:class:`~engine.tracking.frame.SlackCarry`, :attr:`SequenceJob.slack`). The
+first fit estimates it from 0 (the full stage); every later fit with a start pose (tracked or
+re-fit; not the global search) poses the model with the slack of the last frame that was not
+lost and refines it in a short stage (``slack_start``). A new job starts without it, so every
+chunk of a take (:mod:`engine.batch`) and every bridge starts from 0: a chunk's frames depend on
+its own spec alone.
+
 Filtering (:mod:`engine.filters`, off by default) smooths the output poses only; records keep
 the unfiltered estimate as ``raw_pose``.
 
@@ -70,8 +78,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import HandHullError, PoseError
-from .frame import FrameState, ReadAhead, rest_at, solver_options, solver_residual
-from .quality import LOST_OUTSIDE, LOST_RESIDUAL_MM, better, fit_quality, is_lost
+from .frame import FrameState, ReadAhead, SlackCarry, rest_at, solver_options, solver_residual
+from .quality import LOST_OUTSIDE, LOST_RESIDUAL_MM, better, fit_quality, frame_lost
 from .records import FrameRecord, SequenceResult
 
 RECOVERY = ("last_good", "rest", "none")
@@ -235,6 +243,7 @@ class SequenceJob:
         self._previous_lost = False
         self._before = None  # the frame before the previous one, when both were not lost (prediction)
         self._last_good = None
+        self.slack = SlackCarry()  # the LM's shape slack, frame to frame (module doc)
         self.cancelled = False
         self.finished = False
         self.started = None
@@ -367,6 +376,8 @@ class SequenceJob:
         if predicted and "tracking_iters" in takes and self.silhouettes is not False:
             many = len(self.cameras) >= PREDICTED_MANY_CAMERAS
             kw.setdefault("tracking_iters", PREDICTED_ITERS if many else PREDICTED_ITERS_FEW)
+        if "slack_start" in takes and self.slack.theta is not None:
+            kw.setdefault("slack_start", self.slack.start())
         if min_iter is not None:
             kw["max_iter"] = max(int(kw.get("max_iter", min_iter)), min_iter)
         return make_fit(cur.hull, self.rig, init=init, surface=self.surface, base=self.base, **kw)
@@ -391,7 +402,7 @@ class SequenceJob:
         res = cur.job.result()
         frames = forward_nb(self.rig, res.pose, self.base)
         outside, residual = fit_quality(cur.hull, self._quality_surface, frames)
-        why = self._lost(res, outside, residual)
+        why = frame_lost(res, outside, residual, self.lost_outside, self.lost_residual)
         lost = bool(why)
         if cur.best is None:
             cur.best = (res, outside, residual, cur.name, lost, why)
@@ -438,19 +449,6 @@ class SequenceJob:
             cur.name = name
             return
 
-    def _lost(self, res, outside, residual) -> str:
-        """The frame's lost rule (module doc): why the fit looks lost, ``""`` if it does not. A fit
-        of the silhouettes has its own verdict, a fit of the hull alone the hull rule at this
-        job's thresholds."""
-        if getattr(res, "fitted_to", "hull") == "silhouettes":
-            return res.lost_reason or ("lost" if res.lost else "")
-        if not is_lost(outside, residual, self.lost_outside, self.lost_residual):
-            return ""
-        return (
-            f"{100 * outside:.1f} % of the surface outside the voxel model, {residual:.2f} mm RMS "
-            f"outside (thresholds {100 * self.lost_outside:g} %, {self.lost_residual:g} mm)"
-        )
-
     def _end(self, cur):
         res, outside, residual, init_name, lost, why = cur.best
         raw = res.pose.copy()
@@ -477,6 +475,7 @@ class SequenceJob:
         self._previous, self._previous_lost = raw, lost
         if not lost:
             self._last_good = raw
+            self.slack.update(res)
         self._raw[cur.frame] = rec
         if self.filter is None:
             self._emit(cur.frame, raw)

@@ -100,6 +100,8 @@ class LMFit(SlackStage, Objective, GlobalSearch, Widening):
     slack : bool
         Free a few bounded segment lengths and thicknesses in a last joint stage (the shape slack,
         :mod:`engine.solvers.lm.slack`; silhouettes only, not with ``estimate_scale``).
+    slack_start : (n,) float64, optional
+        A tracker's carried slack (a result's ``slack``), refined briefly (``_slack_begin``).
     """
 
     solver = "lm"
@@ -127,6 +129,7 @@ class LMFit(SlackStage, Objective, GlobalSearch, Widening):
         history=True,
         prepared=None,
         slack=True,
+        slack_start=None,
     ):
         t_init = time.perf_counter()  # data preparation counts towards the time per frame
         if search not in ("auto", "always", "never"):
@@ -300,6 +303,7 @@ class LMFit(SlackStage, Objective, GlobalSearch, Widening):
             frames = forward_nb(rig, q0, self.base)
             check_frame_overlap(hull, pose_points_nb(frames, self.surface.local, self._vlink), bounds=bounds)
             self._begin_track(q0, 1.0)
+        self._slack_begin(slack_start)
         self._gen = self._run()
         try:
             next(self._gen)  # to the first iteration
@@ -490,4 +494,5 @@ class LMFit(SlackStage, Objective, GlobalSearch, Widening):
             hand_length_mm=float(self.rig.hand_length_mm * s),
             cost=float(cost),
             widened=self.widened,
+            slack=getattr(self, "slack_theta", None),
         )

@@ -20,11 +20,15 @@ class LMResult(FitResult):
     widened : bool
         The fit from rest looked lost after the normal search and the widened search ran
         (:mod:`engine.solvers.lm.widen`); ``lost`` says whether it still looks lost.
+    slack : (n,) float64 or None
+        The shape slack's final factors - 1 (:mod:`engine.solvers.lm.slack`), None without its
+        stage: what a tracker carries to the next frame (``LMFit(slack_start=...)``).
     """
 
     hand_length_mm: float = float("nan")
     cost: float = float("nan")
     widened: bool = False
+    slack: object = None
 
     def stats(self) -> dict:
         s = super().stats()

@@ -27,16 +27,26 @@ lengths) stay the kernels'. The normals are left as the rigid model's.
 How. The residual rows are the kernels' own (:func:`~.kernels_objective.silhouette_rows`); a row's
 derivative in its vertex's position is read from its root translation columns (the root's
 parent axes are orthonormal), and its slack columns are that derivative times the vertex's
-displacement directions. The slack is reset to 0 at every fit, starts after the schedule (and the
-widened search) has converged with the rigid model, and runs :data:`SLACK_ITERS` LM iterations
-at full resolution jointly with the pose, under the prior :data:`W_SLACK` (mm^2 of objective per
-unit factor^2).
+displacement directions. A fit's slack starts at 0, after the schedule (and the widened search)
+has converged with the rigid model, and runs :data:`SLACK_ITERS` LM iterations at full resolution
+jointly with the pose, under the prior :data:`W_SLACK` (mm^2 of objective per unit factor^2).
+
+Tracking (``slack_start``): a tracked sequence shows one person, so the tracker
+(:mod:`engine.tracking.sequence`) carries the last frame's slack into the next fit. That fit poses
+the model with it from its first iteration (the rigid schedule fits the pose with the carried
+shape held) and then refines it jointly with the pose in :data:`CARRIED_ITERS` accepted LM
+iteration(s) (at most :data:`CARRIED_TRIES` trials, each rejected one a cost evaluation alone),
+under the same prior: the same objective as the stage from 0, warm-started, so over the frames
+the carry follows what the full stage would find. The last trial point of either stage is
+evaluated without its Jacobian (only its cost decides), which leaves the stage from 0 bit for bit
+as it was. A fit that searches (from rest) ignores a carried slack.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ...errors import FitError
 from ...model.kinematics import forward_nb, pose_points_nb
 from ...model.surface import DIGITS
 from . import config as C
@@ -48,6 +58,9 @@ SLACK_BOUNDS = {"length": 0.12, "thickness": 0.15}
 W_SLACK = {"length": 2000.0, "thickness": 2000.0}
 #: Joint pose-and-slack LM iterations after the schedule (full resolution).
 SLACK_ITERS = 6
+#: The same from a carried slack (``slack_start``: the tracker's, engine.tracking.sequence):
+#: accepted iterations, and the trials they may take (a rejected trial costs a cost evaluation).
+CARRIED_ITERS, CARRIED_TRIES = 1, 3
 
 
 class ShapeSlack:
@@ -157,6 +170,20 @@ class SlackStage:
     turns it on; ``_theta`` is the current slack (None: the rigid model)."""
 
     _theta = None
+    _slack_start = None
+
+    def _slack_begin(self, start):
+        """Take the tracker's carried slack ``start`` ((n,) factors - 1, or None: the stage from 0).
+        A carried slack poses the model from the first iteration (the rigid schedule fits the
+        pose with it held), then :data:`CARRIED_ITERS` joint iterations refine it; ignored by a
+        fit that searches (from rest) or has no slack stage."""
+        if start is None or not self.slack or self.mode != "silhouette" or self.searching:
+            return
+        m = self._slack_model()
+        t = np.asarray(start, np.float64)
+        if t.shape != (m.n,) or not np.isfinite(t).all():
+            raise FitError(f"slack_start must be {m.n} finite numbers (the slack's factors - 1)")
+        self._slack_start = self._theta = np.clip(t, m.lo, m.hi)
 
     def _slack_model(self) -> ShapeSlack:
         m = self.__dict__.get("_slack_m")
@@ -236,6 +263,13 @@ class SlackStage:
         self._rows_key = None  # the buffers hold rows of this slack, which the key does not name
         return c, A, b
 
+    def _slack_cost(self, q, theta, stage):
+        """The objective of :meth:`_slack_normal_equations` at (q, theta), without the Jacobian."""
+        self._theta = theta
+        c = self._normal_equations(q, 1.0, stage, jacobian=False)[0]
+        self._rows_key = None
+        return c + 0.5 * float(self._slack_model().prior @ (theta * theta))
+
     def _slack_vertex_index(self, frames, stage):
         """The surface vertex of each of the kernel's vertices (the objective's ``_rows_at``: the
         stage's model subset, then the arm beyond the hull's cut left out)."""
@@ -252,12 +286,14 @@ class SlackStage:
         return pose_points_nb(frames, m.local(self.surface.local, self._theta), self._vlink)
 
     def _slack_stage(self, iters=None):
-        """Generator: the joint pose-and-slack LM (module doc) from the current pose, slack 0,
-        for ``iters`` iterations (default :data:`SLACK_ITERS`)."""
-        iters = SLACK_ITERS if iters is None else int(iters)
+        """Generator: the joint pose-and-slack LM (module doc) from the current pose and the
+        carried slack (``_slack_start``) or 0, for ``iters`` iterations (default
+        :data:`CARRIED_ITERS` or :data:`SLACK_ITERS`)."""
+        carried = self._slack_start is not None
+        iters = (CARRIED_ITERS if carried else SLACK_ITERS) if iters is None else int(iters)
         m = self._slack_model()
         stage = self.stages[-1]
-        theta = np.zeros(m.n)
+        theta = self._slack_start.copy() if carried else np.zeros(m.n)
         q = self._q.copy()
         P = self.P
         lo = np.concatenate([self._lo, m.lo])
@@ -265,8 +301,11 @@ class SlackStage:
         bounded = np.concatenate([self._bounded, np.ones(m.n, bool)])
         cur = self._slack_normal_equations(q, theta, stage)
         lam = C.LAMBDA_START
-        for _ in range(iters):
+        it = tries = 0  # accepted (carried) or all (from 0) iterations; trials
+        while it < iters and tries < (CARRIED_TRIES if carried else iters):
             yield
+            tries += 1
+            it += 0 if carried else 1
             cost, A, b = cur
             x = np.concatenate([q, theta])
             free = ~(bounded & (((x <= lo + 1e-9) & (b > 0)) | ((x >= hi - 1e-9) & (b < 0))))
@@ -283,9 +322,14 @@ class SlackStage:
             delta[idx] = step
             q2, _ = self.apply_step(q, 1.0, delta[:P])
             t2 = np.clip(theta + delta[P:], m.lo, m.hi)
-            new = self._slack_normal_equations(q2, t2, stage)
+            last = it + (1 if carried else 0) >= iters  # the last (accepted) iteration
+            if last:  # its trial point needs its cost alone
+                new = (self._slack_cost(q2, t2, stage), None, None)
+            else:
+                new = self._slack_normal_equations(q2, t2, stage)
             self.iteration += 1
             if new[0] <= cost:
+                it += 1 if carried else 0
                 moved = float(np.abs(q2 - q).max())
                 rel = (cost - new[0]) / max(cost, 1e-12)
                 q, theta, cur = q2, t2, new
@@ -300,3 +344,4 @@ class SlackStage:
         self._q = q
         self._cur = None
         self.slack_values = dict(zip(m.names, (1.0 + theta).tolist()))
+        self.slack_theta = theta.copy()
