@@ -37,9 +37,18 @@ $(STAMP): requirements.txt pyproject.toml | $(PY)
 
 venv: $(STAMP)  ## create .venv with the pinned packages (and the `handhull` command)
 
-test: $(STAMP) .venv-bpy$(BPY_CI)/.installed  ## install and run the whole test suite (bpy 5.0.1), then the add-on tests on bpy 4.2 LTS
-	$(PY) -m pytest --durations=25
-	$(PY) tools/test_blender.py .venv-bpy$(BPY_CI) -- --ignore=tests/addon/test_photoreal.py
+# make test on 2 cores (README "Blender versions"): the two venvs install side by side; the
+# kernels compile once (python -m engine warmup fills numba's cache, which each pytest worker would
+# otherwise fill again while collecting, both writing the same index files); each pytest runs on
+# TEST_WORKERS workers (pytest-xdist), a test file on one worker, so a module's fixtures run once.
+TEST_WORKERS ?= 2
+XDIST := -n $(TEST_WORKERS) --dist loadfile
+
+test:  ## install and run the whole test suite (bpy 5.0.1), then the add-on tests on bpy 4.2 LTS
+	@$(MAKE) --no-print-directory -j2 $(STAMP) .venv-bpy$(BPY_CI)/.installed
+	$(PY) -m engine warmup
+	$(PY) -m pytest $(XDIST) --durations=25
+	$(PY) tools/test_blender.py .venv-bpy$(BPY_CI) -- $(XDIST) --ignore=tests/addon/test_photoreal.py
 
 test-blender: $(STAMP) $(BPY_OTHER:%=.venv-bpy%/.installed)  ## the add-on tests, installed zip included, on bpy 4.2 LTS, 4.5 LTS and 5.0
 	$(PY) tools/test_blender.py $(BPY_OTHER:%=.venv-bpy%) $(VENV)

@@ -22,6 +22,8 @@ does with cv2) is an abi3 wheel: one file per platform serves both Python versio
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import importlib.util
 import re
 import shutil
@@ -77,29 +79,43 @@ def excluded_matcher(manifest_text: str):
     return module.PathPatternMatch(list(patterns)).test_path
 
 
+@contextlib.contextmanager
+def _locked(path: Path):
+    """Hold an exclusive lock on ``path``: two builds at once (``make test`` runs two Blenders
+    side by side) share one wheel cache, and pip reuses a file it finds there even while the other
+    build's pip is still writing it."""
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
 def download_wheels(platform: str, cache: Path) -> list:
     """Download (or reuse) the platform's wheels for every Python version; returns their paths."""
     tags, packages = PLATFORMS[platform]
     dest = cache / platform
     dest.mkdir(parents=True, exist_ok=True)
-    for py in PYTHONS:
-        cmd = [
-            sys.executable,
-            "-m",
-            "pip",
-            "download",
-            "--disable-pip-version-check",
-            "-q",
-            "--only-binary=:all:",
-            "--no-deps",
-            "--python-version",
-            py,
-            "-d",
-            str(dest),
-        ]
-        for t in tags:
-            cmd += ["--platform", t]
-        subprocess.run(cmd + list(packages), check=True)
+    with _locked(cache / f".{platform}.lock"):
+        for py in PYTHONS:
+            cmd = [
+                sys.executable,
+                "-m",
+                "pip",
+                "download",
+                "--disable-pip-version-check",
+                "-q",
+                "--only-binary=:all:",
+                "--no-deps",
+                "--python-version",
+                py,
+                "-d",
+                str(dest),
+            ]
+            for t in tags:
+                cmd += ["--platform", t]
+            subprocess.run(cmd + list(packages), check=True)
     names = {p.split("==")[0].replace("-", "_") for p in packages}
     versions = {p.split("==")[0].replace("-", "_"): p.split("==")[1] for p in packages}
     wheels = []
