@@ -18,7 +18,9 @@ WIDEN_MIN_ITERS, never past the fit's ``max_iter``), tries in order:
    gets the finger search only if its coarse objective is within TURN_KEEP times the kept fit's
    (a right orientation's turns score several times worse, so this costs about 30 coarse LM
    iterations when it finds nothing);
-1. *the fingers' joint hypotheses* at the refined orientation: every combination of HAND_CURLS
+1. *the fingers' joint hypotheses* in the place of the best fit so far (the turn's, when it
+   refined to a lower objective: a hand fitted turned over has its fingers wrong too, and the
+   hypotheses placed on the normal path's fit could not find them): every combination of HAND_CURLS
    (straight, a third, two thirds, fully curled; DIP about 2/3 PIP) for the four fingers at once,
    abductions 0, is scored (256 objective evaluations without a Jacobian, about the time of 80 LM
    iterations); each of the HAND_TRY best gets a short LM on everything (HAND_ITERS), then the
@@ -189,8 +191,11 @@ class Widening:
         k = max(len(self.stages) - 2, 0)
         st, s, kept = self.stages[k], self._s, self._q.copy()  # each attempt moves the track
         yield self._turn_search(kept, self._search_stage, s), 0
-        for q in self._hand_starts(kept, st, s):
-            yield self._hand_search(q, st, s), k
+        # the joint hypotheses in the place of the best fit so far: the turn may have righted the
+        # orientation (a hand turned over, fingers wrong: seed 7 organic pose 20)
+        at, s_at = self._widen_best[1].copy(), self._widen_best[2]
+        for q in self._hand_starts(at, st, s_at):
+            yield self._hand_search(q, st, s_at), k
         # the normal search's short fits by objective, then the kept starts it never reached
         pool = [(c, q) for c, _, q in sorted(self._search_finals, key=lambda t: (t[0], t[1]))]
         pool += [(None, q) for _, _, _, q in self._candidates[self._search_reached :]]
@@ -213,6 +218,7 @@ class Widening:
         limit = min(used + max(C.WIDEN_MIN_ITERS, int(C.WIDEN_FACTOR * used)), self.max_iter - 1)
         best = (cost, self._q.copy(), self._s, self.converged)
         self.widened = True
+        self._widen_best = best  # what the attempts that start from the best so far read
         self._widen_from = (used, cost, best[1].copy())  # the normal path's end (tests, benchmarks)
         for start, k in self._attempts():
             ok, q = yield from self._within(start, limit)
@@ -226,6 +232,7 @@ class Widening:
                 break
             if c < best[0]:
                 best = (c, self._q.copy(), self._s, self.converged)
+                self._widen_best = best
             if self._final_gate is not None and best[0] <= self._final_gate:
                 break  # found: the final objective of a hand that fits (the final gate)
         # the polish: the kept fit's fingers searched once more one level below full resolution,
