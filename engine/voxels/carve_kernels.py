@@ -335,19 +335,18 @@ def _affine_frame(xm, ym, zm, e00, e01, e02, e10, e11, e12, e20, e21, e22, fx, f
 
 
 @njit(cache=True, inline="always")
+def _edges(E, c):
+    """Camera ``c``'s child edges in its frame, ``E[c]`` row by row as 9 scalars."""
+    r0, r1, r2 = E[c, 0], E[c, 1], E[c, 2]
+    return r0[0], r0[1], r0[2], r1[0], r1[1], r1[2], r2[0], r2[1], r2[2]
+
+
+@njit(cache=True, inline="always")
 def _parent_affine(E, base, intr, c, fi, fj, fk, near):
     """:func:`_affine_frame` of the parent whose lowest corner is lattice point (fi, fj, fk) (in
     child edges) in camera ``c``: the parent's centre is that corner plus one child edge along
     each axis. The one place both classifiers compute it, so their boxes agree bit for bit."""
-    e00 = E[c, 0, 0]
-    e01 = E[c, 0, 1]
-    e02 = E[c, 0, 2]
-    e10 = E[c, 1, 0]
-    e11 = E[c, 1, 1]
-    e12 = E[c, 1, 2]
-    e20 = E[c, 2, 0]
-    e21 = E[c, 2, 1]
-    e22 = E[c, 2, 2]
+    e00, e01, e02, e10, e11, e12, e20, e21, e22 = _edges(E, c)
     x0 = base[c, 0] + fi * e00 + fj * e10 + fk * e20
     y0 = base[c, 1] + fi * e01 + fj * e11 + fk * e21
     z0 = base[c, 2] + fi * e02 + fj * e12 + fk * e22
@@ -419,15 +418,7 @@ def _classify_block(
         ntests[q] = 0
     for c in range(base.shape[0]):
         bit = np.int64(1) << c
-        e00 = E[c, 0, 0]
-        e01 = E[c, 0, 1]
-        e02 = E[c, 0, 2]
-        e10 = E[c, 1, 0]
-        e11 = E[c, 1, 1]
-        e12 = E[c, 1, 2]
-        e20 = E[c, 2, 0]
-        e21 = E[c, 2, 1]
-        e22 = E[c, 2, 2]
+        e00, e01, e02, e10, e11, e12, e20, e21, e22 = _edges(E, c)
         fx = intr[c, 0]
         fy = intr[c, 1]
         cx = intr[c, 2]

@@ -494,5 +494,5 @@ class LMFit(SlackStage, Objective, GlobalSearch, Widening):
             hand_length_mm=float(self.rig.hand_length_mm * s),
             cost=float(cost),
             widened=self.widened,
-            slack=getattr(self, "slack_theta", None),
+            slack=self.slack_theta,
         )

@@ -171,6 +171,7 @@ class SlackStage:
 
     _theta = None
     _slack_start = None
+    slack_theta = None  # the slack stage's final factors - 1 (None before it ran)
 
     def _slack_begin(self, start):
         """Take the tracker's carried slack ``start`` ((n,) factors - 1, or None: the stage from 0).
