@@ -2,7 +2,8 @@
 
 Owns the benchmark scene: the simulated motion of :mod:`engine.motion` (120 frames, open hand ->
 fist -> pointing with mild global motion), 8 (or ``cameras``) "sphere" cameras at 500 mm, 640x480,
-masks simulated and PNG-encoded in memory before timing: rendering is not counted, PNG decoding
+masks simulated and PNG-encoded in memory before timing (as :func:`engine.capture.masks.save_masks`
+writes them, :func:`~engine.capture.masks.encode_mask`): rendering is not counted, PNG decoding
 is (each frame's masks are decoded as :func:`engine.capture.masks.load_masks` reads a frame's
 files, in the tracker's mask callable, read ahead on a thread while the frame before is carved and
 fitted, as the tracker reads a masks folder). Each row tracks the whole motion with
@@ -47,9 +48,8 @@ def _decoder(encoded):
 def run_bench_track(levels=LEVELS, n_frames=N_FRAMES, solver=None, solver_options=None, cameras=None) -> list:
     """Track the simulated motion at each level; returns one dict per level (see the module doc).
     ``cameras``: the layout's camera count (default 8)."""
-    import cv2
-
     from ..cameras.camera import make_layout
+    from ..capture.masks import encode_mask
     from ..model.kinematics import forward_nb
     from ..model.rig import load_rig
     from ..model.surface import build_surface, posed_keypoints
@@ -63,7 +63,7 @@ def run_bench_track(levels=LEVELS, n_frames=N_FRAMES, solver=None, solver_option
     cams = make_layout(kind, count, radius, w, h)
     truth = motion(rig, n_frames)
     masks = simulated_masks(rig, truth, cams, surface=surface)
-    encoded = [[cv2.imencode(".png", m)[1] for m in fr] for fr in masks]
+    encoded = [[encode_mask(m) for m in fr] for fr in masks]  # as save_masks writes the files
     del masks
     frames = list(range(1, n_frames + 1))
     finger = rig.dof_link != 0

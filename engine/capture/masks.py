@@ -1,4 +1,7 @@
-"""Silhouette masks on disk: ``<folder>/<camera name>.png``, 8-bit, 255 = hand, 0 = background.
+"""Silhouette masks on disk: ``<folder>/<camera name>.png``, 255 = hand, 0 = background.
+
+The engine writes masks as one-bit PNGs (:func:`encode_mask`, :data:`MASK_PNG_PARAMS`), which any
+PNG reader returns as 8-bit 0/255; it reads any 8-bit or 16-bit PNG (below).
 
 In memory a mask is a (height, width) uint8 array indexed [row, col], row 0 at the top; any
 non-zero pixel counts as hand when read. Sequences use ``<folder>/<camera name>/<frame:06d>.png``.
@@ -183,14 +186,45 @@ def check_masks(masks, cameras) -> list:
     return [m > 0 for m in validate_masks(masks, cameras)]
 
 
+#: OpenCV's PNG parameters for a mask the engine writes: one bit a pixel (bilevel), zlib level 3.
+#: Read back (OpenCV, libpng, Blender) it is the 8-bit 0/255 mask. Measured on `bench track`'s
+#: 640x480 masks, one thread's CPU a mask: decoding 0.63 ms against 2.0 ms for OpenCV's default
+#: 8-bit PNG (its RLE strategy, the rows' filters to undo), encoding 0.39 ms against 0.84, about
+#: 1.3 kB against 2.4 kB.
+MASK_PNG_PARAMS = (cv2.IMWRITE_PNG_BILEVEL, 1, cv2.IMWRITE_PNG_COMPRESSION, 3)
+
+
+def _mask_u8(mask) -> np.ndarray:
+    m = np.asarray(mask)
+    if m.ndim != 2 or not m.size:
+        raise MaskError(f"a mask is a non-empty (h, w) array, got shape {m.shape}")
+    out = (m > 0).view(np.uint8)
+    out *= 255
+    return out
+
+
+def encode_mask(mask) -> np.ndarray:
+    """A mask's PNG file content as the engine writes it (:data:`MASK_PNG_PARAMS`; values > 0 are
+    hand) -> 1-d uint8 bytes; :func:`decode_mask` returns the 0/255 mask."""
+    ok, buf = cv2.imencode(".png", _mask_u8(mask), MASK_PNG_PARAMS)
+    if not ok:
+        raise OutputError("cannot encode the mask as PNG")
+    return buf.ravel()
+
+
+def write_mask(path, mask) -> bool:
+    """Write one mask PNG (:func:`encode_mask`'s format) to ``path``; False when OpenCV cannot."""
+    return bool(cv2.imwrite(str(path), _mask_u8(mask), MASK_PNG_PARAMS))
+
+
 def save_masks(folder, cameras, masks, frame: int | None = None) -> list:
-    """Write masks as PNGs (see module doc); returns the paths."""
+    """Write masks as PNGs (:func:`write_mask`, see the module doc); returns the paths."""
     folder = Path(folder)
     paths = []
     for cam, m in zip(cameras, masks):
         p = folder / (f"{cam.name}.png" if frame is None else f"{cam.name}/{frame:06d}.png")
         p.parent.mkdir(parents=True, exist_ok=True)
-        if not cv2.imwrite(str(p), np.where(np.asarray(m) > 0, 255, 0).astype(np.uint8)):
+        if not write_mask(p, m):
             raise OutputError(f"cannot write mask {p}")
         paths.append(p)
     return paths

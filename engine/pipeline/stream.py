@@ -14,8 +14,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import cv2
-import numpy as np
 
+from ..capture.masks import write_mask
 from ..capture.silhouettes import cut, learn_background
 from ..errors import MaskError, OutputError
 from ..io.atomic import atomic_file
@@ -106,5 +106,5 @@ def _thumb(img):
 
 def _write_mask(path, mask) -> None:
     with atomic_file(path) as tmp:
-        if not cv2.imwrite(str(tmp), np.where(mask > 0, 255, 0).astype(np.uint8)):
+        if not write_mask(tmp, mask):
             raise OutputError(f"cannot write mask {path}")

@@ -77,3 +77,33 @@ def test_read_masks_keeps_order_and_the_first_error(threads, tmp_path, monkeypat
         M.read_masks(paths)
     with pytest.raises(MaskError, match="mask #1 is not"):
         M.decode_masks([bufs[0], b"garbage", b"more garbage"])
+
+
+@pytest.mark.parametrize("shape", [(37, 53), (480, 640), (5, 8), (9, 1)])
+def test_written_masks_read_back_the_same(shape, tmp_path):
+    """The engine's one-bit mask PNG (save_masks, encode_mask) reads back as the 0/255 mask of
+    the values > 0, in OpenCV's 8-bit read as in read_mask / decode_mask, any width (rows packed
+    to bytes)."""
+    rng = np.random.default_rng(shape[1])
+    m = (rng.random(shape) < 0.4).astype(np.uint8) * rng.integers(1, 256, shape, dtype=np.uint8)
+    want = np.where(m > 0, 255, 0).astype(np.uint8)
+    buf = M.encode_mask(m)
+    assert buf.dtype == np.uint8 and buf.ndim == 1
+    raw = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    assert raw.dtype == np.uint8 and np.array_equal(raw, want)  # any 8-bit reader: 0/255
+    assert np.array_equal(M.decode_mask(buf), want)
+    assert np.array_equal(M.decode_mask(M.encode_mask(m > 0)), want)  # bool masks too
+
+    class Cam:
+        name = "c0"
+
+    (path,) = M.save_masks(tmp_path, [Cam()], [m])
+    assert path.read_bytes() == buf.tobytes()
+    assert np.array_equal(M.read_mask(path), want)
+
+
+def test_encode_mask_refuses_a_non_mask():
+    with pytest.raises(MaskError, match="non-empty"):
+        M.encode_mask(np.zeros((4, 4, 3), np.uint8))
+    with pytest.raises(MaskError, match="non-empty"):
+        M.encode_mask(np.zeros((0, 4), np.uint8))
