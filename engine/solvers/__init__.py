@@ -11,6 +11,7 @@ cameras' frame.
 
 from __future__ import annotations
 
+import functools
 import inspect
 
 from ..errors import FitError, HandHullError
@@ -27,9 +28,16 @@ SOLVERS = {"lm": LMFit, "torque": TorqueFit}
 _SHARED = ("self", "hull", "rig", "init", "surface", "base", "masks", "cameras")
 
 
+@functools.cache
+def _parameters(cls) -> tuple:
+    """The parameter names of a solver class's ``__init__`` (cached: ``inspect.signature`` took
+    about a millisecond a call, twice a fit, and a tracker makes a fit a frame)."""
+    return tuple(inspect.signature(cls.__init__).parameters)
+
+
 def _options(cls) -> list:
     """The keyword options of a solver class, in its signature's order."""
-    return [n for n in inspect.signature(cls.__init__).parameters if n not in _SHARED]
+    return [n for n in _parameters(cls) if n not in _SHARED]
 
 
 def run_to_end(job, callback=None):
@@ -73,7 +81,7 @@ def make_fit(
                 f"the {solver} solver has no option {name!r}{where}; its options: {', '.join(own)}"
             )
     kwargs = dict(init=init, surface=surface, base=base, **options)
-    if "masks" in inspect.signature(cls.__init__).parameters:
+    if "masks" in _parameters(cls):
         kwargs.update(masks=masks, cameras=cameras)
     return cls(hull, rig, **kwargs)
 

@@ -134,7 +134,10 @@ class Hull:
         """(2, 3) min and max corner of the occupied voxels, mm (NaN when empty)."""
         if self.is_empty:
             return np.full((2, 3), np.nan)
-        return self.origin_mm + np.stack([self.ijk.min(0), self.ijk.max(0) + 1]) * self.voxel_size_mm
+        from .octree_kernels import ijk_range
+
+        lo, hi = ijk_range(np.ascontiguousarray(self.ijk))
+        return self.origin_mm + np.stack([lo, hi + 1]) * self.voxel_size_mm
 
     def summary(self) -> str:
         s = self.stats
@@ -157,11 +160,13 @@ class Hull:
                 lo = np.zeros(3, np.int64)
                 occ = np.zeros((1, 1, 1), np.uint8)
             else:
-                lo = self.ijk.min(0).astype(np.int64) - margin
-                shape = tuple(int(v) for v in self.ijk.max(0).astype(np.int64) + 1 + margin - lo)
-                occ = np.zeros(shape, np.uint8)
-                rel = (self.ijk - lo).astype(np.intp)
-                occ[rel[:, 0], rel[:, 1], rel[:, 2]] = 1
+                from .octree_kernels import ijk_range, occupancy
+
+                ijk = np.ascontiguousarray(self.ijk)
+                lo, hi = ijk_range(ijk)
+                lo -= margin
+                shape = tuple(int(v) for v in hi + 1 + margin - lo)
+                occ = occupancy(ijk, lo, *shape)
             g = {"g0": np.ascontiguousarray(self.origin_mm + lo * h), "occ": occ}
             self._cache["grid"] = g
         return g

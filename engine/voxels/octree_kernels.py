@@ -115,3 +115,32 @@ def assemble_voxels(node_ijk, node_state, level_start, keep_partial):
                         out[o, 2] = k0 + c
                         o += 1
     return out
+
+
+@njit(cache=True)
+def ijk_range(ijk):
+    """(lo (3,) int64, hi (3,) int64): the per-axis minimum and maximum of the (n >= 1, 3) voxel
+    indices, in one pass over the rows (numpy's reduction along the short axis is many times
+    slower)."""
+    lo = np.empty(3, np.int64)
+    hi = np.empty(3, np.int64)
+    for a in range(3):
+        lo[a] = ijk[0, a]
+        hi[a] = ijk[0, a]
+    for q in range(1, ijk.shape[0]):
+        for a in range(3):
+            v = ijk[q, a]
+            if v < lo[a]:
+                lo[a] = v
+            if v > hi[a]:
+                hi[a] = v
+    return lo, hi
+
+
+@njit(cache=True)
+def occupancy(ijk, lo, shape0, shape1, shape2):
+    """(shape0, shape1, shape2) uint8 grid, 1 at every voxel ``ijk - lo`` (all inside), else 0."""
+    occ = np.zeros((shape0, shape1, shape2), np.uint8)
+    for q in range(ijk.shape[0]):
+        occ[ijk[q, 0] - lo[0], ijk[q, 1] - lo[1], ijk[q, 2] - lo[2]] = 1
+    return occ

@@ -103,3 +103,40 @@ def test_cell_floor_is_the_division_floor_near_every_face():
         assert np.array_equal(got, np.floor(d / h)), h
         wrong_by_multiplying += int((np.floor(d * inv) != np.floor(d / h)).sum())
     assert wrong_by_multiplying > 0  # the cases the division fallback is there for
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_occupancy_grid_and_bounds_are_numpys(seed):
+    """Hull's grid and bounds (one-pass kernels) are the numpy statement of them: the voxels'
+    per-axis min and max, the margin, a 1 at every voxel; negative indices and one voxel too."""
+    from engine.voxels.hull import GRID_MARGIN_MM
+
+    rng = np.random.default_rng(seed)
+    n = (1, 57, 400)[seed]
+    ijk = np.unique(rng.integers(-40, 60, (n, 3)), axis=0).astype(np.int32)
+    rng.shuffle(ijk)
+    z = np.zeros(0, np.int8)
+    h = 2.0
+    hull = Hull(
+        voxel_size_mm=h,
+        origin_mm=np.array([-20.0, 5.0, 3.0]),
+        level=8,
+        root_edge_mm=512.0,
+        partial="keep",
+        ijk=ijk,
+        node_level=z,
+        node_ijk=np.zeros((0, 3), np.int32),
+        node_state=z,
+        node_child=np.zeros(0, np.int32),
+        level_start=np.zeros(10, np.int64),
+        stats={},
+    )
+    margin = max(2, int(np.ceil(GRID_MARGIN_MM / h)))
+    lo = ijk.min(0).astype(np.int64) - margin
+    want = np.zeros(tuple(ijk.max(0).astype(np.int64) + 1 + margin - lo), np.uint8)
+    want[tuple((ijk - lo).T)] = 1
+    g0, occ = hull.occupancy_grid()
+    assert occ.dtype == np.uint8 and np.array_equal(occ, want)
+    assert np.array_equal(g0, hull.origin_mm + lo * h)
+    want_b = hull.origin_mm + np.stack([ijk.min(0), ijk.max(0) + 1]) * h
+    assert np.array_equal(hull.bounds_mm(), want_b)
