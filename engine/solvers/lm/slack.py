@@ -51,6 +51,7 @@ from ...model.kinematics import forward_nb, pose_points_nb
 from ...model.surface import DIGITS
 from . import config as C
 from .kernels_fit import solve_spd
+from .kernels_slack import dense_pose_columns, frame_moves, root_gradient, slack_columns
 
 #: Bounds of the slack (factor - 1): lengths and thickness, the generated subjects' ranges.
 SLACK_BOUNDS = {"length": 0.12, "thickness": 0.15}
@@ -124,6 +125,8 @@ class ShapeSlack:
                     out.append((int(self.len_param[p]), c, p))
                 c, p = p, self.parents[p]
             self.chain.append(out)
+        flat = np.array([(L, k, c, p) for L, ch in enumerate(self.chain) for k, c, p in ch], np.int64)
+        self._ch = tuple(np.ascontiguousarray(a) for a in flat.reshape(-1, 4).T)  # the kernels' chains
 
     def local(self, surface_local, theta):
         """The vertices in their links' frames with the slack ``theta`` (n,) applied."""
@@ -148,19 +151,22 @@ class ShapeSlack:
     def columns(self, frames, vidx, vlink, grad):
         """Slack columns (m, n) of rows whose vertex ``vidx`` (m,) on link ``vlink`` (m,) has the
         position derivative ``grad`` (m, 3) (world), at the posed (shifted) ``frames``."""
-        m = len(vidx)
-        T = np.zeros((len(frames), self.n, 3))  # per link: how its frame moves per parameter
-        for link, chain in enumerate(self.chain):
-            for k, c, p in chain:
-                T[link, k] = frames[p, :3, :3] @ self.offset[c]
-        Js = np.einsum("mi,mki->mk", grad, T[vlink])
-        gl = np.einsum("mi,mij->mj", grad, frames[vlink, :3, :3])  # grad in the link's frame
-        rows = np.arange(m)
-        lp, tp = self.v_lp[vidx], self.v_tp[vidx]
-        ok = lp >= 0
-        Js[rows[ok], lp[ok]] += np.einsum("mi,mi->m", gl[ok], self.v_len[vidx[ok]])
-        ok = tp >= 0
-        Js[rows[ok], tp[ok]] += np.einsum("mi,mi->m", gl[ok], self.v_th[vidx[ok]])
+        frames = np.ascontiguousarray(frames)
+        T = np.empty((len(frames), self.n, 3))  # per link: how its frame moves per parameter
+        frame_moves(frames, *self._ch, self.offset, T)
+        Js = np.empty((len(vidx), self.n))
+        slack_columns(
+            frames,
+            np.ascontiguousarray(vidx, np.int64),
+            np.ascontiguousarray(vlink, np.int64),
+            np.ascontiguousarray(grad, np.float64),
+            T,
+            self.v_lp,
+            self.v_tp,
+            self.v_len,
+            self.v_th,
+            Js,
+        )
         return Js
 
 
@@ -233,9 +239,8 @@ class SlackStage:
             J = np.concatenate([R["J"][cam, :k] for cam, k in sel])
             ids = np.concatenate([R["id"][cam, :k] for cam, k in sel])
             v = vidx[np.where(kind == 0, ids, ids % len(vidx))]
-            grad = np.zeros((len(r), 3))  # d r / d vertex, from the root translation columns
-            for a, col in enumerate(self._root_loc):
-                grad += np.where(cols == col, J, 0.0).sum(axis=1)[:, None] * self._root_loc_axes[a]
+            grad = np.empty((len(r), 3))  # d r / d vertex, from the root translation columns
+            root_gradient(cols, J, self._root_loc, np.ascontiguousarray(self._root_loc_axes), grad)
             Js = m.columns(frames, v, self._vlink[v], grad)
             u = r * r
             cp2, c2 = float(stage.cauchy_push) ** 2, float(stage.cauchy) ** 2
@@ -246,11 +251,8 @@ class SlackStage:
             b[P:] += wJs.T @ r
             # the cross block: the rows' sparse pose columns (unique within a row) against their
             # slack columns
-            Jq = np.zeros((len(r), P + 1))
-            rows = np.arange(len(r))
-            cc = np.where(cols < 0, P, cols)
-            for j in range(cols.shape[1]):
-                Jq[rows, cc[:, j]] += J[:, j]
+            Jq = np.empty((len(r), P + 1))
+            dense_pose_columns(cols, J, P, Jq)
             A[:P, P:] = Jq[:, :P].T @ wJs
         A[P:, :P] = A[:P, P:].T
         pr, pj = self._prior_terms(q)
