@@ -9,6 +9,7 @@ small array calls a stage evaluation (about 3 ms of a tracked frame's 2,700 rows
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
 
@@ -84,3 +85,28 @@ def dense_pose_columns(cols, J, P, out):
         for j in range(w):
             c = cols[i, j]
             out[i, P if c < 0 else c] += J[i, j]
+
+
+@njit(cache=True)
+def shift_frames(frames, parents, len_param, offset, theta, out):
+    """``out`` = ``frames`` with every link's origin moved by its ancestors' lengths: ``move[i] =
+    move[parent] + theta[k] (R_parent offset[i])`` for the parent's length parameter k (when it
+    has one and ``theta[k]`` is not 0), links in order (parents first)."""
+    nl = frames.shape[0]
+    out[:] = frames
+    move = np.zeros((nl, 3))
+    for i in range(nl):
+        p = parents[i]
+        if p < 0:
+            continue
+        for r in range(3):
+            move[i, r] = move[p, r]
+        k = len_param[p]
+        if k >= 0 and theta[k] != 0.0:
+            t = theta[k]
+            for r in range(3):
+                f = frames[p, r]
+                move[i, r] += t * (f[0] * offset[i, 0] + f[1] * offset[i, 1] + f[2] * offset[i, 2])
+    for i in range(nl):
+        for r in range(3):
+            out[i, r, 3] += move[i, r]

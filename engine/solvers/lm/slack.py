@@ -51,7 +51,7 @@ from ...model.kinematics import forward_nb, pose_points_nb
 from ...model.surface import DIGITS
 from . import config as C
 from .kernels_fit import solve_spd
-from .kernels_slack import dense_pose_columns, frame_moves, root_gradient, slack_columns
+from .kernels_slack import dense_pose_columns, frame_moves, root_gradient, shift_frames, slack_columns
 
 #: Bounds of the slack (factor - 1): lengths and thickness, the generated subjects' ranges.
 SLACK_BOUNDS = {"length": 0.12, "thickness": 0.15}
@@ -99,7 +99,8 @@ class ShapeSlack:
         self.th_param = np.full(nl, -1, np.int64)  # link -> its digit's thickness parameter
         for i in links:
             self.th_param[i] = self.n_len + digits.index(rig.link_names[i].split(".")[0])
-        self.parents = np.asarray(rig.parents)
+        self.parents = np.ascontiguousarray(rig.parents, np.int64)
+        self._local = None  # (key, surface_local, result) of the last local()
         # a link's head in its parent's frame: a length factor of the parent scales it
         self.offset = np.array([rig.rest_rel[i][:3, 3] for i in range(nl)])
         # per vertex, in its link's frame: the displacement per unit length / thickness factor
@@ -129,23 +130,23 @@ class ShapeSlack:
         self._ch = tuple(np.ascontiguousarray(a) for a in flat.reshape(-1, 4).T)  # the kernels' chains
 
     def local(self, surface_local, theta):
-        """The vertices in their links' frames with the slack ``theta`` (n,) applied."""
+        """The vertices in their links' frames with the slack ``theta`` (n,) applied. The last
+        result is kept (a stage poses the model several times at one slack): the same array
+        for the same ``surface_local`` object and ``theta`` values; treat it as read-only."""
+        key = (id(surface_local), np.asarray(theta, np.float64).tobytes())
+        last = self._local
+        if last is not None and last[0] == key and last[1] is surface_local:
+            return last[2]
         t = np.append(theta, 0.0)  # index -1: no parameter
-        return surface_local + t[self.v_lp, None] * self.v_len + t[self.v_tp, None] * self.v_th
+        out = surface_local + t[self.v_lp, None] * self.v_len + t[self.v_tp, None] * self.v_th
+        self._local = (key, surface_local, out)
+        return out
 
     def shift(self, frames, theta):
         """The link frames (n_links, 4, 4) with every joint moved by its ancestors' lengths."""
-        out = frames.copy()
-        move = np.zeros((len(frames), 3))
-        for i in range(len(frames)):
-            p = self.parents[i]
-            if p < 0:
-                continue
-            move[i] = move[p]
-            k = self.len_param[p]
-            if k >= 0 and theta[k] != 0.0:
-                move[i] += theta[k] * (frames[p, :3, :3] @ self.offset[i])
-        out[:, :3, 3] += move
+        frames = np.ascontiguousarray(frames, np.float64)
+        out = np.empty_like(frames)
+        shift_frames(frames, self.parents, self.len_param, self.offset, np.asarray(theta, np.float64), out)
         return out
 
     def columns(self, frames, vidx, vlink, grad):
