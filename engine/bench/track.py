@@ -5,7 +5,7 @@ fist -> pointing with mild global motion), 8 (or ``cameras``) "sphere" cameras a
 masks simulated and PNG-encoded in memory before timing (as :func:`engine.capture.masks.save_masks`
 writes them, :func:`~engine.capture.masks.encode_mask`): rendering is not counted, PNG decoding
 is (each frame's masks are decoded as :func:`engine.capture.masks.load_masks` reads a frame's
-files, in the tracker's mask callable, read ahead on a thread while the frame before is carved and
+files, in the tracker's mask callable, read ahead on a thread while the frame before is
 fitted, as the tracker reads a masks folder). Each row tracks the whole motion with
 :class:`engine.tracking.sequence.SequenceJob` at one octree level, decoding, carving and fitting
 included, after a warm-up run of three frames (numba compiled and cached). Reported: frames per

@@ -63,7 +63,7 @@ class FrameState:
 
 
 class ReadAhead:
-    """A frame's masks read on a thread while the tracker carves and fits the frame before.
+    """A frame's masks read on a thread while the tracker fits the frame before (started once it is carved).
 
     ``get(frame)`` returns ``read(frame)``, waiting for it when it is being read ahead, else
     reading it now; ``ahead(next_frame)`` starts reading ``next_frame`` on one thread.

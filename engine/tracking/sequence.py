@@ -7,8 +7,8 @@ are the engine's (mm, degrees), the world frame is the cameras'. This is the one
 ``on_record``) all drive it.
 
 Per frame: load the masks (``<folder>/<camera name>/<frame:06d>.png``, or any callable
-``frame -> masks``; the next frame's are read on a thread meanwhile, ``read_ahead``), carve the
-hull, fit the rig starting from the previous frame's estimate (tracking; the first frame starts
+``frame -> masks``; the next frame's are read on a thread while this one is fitted, ``read_ahead``),
+carve the hull, fit the rig starting from the previous frame's estimate (tracking; the first frame starts
 from ``init`` or the rest pose) or, once two frames in a row
 were not lost, from the constant-velocity prediction ``2 q[t-1] - q[t-2]`` within the joint
 limits (``predict="velocity"``, the default; the record's ``init`` is then ``"predicted"``), which
@@ -340,14 +340,16 @@ class SequenceJob:
         t0 = time.perf_counter()
         masks = self._first.pop(frame) if frame in self._first else self._reader.get(frame)
         read_s = time.perf_counter() - t0
-        if self._ahead and self._index + 1 < len(self.frames):
-            self._reader.ahead(self.frames[self._index + 1])
         hull = carve(masks, self.cameras, level=self.level, partial=self.partial)
         if hull.is_empty:
             raise HandHullError(
                 f"frame {frame}: the voxel model is empty (no voxel inside every silhouette): check the "
                 "masks show the hand in every camera and the cameras match the masks"
             )
+        if self._ahead and self._index + 1 < len(self.frames):
+            # after the carve: its parallel levels lost their cores to the decoding beside them
+            # (bench track's carve took 13-14 ms wall beside 7.6 alone); the fit's set-up is serial
+            self._reader.ahead(self.frames[self._index + 1])
         self.last_hull = hull
         t1 = time.perf_counter()
         name, q = ("init", self.init) if self._previous is None else ("previous", self._previous)
