@@ -44,6 +44,8 @@ as it was. A fit that searches (from rest) ignores a carried slack.
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from ...errors import FitError
@@ -171,6 +173,21 @@ class ShapeSlack:
         return Js
 
 
+_SLACK_CACHE = weakref.WeakKeyDictionary()
+
+
+def shape_slack(rig, surface) -> ShapeSlack:
+    """The :class:`ShapeSlack` of (rig, surface), built once per surface object and rig (a
+    tracker makes a fit a frame; building it took about a millisecond). Its arrays are never
+    written after it is built."""
+    per = _SLACK_CACHE.setdefault(surface, {})
+    key = id(rig)
+    hit = per.get(key)
+    if hit is None or hit[0] is not rig:
+        hit = per[key] = (rig, ShapeSlack(rig, surface))
+    return hit[1]
+
+
 class SlackStage:
     """The joint pose-and-slack stage of :class:`~engine.solvers.lm.fit.LMFit` (a mixin placed
     before :class:`~engine.solvers.lm.objective.Objective`; module doc). The fit's ``slack`` (bool)
@@ -196,7 +213,7 @@ class SlackStage:
     def _slack_model(self) -> ShapeSlack:
         m = self.__dict__.get("_slack_m")
         if m is None:
-            m = self._slack_m = ShapeSlack(self.rig, self.surface)
+            m = self._slack_m = shape_slack(self.rig, self.surface)
         return m
 
     def use_model(self, rig, surface):

@@ -116,3 +116,16 @@ def test_local_is_kept_for_the_same_slack_only(model):
     other[0] += 1.0
     c = m.local(other, t2)  # another model's vertices: computed again
     assert np.array_equal(c, fresh(t2) + np.where(np.arange(len(other)) == 0, 1.0, 0.0)[:, None])
+
+
+def test_the_slack_model_is_built_once_per_rig_and_surface(model):
+    from engine.solvers.lm.slack import shape_slack
+
+    rig, surf, fresh = model
+    a = shape_slack(rig, surf)
+    assert shape_slack(rig, surf) is a
+    for name in ("lo", "hi", "prior", "v_len", "v_th", "v_lp", "v_tp", "offset", "parents"):
+        assert np.array_equal(getattr(a, name), getattr(fresh, name))
+    other = load_rig()  # another rig object (even of the same file): its own model
+    assert shape_slack(other, surf) is not a
+    assert shape_slack(rig, build_surface(rig)) is not a
