@@ -5,11 +5,12 @@ fist -> pointing with mild global motion), 8 (or ``cameras``) "sphere" cameras a
 masks simulated and PNG-encoded in memory before timing (as :func:`engine.capture.masks.save_masks`
 writes them, :func:`~engine.capture.masks.encode_mask`): rendering is not counted, PNG decoding
 is (each frame's masks are decoded as :func:`engine.capture.masks.load_masks` reads a frame's
-files, in the tracker's mask callable, read ahead on a thread while the frame before is
-fitted, as the tracker reads a masks folder). Each row tracks the whole motion with
+files, in the tracker's mask callable, read and carved ahead on a thread while the frame before
+is fitted, as the tracker reads a masks folder). Each row tracks the whole motion with
 :class:`engine.tracking.sequence.SequenceJob` at one octree level, decoding, carving and fitting
 included, after a warm-up run of three frames (numba compiled and cached). Reported: frames per
-second over the run, median decode, carve and fit ms per frame, the mean and worst
+second over the run, median decode, carve (its own time, on the read-ahead thread), wait (the
+tracker waiting for the frame read and carved ahead) and fit ms per frame, the mean and worst
 per-frame finger angle error against the truth (mean absolute error over the finger DOFs,
 degrees), the mean keypoint error (mm), the worst share of the surface outside the hull, and
 the frames flagged lost / recovered.
@@ -106,8 +107,9 @@ def run_bench_track(levels=LEVELS, n_frames=N_FRAMES, solver=None, solver_option
                 "frames": len(recs),
                 "fps": len(recs) / wall,
                 "decode_ms": 1000 * float(np.median(read.times)),
-                # a record's carve time includes waiting for its masks (read ahead, on a thread)
-                "carve_ms": float(np.median([r.carve_ms - r.read_ms for r in recs])),
+                # the carve's own time (read ahead: on the thread, beside the fit before)
+                "carve_ms": float(np.median([r.hull_ms for r in recs])),
+                "wait_ms": float(np.median([r.carve_ms for r in recs])),
                 "fit_ms": float(np.median([r.fit_ms for r in recs])),
                 "err_deg": float(err.mean()),
                 "worst_deg": float(err.max()),
@@ -128,7 +130,7 @@ def print_table(rows) -> None:
         f"{cams} cameras {LAYOUT[3]}x{LAYOUT[4]}, PNG decode + carve + fit per frame"
     )
     head = (
-        f"{'lvl':>3} {'vox mm':>6} {'fps':>6} {'read ms':>7} {'carve ms':>8} {'fit ms':>7} "
+        f"{'lvl':>3} {'vox mm':>6} {'fps':>6} {'read ms':>7} {'carve ms':>8} {'wait ms':>7} {'fit ms':>7} "
         f"{'err deg':>7} {'worst':>6} "
         f"{'kp mm':>6} {'out max':>7} {'res max':>7} {'lost':>4} {'recov':>5}"
     )
@@ -137,7 +139,7 @@ def print_table(rows) -> None:
     for r in rows:
         print(
             f"{r['level']:>3} {r['voxel_mm']:>6g} {r['fps']:>6.1f} {r['decode_ms']:>7.1f} "
-            f"{r['carve_ms']:>8.1f} "
+            f"{r['carve_ms']:>8.1f} {r['wait_ms']:>7.1f} "
             f"{r['fit_ms']:>7.1f} {r['err_deg']:>7.2f} {r['worst_deg']:>6.2f} {r['kp_mm']:>6.2f} "
             f"{100 * r['outside_max']:>6.2f}% {r['residual_max']:>7.3f} {r['lost']:>4} {r['recovered']:>5}"
         )

@@ -58,7 +58,8 @@ class FrameState:
     starts: list = field(default_factory=list)  # (name, pose or None) re-fits still to try
     tried: list = field(default_factory=list)
     part: float = 0.0  # progress through the frame, 0..1, never falls
-    read_s: float = 0.0  # of carve_s: waiting for the masks (read ahead) or reading them
+    read_s: float = 0.0  # of carve_s: reading the masks, or waiting for the frame read ahead
+    hull_s: float = 0.0  # the carve's own time, on whichever thread it ran
     prepared: dict = field(default_factory=dict)  # the LM's silhouette pyramid, shared by the frame's fits
 
 
@@ -66,7 +67,8 @@ class ReadAhead:
     """A frame's masks read on a thread while the tracker fits the frame before (started once it is carved).
 
     ``get(frame)`` returns ``read(frame)``, waiting for it when it is being read ahead, else
-    reading it now; ``ahead(next_frame)`` starts reading ``next_frame`` on one thread.
+    reading it now; ``ahead(next_frame)`` starts reading ``next_frame`` on one thread (with
+    ``read_ahead(next_frame)`` when given: the same result, made for running beside the caller).
     An error of a read ahead is raised by the ``get`` of its frame, as reading it then would.
     ``wait_s`` is the time the last ``get`` waited or read. ``close()`` waits for a read in
     flight and drops it: no thread outlives the job (Blender 4.2 crashes at exit beside one).
@@ -74,8 +76,9 @@ class ReadAhead:
     twice at once; it must be safe to call off the main thread (a folder's files are).
     """
 
-    def __init__(self, read):
+    def __init__(self, read, read_ahead=None):
         self.read = read
+        self._read_ahead = read if read_ahead is None else read_ahead  # what the thread calls
         self.wait_s = 0.0
         self._pending = None  # (frame, thread, box)
 
@@ -103,13 +106,18 @@ class ReadAhead:
 
             def work():
                 try:
-                    box["masks"] = self.read(next_frame)
+                    box["masks"] = self._read_ahead(next_frame)
                 except BaseException as e:  # re-raised in the main thread by get(next_frame)
                     box["error"] = e
 
             thread = threading.Thread(target=work, name="handhull-read-ahead", daemon=True)
             thread.start()
             self._pending = (next_frame, thread, box)
+
+    @property
+    def pending(self):
+        """The frame being read ahead (None: none)."""
+        return None if self._pending is None else self._pending[0]
 
     def close(self):
         pending, self._pending = self._pending, None

@@ -46,8 +46,8 @@ class FrameRecord:
     iterations : int
         Fit iterations of the kept fit.
     carve_ms, fit_ms : float
-        Time spent carving (reading the masks included) and in all fits of the frame (re-fits
-        included).
+        The tracker's time reading and carving the frame (waiting for it when it was read and
+        carved ahead: ``read_ms``) and in all fits of the frame (re-fits included).
     init : str
         Where the kept fit started: ``"init"`` (first frame), ``"previous"``, ``"predicted"`` (the
         constant-velocity prediction of :class:`~engine.tracking.sequence.SequenceJob`),
@@ -60,8 +60,11 @@ class FrameRecord:
         Why the frame looks lost (the lost rule of :mod:`engine.tracking.sequence`, with the
         measured values; ``""`` when it does not), not written to ``poses.jsonl``.
     read_ms : float
-        Of ``carve_ms``, the time spent reading the masks or waiting for them (read ahead while
-        the frame before was fitted); not written to ``poses.jsonl``.
+        Of ``carve_ms``, the time spent reading the masks, or waiting for the frame when it was
+        read and carved ahead (on a thread while the frame before was fitted: ``carve_ms`` is then
+        the wait alone); not written to ``poses.jsonl``.
+    hull_ms : float
+        The carve's own time, on whichever thread it ran; not written to ``poses.jsonl``.
     """
 
     frame: int
@@ -79,6 +82,7 @@ class FrameRecord:
     fit: object = field(default=None, repr=False, compare=False)
     lost_reason: str = ""
     read_ms: float = 0.0
+    hull_ms: float = 0.0
 
     def warning(self) -> str:
         """The one-line warning of a lost frame (``""`` when it is not lost)."""

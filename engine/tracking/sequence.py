@@ -7,12 +7,13 @@ are the engine's (mm, degrees), the world frame is the cameras'. This is the one
 ``on_record``) all drive it.
 
 Per frame: load the masks (``<folder>/<camera name>/<frame:06d>.png``, or any callable
-``frame -> masks``; the next frame's are read on a thread while this one is fitted, ``read_ahead``),
-carve the hull, fit the rig starting from the previous frame's estimate (tracking; the first frame starts
-from ``init`` or the rest pose) or, once two frames in a row
-were not lost, from the constant-velocity prediction ``2 q[t-1] - q[t-2]`` within the joint
-limits (``predict="velocity"``, the default; the record's ``init`` is then ``"predicted"``), which
-the LM fits with a short schedule (:data:`PREDICTED_ITERS`, :data:`PREDICTED_ITERS_FEW`). A
+``frame -> masks``), carve the hull (with ``read_ahead`` the next frame's masks are read and
+carved on a thread while this one is fitted; the same hull, its levels on that one thread),
+fit the rig starting from the previous frame's estimate (tracking; the first frame starts from
+``init`` or the rest pose) or, once two frames in a row were not lost, from the
+constant-velocity prediction ``2 q[t-1] - q[t-2]`` within the joint limits
+(``predict="velocity"``, the default; the record's ``init`` is then ``"predicted"``), which the
+LM fits with a short schedule (:data:`PREDICTED_ITERS`, :data:`PREDICTED_ITERS_FEW`). A
 frame's fits share the LM's silhouette pyramid (it depends on the masks alone), and the tracker
 asks the LM for no per-iterate history (:class:`engine.solvers.lm.fit.LMFit`'s ``history``). A
 ``step()`` carves one frame or runs one solver iteration, so a UI can step the job from a timer
@@ -145,7 +146,7 @@ class SequenceJob:
         The tracking fit's start (module doc): the pose at constant joint velocity from the last
         two frames when neither was lost (``"velocity"``), or the previous frame's pose.
     read_ahead : bool, optional
-        Read the next frame's masks on a thread while this one is carved and fitted
+        Read and carve the next frame on a thread while this one is fitted
         (:class:`~engine.tracking.frame.ReadAhead`). None (default): for a masks folder only; True
         also for a callable, which must then be safe to call off the main thread.
     """
@@ -197,7 +198,8 @@ class SequenceJob:
             check_sequence(folder, self.cameras, self.frames)
             self._masks = functools.partial(load_masks, folder, self.cameras)
         self._first = {}  # the first frame's masks when the forearm's rule read them
-        self._reader = ReadAhead(self._masks)
+        # read ahead, the next frame is carved on the thread too (serially: beside the fit's kernels)
+        self._reader = ReadAhead(self._load, functools.partial(self._load, serial=True))
         self._ahead = not callable(masks) if read_ahead is None else bool(read_ahead)
         if forearm is not None:
             rig, init, changed = self._forearm_rig(rig, forearm, init)
@@ -333,29 +335,41 @@ class SequenceJob:
         )
 
     # -- one frame ---------------------------------------------------------------------------
-    def _begin(self, frame):
-        """Load and carve ``frame``, start its tracking fit."""
-        from ..voxels.carve import carve
+    def _load(self, frame, serial=False):
+        """(masks, hull, read s, carve s) of ``frame``: its masks read (or those the forearm's rule
+        read) and carved; ``serial``: every octree level on this thread (the read-ahead thread, so
+        that no parallel launch competes with the fit's; the same hull)."""
+        from ..voxels.carve import SERIAL_PARENTS, carve
 
         t0 = time.perf_counter()
-        masks = self._first.pop(frame) if frame in self._first else self._reader.get(frame)
-        read_s = time.perf_counter() - t0
-        hull = carve(masks, self.cameras, level=self.level, partial=self.partial)
+        masks = self._first.pop(frame) if frame in self._first else self._masks(frame)
+        t1 = time.perf_counter()
+        kw = {"parallel_min": SERIAL_PARENTS} if serial else {}
+        hull = carve(masks, self.cameras, level=self.level, partial=self.partial, **kw)
+        return masks, hull, t1 - t0, time.perf_counter() - t1
+
+    def _begin(self, frame):
+        """Load and carve ``frame`` (or take it from the read-ahead), start its tracking fit."""
+        t0 = time.perf_counter()
+        pending = self._reader.pending
+        masks, hull, read_s, hull_s = self._reader.get(frame)
+        if pending == frame:  # read and carved ahead: this thread only waited
+            read_s = time.perf_counter() - t0
         if hull.is_empty:
             raise HandHullError(
                 f"frame {frame}: the voxel model is empty (no voxel inside every silhouette): check the "
                 "masks show the hand in every camera and the cameras match the masks"
             )
         if self._ahead and self._index + 1 < len(self.frames):
-            # after the carve: its parallel levels lost their cores to the decoding beside them
-            # (bench track's carve took 13-14 ms wall beside 7.6 alone); the fit's set-up is serial
+            # the next frame is read and carved while this one is fitted (its fit needs this one's
+            # pose, its hull does not)
             self._reader.ahead(self.frames[self._index + 1])
         self.last_hull = hull
         t1 = time.perf_counter()
         name, q = ("init", self.init) if self._previous is None else ("previous", self._previous)
         if self.predict == "velocity" and self._before is not None:
             name, q = "predicted", self._predicted()
-        cur = FrameState(frame, hull, masks, q, carve_s=t1 - t0, name=name, read_s=read_s)
+        cur = FrameState(frame, hull, masks, q, carve_s=t1 - t0, name=name, read_s=read_s, hull_s=hull_s)
         cur.job = self._make_fit(cur, q, predicted=name == "predicted")
         cur.fit_s = time.perf_counter() - t1
         self._current = cur
@@ -465,6 +479,7 @@ class SequenceJob:
             iterations=int(res.iterations),
             carve_ms=1000 * cur.carve_s,
             read_ms=1000 * cur.read_s,
+            hull_ms=1000 * cur.hull_s,
             fit_ms=1000 * cur.fit_s,
             init=init_name,
             fit_residual=solver_residual(res),

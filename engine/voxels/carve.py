@@ -152,6 +152,9 @@ CHUNK_PARENTS = 256
 #: Levels with fewer partial parents than this run on one thread: a parallel launch costs more
 #: than the work (tens of microseconds, far more when the cores are shared).
 PARALLEL_MIN_PARENTS = 1024
+#: ``parallel_min`` that runs every level on the calling thread (a carve beside other work, e.g.
+#: the tracker's read-ahead thread: no parallel launch competes with the caller's own kernels).
+SERIAL_PARENTS = 1 << 62
 #: Views are tracked as bits of an int64: at most 64 cameras (as make_layout).
 MAX_CAMERAS = 64
 #: Growth of the sampled undistorted image box (relative), covering the border between samples.

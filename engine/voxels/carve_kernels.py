@@ -772,7 +772,7 @@ def _classify_children(
         )
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # a tracker carves the next frame on a thread beside the fit
 def carve_octree(
     base,
     E_all,
