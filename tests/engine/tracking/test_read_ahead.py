@@ -1,6 +1,6 @@
-"""The tracker's read-ahead (engine.tracking.frame.ReadAhead): the next frame's masks are read on a
-thread while a frame is carved and fitted; the result is the same, errors surface at their frame,
-and no thread outlives the job."""
+"""The tracker's read-ahead (engine.tracking.frame.ReadAhead): the next frame's masks are read and
+carved on a thread while a frame is fitted; the hulls and the result are the same, errors surface
+at their frame, and no thread outlives the job."""
 
 import threading
 
@@ -35,9 +35,20 @@ def _track(rig, cams, read, **kw):
     return job.result()
 
 
-def test_read_ahead_tracks_the_same_and_reads_off_the_main_thread(scene):
+def test_read_ahead_tracks_the_same_and_reads_off_the_main_thread(scene, monkeypatch):
+    from engine.voxels import carve as CV
+
     rig, cams, masks = scene
     calls = []
+    carved = []  # (thread, parallel_min, hull) of every carve
+    plain_carve = CV.carve
+
+    def spy(m, c, **kw):
+        hull = plain_carve(m, c, **kw)
+        carved.append((threading.current_thread().name, kw.get("parallel_min"), hull))
+        return hull
+
+    monkeypatch.setattr(CV, "carve", spy)
 
     def read(k):
         calls.append((k, threading.current_thread().name))
@@ -45,12 +56,21 @@ def test_read_ahead_tracks_the_same_and_reads_off_the_main_thread(scene):
 
     plain = _track(rig, cams, read)  # a callable: no read-ahead by default
     assert [c[1] for c in calls] == ["MainThread"] * 4
+    assert [c[:2] for c in carved] == [("MainThread", None)] * 4
+    first = [c[2] for c in carved]
     calls.clear()
+    carved.clear()
     ahead = _track(rig, cams, read, read_ahead=True)
     assert [c[0] for c in calls] == [0, 1, 2, 3]  # one read per frame, in order
     assert calls[0][1] == "MainThread" and {c[1] for c in calls[1:]} == {"handhull-read-ahead"}
+    # the frames read ahead are carved on that thread too, every level there: the same hulls
+    ahead_carve = ("handhull-read-ahead", CV.SERIAL_PARENTS)
+    assert [c[:2] for c in carved] == [("MainThread", None)] + [ahead_carve] * 3
+    for a, b in zip(first, [c[2] for c in carved]):
+        assert np.array_equal(a.ijk, b.ijk) and np.array_equal(a.node_state, b.node_state)
+        assert np.array_equal(a.node_ijk, b.node_ijk) and a.stats["tests"] == b.stats["tests"]
     np.testing.assert_array_equal(plain.poses, ahead.poses)
-    assert all(0 <= r.read_ms <= r.carve_ms for r in ahead.records)
+    assert all(0 <= r.read_ms <= r.carve_ms and r.hull_ms > 0 for r in ahead.records)
     assert not _alive()
 
 
