@@ -200,9 +200,10 @@ def test_bench_track(monkeypatch, capsys):
     out = capsys.readouterr().out
     assert out.startswith(f"bench track: {n}-frame simulated motion") and "6 cameras 320x240" in out
     (row,) = table_rows(out, "lvl")
-    level, vox, fps, read_ms, carve_ms, fit_ms, err, worst, kp = (float(x) for x in row[:9])
-    lost, recovered = int(row[11]), int(row[12])
+    level, vox, fps, read_ms, carve_ms, wait_ms, fit_ms, err, worst, kp = (float(x) for x in row[:10])
+    lost, recovered = int(row[12]), int(row[13])
     assert (level, vox) == (7, 4) and fps > 0 and read_ms > 0 and carve_ms > 0 and fit_ms > 0
+    assert wait_ms >= 0  # the tracker waiting for the frame read and carved ahead
     # a track that never moves from rest scores these (the fingers' slight flexion, the drift)
     rig = load_rig()
     surface = build_surface(rig)
