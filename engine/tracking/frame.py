@@ -63,6 +63,21 @@ class FrameState:
     prepared: dict = field(default_factory=dict)  # the LM's silhouette pyramid, shared by the frame's fits
 
 
+def load_frame(read, first, cameras, level, partial, frame, serial=False):
+    """(masks, hull, read s, carve s) of ``frame``: its masks (``first[frame]`` when the forearm's
+    rule read them, taken out; else ``read(frame)``) and their hull; ``serial``: every octree
+    level on this thread (the tracker's read-ahead thread, so that no parallel launch competes with
+    the fit's kernels; the same hull, :data:`engine.voxels.carve.SERIAL_PARENTS`)."""
+    from ..voxels.carve import SERIAL_PARENTS, carve
+
+    t0 = time.perf_counter()
+    masks = first.pop(frame) if frame in first else read(frame)
+    t1 = time.perf_counter()
+    kw = {"parallel_min": SERIAL_PARENTS} if serial else {}
+    hull = carve(masks, cameras, level=level, partial=partial, **kw)
+    return masks, hull, t1 - t0, time.perf_counter() - t1
+
+
 class ReadAhead:
     """A frame's masks read on a thread while the tracker fits the frame before (started once it is carved).
 

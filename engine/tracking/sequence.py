@@ -79,7 +79,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import HandHullError, PoseError
-from .frame import FrameState, ReadAhead, SlackCarry, rest_at, solver_options, solver_residual
+from .frame import FrameState, ReadAhead, SlackCarry, load_frame, rest_at, solver_options, solver_residual
 from .quality import LOST_OUTSIDE, LOST_RESIDUAL_MM, better, fit_quality, frame_lost
 from .records import FrameRecord, SequenceResult
 
@@ -198,8 +198,7 @@ class SequenceJob:
             check_sequence(folder, self.cameras, self.frames)
             self._masks = functools.partial(load_masks, folder, self.cameras)
         self._first = {}  # the first frame's masks when the forearm's rule read them
-        # read ahead, the next frame is carved on the thread too (serially: beside the fit's kernels)
-        self._reader = ReadAhead(self._load, functools.partial(self._load, serial=True))
+        self._reader = ReadAhead(self._load, functools.partial(self._load, serial=True))  # carves too
         self._ahead = not callable(masks) if read_ahead is None else bool(read_ahead)
         if forearm is not None:
             rig, init, changed = self._forearm_rig(rig, forearm, init)
@@ -336,17 +335,8 @@ class SequenceJob:
 
     # -- one frame ---------------------------------------------------------------------------
     def _load(self, frame, serial=False):
-        """(masks, hull, read s, carve s) of ``frame``: its masks read (or those the forearm's rule
-        read) and carved; ``serial``: every octree level on this thread (the read-ahead thread, so
-        that no parallel launch competes with the fit's; the same hull)."""
-        from ..voxels.carve import SERIAL_PARENTS, carve
-
-        t0 = time.perf_counter()
-        masks = self._first.pop(frame) if frame in self._first else self._masks(frame)
-        t1 = time.perf_counter()
-        kw = {"parallel_min": SERIAL_PARENTS} if serial else {}
-        hull = carve(masks, self.cameras, level=self.level, partial=self.partial, **kw)
-        return masks, hull, t1 - t0, time.perf_counter() - t1
+        """:func:`~engine.tracking.frame.load_frame` of ``frame``: (masks, hull, read s, carve s)."""
+        return load_frame(self._masks, self._first, self.cameras, self.level, self.partial, frame, serial)
 
     def _begin(self, frame):
         """Load and carve ``frame`` (or take it from the read-ahead), start its tracking fit."""
@@ -360,9 +350,7 @@ class SequenceJob:
                 f"frame {frame}: the voxel model is empty (no voxel inside every silhouette): check the "
                 "masks show the hand in every camera and the cameras match the masks"
             )
-        if self._ahead and self._index + 1 < len(self.frames):
-            # the next frame is read and carved while this one is fitted (its fit needs this one's
-            # pose, its hull does not)
+        if self._ahead and self._index + 1 < len(self.frames):  # read and carved while this one is fitted
             self._reader.ahead(self.frames[self._index + 1])
         self.last_hull = hull
         t1 = time.perf_counter()
