@@ -33,6 +33,7 @@ COLUMNS = [
     "silent",
     "iou",
     "ms_median",
+    "cpu_ms_median",
 ]
 #: DOFs of the hand (a forearm's wrist DOFs come after them and are not scored).
 HAND_DOFS = 31
@@ -89,6 +90,7 @@ def summarise(fits) -> dict:
     known = all(v is not None for v in flags)
     lost = np.array([bool(v) for v in flags])
     times = [f["ms"] for f in fits if np.isfinite(f["ms"])]
+    cpu = [f["cpu_ms"] for f in fits if np.isfinite(f.get("cpu_ms", np.nan))]
     return {
         "n": len(fits),
         "angle_median": float(np.median(ang)),
@@ -103,6 +105,7 @@ def summarise(fits) -> dict:
         "silent": int((bad & ~lost).sum()) if known else None,
         "iou": float(np.mean([f["iou"] for f in fits])),
         "ms_median": float(np.median(times)) if times else float("nan"),
+        "cpu_ms_median": float(np.median(cpu)) if cpu else float("nan"),
     }
 
 
@@ -129,6 +132,7 @@ def fit_line(key, j, cls, subject, fit_rig, wrist, m) -> dict:
         "iou": round(float(m["iou"]), 4),
         "lost": "" if m["lost"] is None else bool(m["lost"]),
         "ms": round(m["ms"], 2),
+        "cpu_ms": round(m.get("cpu_ms", float("nan")), 2),
     }
 
 
@@ -227,7 +231,7 @@ def format_table(rows) -> str:
     """The subject rows as text: one line per row."""
     head = (
         "kind         model    arm  solver init  |  finger deg med / p90 / mean | rot | "
-        "MPJPE mean / med mm | fail>20mm wrong>10deg lost silent | IoU   | ms fit"
+        "MPJPE mean / med mm | fail>20mm wrong>10deg lost silent | IoU   | ms fit | cpu ms"
     )
     lines = [head]
     for r in rows:
@@ -237,6 +241,7 @@ def format_table(rows) -> str:
             f"{r['rot_median']:4.1f} | {r['mpjpe_mean']:7.2f} {r['mpjpe_median']:7.2f} | "
             f"{r['failed_gt20mm']:>4}/{r['n']:<4} {r['wrong_gt10deg']:>4}/{r['n']:<4} "
             f"{_flag(r['lost']):>4} {_flag(r['silent']):>6} | {r['iou']:.3f} | {r['ms_median']:7.1f}"
+            f" | {r.get('cpu_ms_median', float('nan')):7.1f}"
         )
     return "\n".join(lines)
 

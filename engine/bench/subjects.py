@@ -242,18 +242,22 @@ def _check(kinds, models, forearms, inits, solvers, n_poses, n_cameras, level, n
 
 
 def _fit(hull, rig, surface, q0, solver, masks, cameras):
-    """One fit: (pose, ms, lost flag or None, hand scale, error). A refused input (HandHullError)
-    is a failure at the start pose: ms NaN and the error's message."""
+    """One fit: (pose, (ms, cpu ms), lost flag or None, hand scale, error); ms is the fit's own
+    wall time, cpu ms the process's CPU time over it (every thread's: on a shared machine it moves
+    far less than the wall time). A refused input (HandHullError) is a failure at the start pose:
+    times NaN and the error's message."""
     from ..solvers import make_fit, run_to_end
 
     extra = {"masks": masks, "cameras": cameras} if solver == "lm" else {}
+    t0 = time.process_time()
     try:
         res = run_to_end(make_fit(hull, rig, init=q0, solver=solver, surface=surface, **extra))
     except HandHullError as e:
-        return (rig.zero_pose() if q0 is None else q0), float("nan"), None, 1.0, str(e)
+        return (rig.zero_pose() if q0 is None else q0), (float("nan"),) * 2, None, 1.0, str(e)
+    cpu_ms = 1000.0 * (time.process_time() - t0)
     h = float(getattr(res, "hand_length_mm", float("nan")))
     scale = h / rig.hand_length_mm if np.isfinite(h) else 1.0
-    return res.pose, 1000.0 * res.time_s, getattr(res, "lost", None), scale, None
+    return res.pose, (1000.0 * res.time_s, cpu_ms), getattr(res, "lost", None), scale, None
 
 
 def _starts(fit_rig, q, subject, wrist, seed, j) -> dict:
@@ -289,13 +293,13 @@ def _fits(head, subject, q, wrist, masks, hull, cameras, inits, solvers, seed, j
     starts = _starts(fit_rig, q, subject, wrist, seed, j)
     for init in inits:
         for solver in solvers:
-            q_est, ms, lost, scale, error = _fit(
+            q_est, (ms, cpu_ms), lost, scale, error = _fit(
                 hull, fit_rig, fit_surface, starts[init], solver, masks, cameras
             )
             if error and verbose:
                 print(f"  {kind} {model} {mode} {solver} {init} pose {j}: {error}")
             m = score(fit_rig, fit_surface, q_est, subject, q, masks, cameras, scale)
-            m["ms"], m["lost"] = ms, lost
+            m["ms"], m["cpu_ms"], m["lost"] = ms, cpu_ms, lost
             yield (*head, solver, init), fit_rig, m
 
 

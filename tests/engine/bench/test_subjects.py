@@ -164,10 +164,12 @@ def test_summary_counts_failures_wrong_lost_and_silent():
             "rot_err": 1.0,
             "iou": 0.9,
             "ms": 10.0,
+            "cpu_ms": 4.0 * deg,
             "lost": lost,
         }
 
     s = B.summarise([fit(1.0, 2.0, False), fit(15.0, 30.0, True), fit(12.0, 5.0, False)])
+    assert s["ms_median"] == 10.0 and s["cpu_ms_median"] == 48.0  # medians of the fits' times
     assert s["n"] == 3 and s["angle_median"] == 12.0 and s["angle_p90"] == 15.0
     assert s["failed_gt20mm"] == 1 and s["wrong_gt10deg"] == 2
     assert s["lost"] == 1 and s["silent"] == 1  # the wrong one not flagged lost is silent
@@ -203,6 +205,7 @@ def test_a_reduced_run_gives_a_well_formed_table(reduced):
         assert list(r) == B.COLUMNS and r["n"] == 2 and r["model"] == "default" and r["solver"] == "lm"
         assert r["lost"] is None or 0 <= r["lost"] <= 2
         assert 0.0 <= r["iou"] <= 1.0 and np.isfinite(r["ms_median"])
+        assert r["cpu_ms_median"] > 0.0
     assert (out / "subjects.csv").read_text().splitlines()[0].split(",") == B.COLUMNS
     assert len((out / "subjects.csv").read_text().splitlines()) == 1 + 12
     assert len((out / "subject_fits.csv").read_text().splitlines()) == 1 + 24
@@ -241,8 +244,9 @@ def test_forearm_modes_fit_the_arm_when_it_is_there(reduced):
         # the rig's forearm explains the subject's arm (IoU measured 0.58 off, 0.92 on)
         assert by["forearm", "on", init]["iou"] > by["forearm", "off", init]["iou"] + 0.2
         for k in B.COLUMNS[5:]:  # auto decided as on and off did: the same fits
-            assert by["forearm", "auto", init][k] == by["forearm", "on", init][k] or k == "ms_median"
-            assert by["rig", "auto", init][k] == by["rig", "off", init][k] or k == "ms_median"
+            timing = k in ("ms_median", "cpu_ms_median")
+            assert by["forearm", "auto", init][k] == by["forearm", "on", init][k] or timing
+            assert by["rig", "auto", init][k] == by["rig", "off", init][k] or timing
 
 
 def test_cli_options_of_the_subject_rows(capsys):
