@@ -72,6 +72,10 @@ ORGANIC_VOXEL_MM = 1.0
 #: The organic field is evaluated in blocks of this many voxels per edge, only where a primitive
 #: reaches (the triangles are those of one dense grid; memory stays that of a block).
 ORGANIC_BLOCK = 128
+#: Most grid points an organic surface may take (its blocks hold the memory to one block's, so
+#: this bounds the time: a forearm along the box's diagonal touches the most blocks; the held-out
+#: peer benchmark's pose 33 takes 60.2 million).
+ORGANIC_MAX_POINTS = 250_000_000
 DIGITS = ("thumb", "index", "middle", "ring", "little")
 
 
@@ -429,8 +433,11 @@ def _organic_mesh(subject: Subject, frames: np.ndarray, F):
         if len(touch):
             blocks.append((b0, b1, touch))
     points = sum(int(np.prod(b1 - b0 + 1)) for b0, b1, _ in blocks)
-    if points > 60_000_000:
-        raise HandHullError(f"organic subject grid ({points} points) is too large; use a coarser voxel")
+    if points > ORGANIC_MAX_POINTS:
+        raise HandHullError(
+            f"organic subject grid ({points} points, at most {ORGANIC_MAX_POINTS}) is too large; "
+            "use a coarser voxel"
+        )
     verts, faces, seam, n = [], [], [], 0
     for b0, b1, touch in blocks:
         out = np.full(tuple(b1 - b0 + 1), 1e3, np.float64)

@@ -70,6 +70,24 @@ def test_an_organic_forearm_across_the_box_is_built():
     assert np.einsum("ij,ij->i", a, np.cross(b, c)).sum() > 0
 
 
+def test_the_peer_benchmarks_held_out_pose_33_is_built(monkeypatch):
+    """bench peer --held-out --poses 42 stopped at pose 33 (a natural pose, forearm across the
+    box): its blocks take 60.2 M grid points, over the old 60 M limit; the limit bounds the time
+    only (memory is one block's), and the pose meshes in a few seconds."""
+    from engine.bench.peer import _pose_truth
+
+    cls, index = B.pose_plan(42, B.POSE_MIX)[33]
+    subject, q, wrist = _pose_truth("organic", 2012, 33, cls, index)
+    with monkeypatch.context() as m:
+        m.setattr(S, "ORGANIC_MAX_POINTS", 60_000_000)
+        with pytest.raises(HandHullError, match="too large"):
+            S.subject_mesh(subject, q, wrist)
+    verts, faces = S.subject_mesh(subject, q, wrist)
+    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    keys = edges[:, 0].astype(np.int64) * len(verts) + edges[:, 1]
+    assert (np.unique(keys, return_counts=True)[1] == 2).all()  # closed
+
+
 def test_wrist_angles_are_seeded_and_anatomical():
     a = [B.wrist_angles(0, j) for j in range(50)]
     assert a == [B.wrist_angles(0, j) for j in range(50)]
