@@ -412,7 +412,7 @@ class LMFit(SlackStage, Objective, GlobalSearch, Widening):
                 self._begin_track(first[0], first[1])
                 self.converged, cost = first[2], first[3]
         if self._looks_lost(cost, self._q, self._s):  # the widened search (engine.solvers.lm.widen)
-            yield from self._widen(cost)
+            yield from self._reserving(self._widen(cost))  # the slack's iterations kept
 
     def _rows_at(self, q, s, stage, jacobian=True):
         """:meth:`Objective._rows_at`, remembering which point and stage the row buffers hold, so

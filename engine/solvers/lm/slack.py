@@ -56,8 +56,10 @@ from .kernels_fit import solve_spd
 SLACK_BOUNDS = {"length": 0.12, "thickness": 0.15}
 #: Prior of the slack, mm^2 of objective per unit factor^2 (module doc).
 W_SLACK = {"length": 2000.0, "thickness": 2000.0}
-#: Joint pose-and-slack LM iterations after the schedule (full resolution).
+#: Joint pose-and-slack LM iterations after the schedule (full resolution); SLACK_ITERS_REST for
+#: a fit from rest (it searched: its rigid fit ends further from the slack's optimum).
 SLACK_ITERS = 6
+SLACK_ITERS_REST = 12
 #: The same from a carried slack (``slack_start``: the tracker's, engine.tracking.sequence):
 #: accepted iterations, and the trials they may take (a rejected trial costs a cost evaluation).
 CARRIED_ITERS, CARRIED_TRIES = 1, 3
@@ -286,12 +288,34 @@ class SlackStage:
         m = self._slack_model()
         return pose_points_nb(frames, m.local(self.surface.local, self._theta), self._vlink)
 
+    def _slack_reserve(self) -> int:
+        """LM iterations the slack stage from 0 will take at the end of the fit (0 without it)."""
+        on = self.slack and self.mode == "silhouette" and bool(self.stages)
+        return self._slack_iters() if on and self._slack_start is None else (CARRIED_TRIES if on else 0)
+
+    def _slack_iters(self) -> int:
+        """The stage from 0's iterations: SLACK_ITERS_REST after a search (a fit from rest has the
+        final gate, :func:`engine.solvers.lm.lost.final_gates`), else SLACK_ITERS."""
+        return SLACK_ITERS_REST if getattr(self, "_final_gate", None) is not None else SLACK_ITERS
+
+    def _reserving(self, gen):
+        """Generator: drive ``gen`` (the widened search, which runs until ``max_iter - 1``) with
+        the slack stage's iterations (:meth:`_slack_reserve`) kept out of the fit's ``max_iter``,
+        so that a fit whose widening uses its whole budget still ends with the slack stage (before,
+        it got 1 of its 6 iterations); returns what ``gen`` returns."""
+        cap = self.max_iter
+        self.max_iter = max(cap - self._slack_reserve(), 1)
+        try:
+            return (yield from gen)
+        finally:
+            self.max_iter = cap
+
     def _slack_stage(self, iters=None):
         """Generator: the joint pose-and-slack LM (module doc) from the current pose and the
         carried slack (``_slack_start``) or 0, for ``iters`` iterations (default
         :data:`CARRIED_ITERS` or :data:`SLACK_ITERS`)."""
         carried = self._slack_start is not None
-        iters = (CARRIED_ITERS if carried else SLACK_ITERS) if iters is None else int(iters)
+        iters = (CARRIED_ITERS if carried else self._slack_iters()) if iters is None else int(iters)
         m = self._slack_model()
         stage = self.stages[-1]
         theta = self._slack_start.copy() if carried else np.zeros(m.n)

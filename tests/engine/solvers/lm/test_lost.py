@@ -135,10 +135,33 @@ def test_the_widening_keeps_to_its_budget_and_never_returns_worse(fist_scene, mo
     used, cost, _ = job._widen_from
     assert res.widened
     budget = max(config.WIDEN_MIN_ITERS, config.WIDEN_FACTOR * used)
-    assert used < res.iterations <= used + budget + slack.SLACK_ITERS  # then the slack's stage
+    assert used < res.iterations <= used + budget + slack.SLACK_ITERS_REST  # then the slack's stage
     assert res.cost <= cost
     cut = run_to_end(make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS, max_iter=used + 20))
     assert cut.iterations <= used + 20 and cut.cost <= cost  # cut short: the best finished fit
+
+
+def test_a_widening_cut_by_max_iter_still_ends_with_the_whole_slack_stage(fist_scene, monkeypatch):
+    # the widening runs until max_iter - 1; the slack stage's iterations are kept out of it, so a
+    # fit whose widening used its whole budget still gets its slack (before: 1 of its 6
+    # iterations, the stage never finished, and the result was the rigid fit with no slack)
+    q, masks, hull = fist_scene
+    monkeypatch.setattr(config, "SEARCH_GATE", 1e9)
+    job = make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS, max_iter=1500)
+    while not job.widened:  # to the widening's start: how long the normal path took
+        assert job.step()
+    used = job._widen_from[0]
+    cap = used + 40
+    job = make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS, max_iter=cap)
+    start = None  # the iteration the slack stage started at
+    while job.step():
+        if start is None and job._theta is not None:
+            start = job.iteration
+    res = job.result()
+    assert res.widened and res.iterations <= cap
+    assert res.slack is not None  # the slack stage finished (its factors are the result's)
+    assert start is not None and start <= cap - slack.SLACK_ITERS_REST, (start, cap)
+    assert res.cost <= job._widen_from[1]
 
 
 def test_tangled_fingers_that_explain_the_silhouettes_are_flagged(fist_scene):
