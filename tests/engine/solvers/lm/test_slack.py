@@ -119,3 +119,30 @@ def test_slack_keeps_the_rigs_own_hand(rig_fit):
     e0 = _finger_median(rig, fit(hull, rig, slack=False, **kw).pose, q)
     e1 = _finger_median(rig, fit(hull, rig, **kw).pose, q)
     assert e1 < e0 + 0.2, (e0, e1)
+
+
+def test_an_organic_hand_from_rest_ends_with_its_slack_converged():
+    """Training seed 5, organic pose 4 (natural, with its forearm; the bench's subject rows, 8
+    cameras 640x480, level 8, 1 px outline noise), the default rig at its hand length from rest:
+    the widening uses the whole budget, and the slack stage used to get what was left of it (the
+    stage's 6 iterations from a rigid fit far from the slack's optimum). Measured: mean finger
+    error 4.74 deg before, 3.41 with the stage's iterations kept and 12 of them after a search
+    (a tracking start, 3 deg off the truth: 4.64)."""
+    from engine.bench import subjects as B
+    from engine.capture.border import resolve_forearm
+
+    seed, j = 5, 4
+    cams = make_layout("sphere", 8, 500.0, 640, 480)
+    cls, index = B.pose_plan(21)[j]
+    subject = B.make_subject_for("organic", seed, j)
+    q = make_pose(subject.rig, cls, index, seed, build_surface(subject.rig))
+    rng = np.random.default_rng([seed, B._NOISE, j])
+    masks = S.subject_masks(subject, q, cams, B.wrist_angles(seed, j), noise_px=1, rng=rng)
+    rig = B.MODELS["default"](subject, resolve_forearm("auto", masks))
+    assert rig.n_dofs > 31  # the forearm is in view
+    surf = build_surface(rig)
+    res = fit(carve(masks, cams, level=8), rig, surface=surf, masks=masks, cameras=cams)
+    assert res.widened and res.slack is not None
+    fingers = (rig.dof_link != 0) & rig.hand_dofs
+    err = np.abs(res.pose[: len(q)] - q)[fingers[: len(q)]]
+    assert err.mean() < 4.0 and np.median(err) < 1.7, (err.mean(), np.median(err))
