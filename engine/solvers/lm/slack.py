@@ -293,10 +293,15 @@ class SlackStage:
         on = self.slack and self.mode == "silhouette" and bool(self.stages)
         return self._slack_iters() if on and self._slack_start is None else (CARRIED_TRIES if on else 0)
 
-    def _slack_iters(self) -> int:
+    def _slack_iters(self, cost=None) -> int:
         """The stage from 0's iterations: SLACK_ITERS_REST after a search (a fit from rest has the
-        final gate, :func:`engine.solvers.lm.lost.final_gates`), else SLACK_ITERS."""
-        return SLACK_ITERS_REST if getattr(self, "_final_gate", None) is not None else SLACK_ITERS
+        final gate, :func:`engine.solvers.lm.lost.final_gates`) whose rigid fit's objective
+        ``cost`` is above that gate (another hand than the rig's; None: assume so), else
+        SLACK_ITERS (the rig's own hand, whose slack has only the masks' noise to fit)."""
+        gate = getattr(self, "_final_gate", None)
+        if gate is None or (cost is not None and cost <= gate):
+            return SLACK_ITERS
+        return SLACK_ITERS_REST
 
     def _reserving(self, gen):
         """Generator: drive ``gen`` (the widened search, which runs until ``max_iter - 1``) with
@@ -315,7 +320,6 @@ class SlackStage:
         carried slack (``_slack_start``) or 0, for ``iters`` iterations (default
         :data:`CARRIED_ITERS` or :data:`SLACK_ITERS`)."""
         carried = self._slack_start is not None
-        iters = (CARRIED_ITERS if carried else self._slack_iters()) if iters is None else int(iters)
         m = self._slack_model()
         stage = self.stages[-1]
         theta = self._slack_start.copy() if carried else np.zeros(m.n)
@@ -325,6 +329,9 @@ class SlackStage:
         hi = np.concatenate([self._hi, m.hi])
         bounded = np.concatenate([self._bounded, np.ones(m.n, bool)])
         cur = self._slack_normal_equations(q, theta, stage)
+        if iters is None:
+            iters = CARRIED_ITERS if carried else self._slack_iters(cur[0])
+        iters = int(iters)
         lam = C.LAMBDA_START
         it = tries = 0  # accepted (carried) or all (from 0) iterations; trials
         while it < iters and tries < (CARRIED_TRIES if carried else iters):
