@@ -471,7 +471,7 @@ class LMFit(SlackStage, Objective, GlobalSearch, Widening):
             outside.append(int((~inside[hand]).sum()))
             ratio.append((jl @ np.bincount(vl[inside], minlength=self.rig.n_links)) / tot)
         if self.mode == "silhouette":
-            why = verdict(lost_measures(self, q, s))
+            why = verdict(lost_measures(self, q, s), self.widened)
         else:
             why = hull_lost(self.hull, self.rig, self.surface, forward_nb(self.rig, q, self.base))
         return LMResult(

@@ -219,9 +219,30 @@ def _pixel(cam, X):
     return np.array([cam.K[0, 0] * x[0] / x[2] + cam.K[0, 2], cam.K[1, 1] * x[1] / x[2] + cam.K[1, 2]])
 
 
-def verdict(measures: dict) -> str:
-    """Why a fit with these measures looks lost (the module doc's rule), ``""`` if it does not."""
+def verdict(measures: dict, widened: bool = False) -> str:
+    """Why a fit with these measures looks lost (the module doc's rule), ``""`` if it does not.
+    ``widened``: the fit's widened search ran (engine.solvers.lm.widen) and this is what it kept;
+    then a finger still abducted beyond what its flexion allows by more than SUSPECT_ABD_DEG, or
+    coupled fingers' MP flexions still past the coupling's free band (SUSPECT_COUPLING_DEG), is
+    lost too: the widening ran to resolve that suspicion and did not (training seed 7, organic
+    hand without its arm, pose 5, a fist from rest: mean finger error 15.2 deg, a finger abducted
+    8 deg beyond the rule, under LOST_ABD_DEG, silent; correct fits of the rig's hand stay within
+    1.4 deg of it, those of the organic hand's seen at -1.1 or less)."""
     why = []
+    if (
+        widened
+        and measures.get("abd_deg", 0.0) > C.SUSPECT_ABD_DEG
+        and not measures.get("abd_deg", 0.0) > C.LOST_ABD_DEG
+    ):
+        why.append(
+            f"the {measures['abd_digit']} finger abducted {measures['abd_deg']:.0f} deg beyond what its "
+            "flexion allows after the widened search"
+        )
+    if widened and C.SUSPECT_COUPLING_DEG < measures.get("coupling_deg", -1.0) <= C.LOST_COUPLING_DEG:
+        why.append(
+            f"neighbouring fingers' MP flexions {measures['coupling_deg'] + C.COUPLING_FREE_DEG:.0f} deg "
+            "apart after the widened search"
+        )
     if measures["far_outside"] > C.LOST_FAR_OUTSIDE:
         why.append(
             f"{100 * measures['far_outside']:.0f} % of the {measures['digit']} finger more than "
