@@ -12,6 +12,7 @@ from engine.model.rig import load_rig
 from engine.model.surface import build_surface, posed_vertices
 from engine.solvers import fit, make_fit, run_to_end
 from engine.solvers.lm import config, slack
+from engine.solvers.lm.lost import verdict
 from engine.synth import subjects
 from engine.synth.poses import make_pose
 from engine.synth.raster import simulate
@@ -337,3 +338,40 @@ def test_the_widening_turns_a_hand_fitted_upside_down_back_over(fist_scene):
         back = _drive(f._turn_search(over, stage, 1.0))
         assert back is not None
         assert angle_between_deg(R0, forward_nb(RIG, back)[0, :3, :3]) < 10
+
+
+def test_a_widened_fit_left_with_suspect_anatomy_is_lost():
+    # the anatomy that sent a fit to the widened search, still there in what the widening kept:
+    # lost; the same measures on a fit that was not widened (below the final gate) are not
+    m = {"far_outside": 0.0, "digit": "", "unexplained": 0.0, "overlap_mm": -1.0, "overlap": ("", "")}
+    m |= {"coupling_deg": -30.0, "abd_deg": config.SUSPECT_ABD_DEG + 1.0, "abd_digit": "ring"}
+    assert verdict(m, widened=True) and not verdict(m) and not verdict(m, widened=False)
+    m["abd_deg"] = config.SUSPECT_ABD_DEG - 0.5
+    assert not verdict(m, widened=True)
+    m["coupling_deg"] = config.SUSPECT_COUPLING_DEG + 1.0
+    assert verdict(m, widened=True) and not verdict(m)
+
+
+def test_a_wrong_organic_fist_from_rest_is_flagged_lost():
+    """Training seed 7, organic hand without its arm, pose 5 (a fist; the bench's subject rows:
+    8 cameras 640x480, level 8, 1 px outline noise), the default rig at its hand length from rest:
+    the widened search keeps a fit 15.2 deg off on average (median 6.7) with a finger abducted 8
+    deg beyond what its flexion allows, below LOST_ABD_DEG: silent before, lost now."""
+    from engine.bench import subjects as B
+    from engine.capture.border import resolve_forearm
+
+    seed, j = 7, 5
+    cls, index = B.pose_plan(21)[j]
+    subject = B.make_subject_for("organic_cut", seed, j)
+    q = make_pose(subject.rig, cls, index, seed, build_surface(subject.rig))
+    rng = np.random.default_rng([seed, B._NOISE, j])
+    masks = subjects.subject_masks(subject, q, CAMS, B.wrist_angles(seed, j), noise_px=1, rng=rng)
+    rig = B.MODELS["default"](subject, resolve_forearm("auto", masks))
+    surf = build_surface(rig)
+    res = fit(carve(masks, CAMS, level=8), rig, surface=surf, masks=masks, cameras=CAMS)
+    fingers = (rig.dof_link != 0) & rig.hand_dofs
+    err = np.abs(res.pose[: len(q)] - q)[fingers[: len(q)]]
+    if err.mean() > 10.0:  # a wrong fit is never silent
+        assert res.lost and "after the widened search" in res.lost_reason, res.lost_reason
+    else:  # the search found it (a change elsewhere): then it must not be flagged
+        assert not res.lost, res.lost_reason
