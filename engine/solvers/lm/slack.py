@@ -29,7 +29,12 @@ derivative in its vertex's position is read from its root translation columns (t
 parent axes are orthonormal), and its slack columns are that derivative times the vertex's
 displacement directions. A fit's slack starts at 0, after the schedule (and the widened search)
 has converged with the rigid model, and runs :data:`SLACK_ITERS` LM iterations at full resolution
-jointly with the pose, under the prior :data:`W_SLACK` (mm^2 of objective per unit factor^2).
+jointly with the pose, under the prior :data:`W_SLACK` (mm^2 of objective per unit factor^2);
+:data:`SLACK_ITERS_REST` after a search whose rigid fit ends above the final gate (another hand
+than the rig's: the rigid fit from rest has bent joints to make up for the shape, further from the
+slack's optimum than a tracking start near the truth; training seed 5, 21 poses each, from rest:
+organic finger median 2.55 -> 2.07 deg, proportions 1.95 -> 1.21 on 10, the rig's own hand
+unchanged). The widened search's budget leaves these iterations to the stage (``_reserving``).
 
 Tracking (``slack_start``): a tracked sequence shows one person, so the tracker
 (:mod:`engine.tracking.sequence`) carries the last frame's slack into the next fit. That fit poses
