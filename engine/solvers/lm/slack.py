@@ -29,7 +29,12 @@ derivative in its vertex's position is read from its root translation columns (t
 parent axes are orthonormal), and its slack columns are that derivative times the vertex's
 displacement directions. A fit's slack starts at 0, after the schedule (and the widened search)
 has converged with the rigid model, and runs :data:`SLACK_ITERS` LM iterations at full resolution
-jointly with the pose, under the prior :data:`W_SLACK` (mm^2 of objective per unit factor^2).
+jointly with the pose, under the prior :data:`W_SLACK` (mm^2 of objective per unit factor^2);
+:data:`SLACK_ITERS_REST` after a search whose rigid fit ends above the final gate (another hand
+than the rig's: the rigid fit from rest has bent joints to make up for the shape, further from the
+slack's optimum than a tracking start near the truth; training seed 5, 21 poses each, from rest:
+organic finger median 2.55 -> 2.07 deg, proportions 1.95 -> 1.21 on 10, the rig's own hand
+unchanged). The widened search's budget leaves these iterations to the stage (``_reserving``).
 
 Tracking (``slack_start``): a tracked sequence shows one person, so the tracker
 (:mod:`engine.tracking.sequence`) carries the last frame's slack into the next fit. That fit poses
@@ -59,8 +64,10 @@ from .kernels_slack import dense_pose_columns, frame_moves, root_gradient, shift
 SLACK_BOUNDS = {"length": 0.12, "thickness": 0.15}
 #: Prior of the slack, mm^2 of objective per unit factor^2 (module doc).
 W_SLACK = {"length": 2000.0, "thickness": 2000.0}
-#: Joint pose-and-slack LM iterations after the schedule (full resolution).
+#: Joint pose-and-slack LM iterations after the schedule (full resolution); SLACK_ITERS_REST for
+#: a fit from rest (it searched: its rigid fit ends further from the slack's optimum).
 SLACK_ITERS = 6
+SLACK_ITERS_REST = 12
 #: The same from a carried slack (``slack_start``: the tracker's, engine.tracking.sequence):
 #: accepted iterations, and the trials they may take (a rejected trial costs a cost evaluation).
 CARRIED_ITERS, CARRIED_TRIES = 1, 3
@@ -306,12 +313,38 @@ class SlackStage:
         m = self._slack_model()
         return pose_points_nb(frames, m.local(self.surface.local, self._theta), self._vlink)
 
+    def _slack_reserve(self) -> int:
+        """LM iterations the slack stage from 0 will take at the end of the fit (0 without it)."""
+        on = self.slack and self.mode == "silhouette" and bool(self.stages)
+        return self._slack_iters() if on and self._slack_start is None else (CARRIED_TRIES if on else 0)
+
+    def _slack_iters(self, cost=None) -> int:
+        """The stage from 0's iterations: SLACK_ITERS_REST after a search (a fit from rest has the
+        final gate, :func:`engine.solvers.lm.lost.final_gates`) whose rigid fit's objective
+        ``cost`` is above that gate (another hand than the rig's; None: assume so), else
+        SLACK_ITERS (the rig's own hand, whose slack has only the masks' noise to fit)."""
+        gate = getattr(self, "_final_gate", None)
+        if gate is None or (cost is not None and cost <= gate):
+            return SLACK_ITERS
+        return SLACK_ITERS_REST
+
+    def _reserving(self, gen):
+        """Generator: drive ``gen`` (the widened search, which runs until ``max_iter - 1``) with
+        the slack stage's iterations (:meth:`_slack_reserve`) kept out of the fit's ``max_iter``,
+        so that a fit whose widening uses its whole budget still ends with the slack stage (before,
+        it got 1 of its 6 iterations); returns what ``gen`` returns."""
+        cap = self.max_iter
+        self.max_iter = max(cap - self._slack_reserve(), 1)
+        try:
+            return (yield from gen)
+        finally:
+            self.max_iter = cap
+
     def _slack_stage(self, iters=None):
         """Generator: the joint pose-and-slack LM (module doc) from the current pose and the
         carried slack (``_slack_start``) or 0, for ``iters`` iterations (default
         :data:`CARRIED_ITERS` or :data:`SLACK_ITERS`)."""
         carried = self._slack_start is not None
-        iters = (CARRIED_ITERS if carried else SLACK_ITERS) if iters is None else int(iters)
         m = self._slack_model()
         stage = self.stages[-1]
         theta = self._slack_start.copy() if carried else np.zeros(m.n)
@@ -321,6 +354,9 @@ class SlackStage:
         hi = np.concatenate([self._hi, m.hi])
         bounded = np.concatenate([self._bounded, np.ones(m.n, bool)])
         cur = self._slack_normal_equations(q, theta, stage)
+        if iters is None:
+            iters = CARRIED_ITERS if carried else self._slack_iters(cur[0])
+        iters = int(iters)
         lam = C.LAMBDA_START
         it = tries = 0  # accepted (carried) or all (from 0) iterations; trials
         while it < iters and tries < (CARRIED_TRIES if carried else iters):

@@ -12,6 +12,7 @@ from engine.model.rig import load_rig
 from engine.model.surface import build_surface, posed_vertices
 from engine.solvers import fit, make_fit, run_to_end
 from engine.solvers.lm import config, slack
+from engine.solvers.lm.lost import verdict
 from engine.synth import subjects
 from engine.synth.poses import make_pose
 from engine.synth.raster import simulate
@@ -135,10 +136,33 @@ def test_the_widening_keeps_to_its_budget_and_never_returns_worse(fist_scene, mo
     used, cost, _ = job._widen_from
     assert res.widened
     budget = max(config.WIDEN_MIN_ITERS, config.WIDEN_FACTOR * used)
-    assert used < res.iterations <= used + budget + slack.SLACK_ITERS  # then the slack's stage
+    assert used < res.iterations <= used + budget + slack.SLACK_ITERS_REST  # then the slack's stage
     assert res.cost <= cost
     cut = run_to_end(make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS, max_iter=used + 20))
     assert cut.iterations <= used + 20 and cut.cost <= cost  # cut short: the best finished fit
+
+
+def test_a_widening_cut_by_max_iter_still_ends_with_the_whole_slack_stage(fist_scene, monkeypatch):
+    # the widening runs until max_iter - 1; the slack stage's iterations are kept out of it, so a
+    # fit whose widening used its whole budget still gets its slack (before: 1 of its 6
+    # iterations, the stage never finished, and the result was the rigid fit with no slack)
+    q, masks, hull = fist_scene
+    monkeypatch.setattr(config, "SEARCH_GATE", 1e9)
+    job = make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS, max_iter=1500)
+    while not job.widened:  # to the widening's start: how long the normal path took
+        assert job.step()
+    used = job._widen_from[0]
+    cap = used + 40
+    job = make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS, max_iter=cap)
+    start = None  # the iteration the slack stage started at
+    while job.step():
+        if start is None and job._theta is not None:
+            start = job.iteration
+    res = job.result()
+    assert res.widened and res.iterations <= cap
+    assert res.slack is not None  # the slack stage finished (its factors are the result's)
+    assert start is not None and start <= cap - slack.SLACK_ITERS_REST, (start, cap)
+    assert res.cost <= job._widen_from[1]
 
 
 def test_tangled_fingers_that_explain_the_silhouettes_are_flagged(fist_scene):
@@ -314,3 +338,40 @@ def test_the_widening_turns_a_hand_fitted_upside_down_back_over(fist_scene):
         back = _drive(f._turn_search(over, stage, 1.0))
         assert back is not None
         assert angle_between_deg(R0, forward_nb(RIG, back)[0, :3, :3]) < 10
+
+
+def test_a_widened_fit_left_with_suspect_anatomy_is_lost():
+    # the anatomy that sent a fit to the widened search, still there in what the widening kept:
+    # lost; the same measures on a fit that was not widened (below the final gate) are not
+    m = {"far_outside": 0.0, "digit": "", "unexplained": 0.0, "overlap_mm": -1.0, "overlap": ("", "")}
+    m |= {"coupling_deg": -30.0, "abd_deg": config.SUSPECT_ABD_DEG + 1.0, "abd_digit": "ring"}
+    assert verdict(m, widened=True) and not verdict(m) and not verdict(m, widened=False)
+    m["abd_deg"] = config.SUSPECT_ABD_DEG - 0.5
+    assert not verdict(m, widened=True)
+    m["coupling_deg"] = config.SUSPECT_COUPLING_DEG + 1.0
+    assert verdict(m, widened=True) and not verdict(m)
+
+
+def test_a_wrong_organic_fist_from_rest_is_flagged_lost():
+    """Training seed 7, organic hand without its arm, pose 5 (a fist; the bench's subject rows:
+    8 cameras 640x480, level 8, 1 px outline noise), the default rig at its hand length from rest:
+    the widened search keeps a fit 15.2 deg off on average (median 6.7) with a finger abducted 8
+    deg beyond what its flexion allows, below LOST_ABD_DEG: silent before, lost now."""
+    from engine.bench import subjects as B
+    from engine.capture.border import resolve_forearm
+
+    seed, j = 7, 5
+    cls, index = B.pose_plan(21)[j]
+    subject = B.make_subject_for("organic_cut", seed, j)
+    q = make_pose(subject.rig, cls, index, seed, build_surface(subject.rig))
+    rng = np.random.default_rng([seed, B._NOISE, j])
+    masks = subjects.subject_masks(subject, q, CAMS, B.wrist_angles(seed, j), noise_px=1, rng=rng)
+    rig = B.MODELS["default"](subject, resolve_forearm("auto", masks))
+    surf = build_surface(rig)
+    res = fit(carve(masks, CAMS, level=8), rig, surface=surf, masks=masks, cameras=CAMS)
+    fingers = (rig.dof_link != 0) & rig.hand_dofs
+    err = np.abs(res.pose[: len(q)] - q)[fingers[: len(q)]]
+    if err.mean() > 10.0:  # a wrong fit is never silent
+        assert res.lost and "after the widened search" in res.lost_reason, res.lost_reason
+    else:  # the search found it (a change elsewhere): then it must not be flagged
+        assert not res.lost, res.lost_reason
