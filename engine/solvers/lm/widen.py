@@ -57,11 +57,16 @@ import itertools
 
 import numpy as np
 
-from ...model.kinematics import forward_nb
+from ...model.kinematics import forward_nb, pose_points_nb
 from ...model.rig import Rig
-from ...model.rotations import angle_between_deg
+from ...model.rotations import angle_between_deg, set_root
 from . import config as C
 from .lost import concentrated, lost_measures, suspect, verdict
+
+#: The slides along the forearm (step 0 of the module doc): the kept fit moved this far (mm) towards
+#: the fingers along its own forearm's axis, its fingers curled together (ARM_SLIDE_CURLS of
+#: HAND_CURLS, every finger alike, or as they were).
+ARM_SLIDES_MM = (25.0, 45.0)
 
 
 def hand_hypotheses(rig: Rig):
@@ -185,11 +190,53 @@ class Widening:
         self._begin_track(q2, s)
         return (yield from self._refine(k))
 
+    def _arm_axis(self, q, s):
+        """The unit direction (wrist towards elbow) of the fitted forearm at (q, s): from its
+        link's origin to its vertices' centroid; None for a rig without a forearm."""
+        if not self.rig.has_forearm:
+            return None
+        arm_k = np.flatnonzero(~self.rig.hand_dofs)
+        link = int(self.rig.dof_link[arm_k[0]])
+        frames = forward_nb(self.rig, q, self.base)
+        on = self._vlink == link
+        v = pose_points_nb(frames, self.surface.local[on], self._vlink[on])
+        d = v.mean(axis=0) - frames[link, :3, 3]
+        n = float(np.linalg.norm(d))
+        return d / n if n > 1e-9 else None
+
+    def _slide_start(self, q, axis, mm, stage, s):
+        """Generator: ``q`` moved ``mm`` towards the fingers along ``axis`` (its forearm's),
+        the fingers' curls (every finger alike, HAND_CURLS, or as they were) scored at ``stage``
+        on the finger search's model subset, the best given HAND_ITERS LM iterations on
+        everything; returns the pose it ends at (module doc, step 0)."""
+        frames = forward_nb(self.rig, q, self.base)
+        M = frames[0].copy()
+        M[:3, 3] -= mm * axis
+        qs = set_root(self.rig, q, self.base, M, self._root_parent_inv)
+        fst = stage._replace(subset=max(stage.subset, C.FINGER_SUBSET))
+        dofs, grid = hand_hypotheses(self.rig)
+        n = len(C.HAND_CURLS)  # the grid is HAND_CURLS ** fingers in product order: the rows
+        step = (len(grid) - 1) // (n - 1)  # of one curl for every finger are h * (1 + n + n^2 ..)
+        alike = [qs]  # the fingers as they were, then each curl for all of them
+        for h in range(n):
+            q2 = qs.copy()
+            q2[dofs] = grid[h * step]
+            alike.append(self.rig.clamp(q2))
+        scored = sorted((self._pose_cost(q2, fst, s), h, q2) for h, q2 in enumerate(alike))
+        held = np.ones(self.P, bool)
+        held[self.rig.n_dofs :] = False
+        _, q3, _ = yield from self._short_fit(scored[0][2], fst, free=held, iters=C.HAND_ITERS, s=s)
+        return q3
+
     def _attempts(self):
         """The widened search's attempts in order: (generator returning a start pose, the stage
         of the schedule its refinement starts from)."""
         k = max(len(self.stages) - 2, 0)
         st, s, kept = self.stages[k], self._s, self._q.copy()  # each attempt moves the track
+        axis = self._arm_axis(kept, s)
+        if axis is not None:  # a fist with its arm: the hand found too far up the arm
+            for mm in ARM_SLIDES_MM:
+                yield self._slide_start(kept, axis, mm, st, s), k
         yield self._turn_search(kept, self._search_stage, s), 0
         # the joint hypotheses in the place of the best fit so far: the turn may have righted the
         # orientation (a hand turned over, fingers wrong: seed 7 organic pose 20)
