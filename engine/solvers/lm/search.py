@@ -353,6 +353,7 @@ class GlobalSearch:
         tried = []  # orientations the finger search ran on
         # what the widened search (engine.solvers.lm.widen) starts from if the fit looks lost
         self._search_finals, self._search_tried, self._search_reached = finals, tried, 0
+        self._search_fingered = []  # the finger search's fits, one per orientation it ran on
 
         def best():
             return min(finals, key=lambda t: (t[0], t[1]))
@@ -381,6 +382,7 @@ class GlobalSearch:
                 tried.append(Rq)
                 c, q = yield from self._finger_search(q, c, stage, gate=self._gate)
                 finals.append((c, len(finals), q))
+                self._search_fingered.append(q)
                 if self._good(c):
                     return q
         return best()[2]

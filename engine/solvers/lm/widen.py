@@ -209,10 +209,12 @@ class Widening:
         the fingers' curls (every finger alike, HAND_CURLS, or as they were) scored at ``stage``
         on the finger search's model subset, the best given HAND_ITERS LM iterations on
         everything; returns the pose it ends at (module doc, step 0)."""
-        frames = forward_nb(self.rig, q, self.base)
-        M = frames[0].copy()
-        M[:3, 3] -= mm * axis
-        qs = set_root(self.rig, q, self.base, M, self._root_parent_inv)
+        qs = q
+        if mm:
+            frames = forward_nb(self.rig, q, self.base)
+            M = frames[0].copy()
+            M[:3, 3] -= mm * axis
+            qs = set_root(self.rig, q, self.base, M, self._root_parent_inv)
         fst = stage._replace(subset=max(stage.subset, C.FINGER_SUBSET))
         dofs, grid = hand_hypotheses(self.rig)
         n = len(C.HAND_CURLS)  # the grid is HAND_CURLS ** fingers in product order: the rows
@@ -238,6 +240,12 @@ class Widening:
             for mm in ARM_SLIDES_MM:
                 yield self._slide_start(kept, axis, mm, st, s), k
         yield self._turn_search(kept, self._search_stage, s), 0
+        # the fingers curled alike at every orientation the normal search's finger search ran on
+        R_kept = forward_nb(self.rig, kept, self.base)[0, :3, :3]
+        for q in getattr(self, "_search_fingered", []):
+            Rq = forward_nb(self.rig, q, self.base)[0, :3, :3]
+            if angle_between_deg(R_kept, Rq) >= C.SEARCH_SEPARATION_DEG:
+                yield self._slide_start(q, None, 0.0, st, s), k
         # the joint hypotheses in the place of the best fit so far: the turn may have righted the
         # orientation (a hand turned over, fingers wrong: seed 7 organic pose 20)
         at, s_at = self._widen_best[1].copy(), self._widen_best[2]
