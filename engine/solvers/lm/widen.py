@@ -240,12 +240,12 @@ class Widening:
             for mm in ARM_SLIDES_MM:
                 yield self._slide_start(kept, axis, mm, st, s), k
         yield self._turn_search(kept, self._search_stage, s), 0
-        # the fingers curled alike at every orientation the normal search's finger search ran on
-        R_kept = forward_nb(self.rig, kept, self.base)[0, :3, :3]
-        for q in getattr(self, "_search_fingered", []):
-            Rq = forward_nb(self.rig, q, self.base)[0, :3, :3]
-            if angle_between_deg(R_kept, Rq) >= C.SEARCH_SEPARATION_DEG:
-                yield self._slide_start(q, None, 0.0, st, s), k
+        if axis is not None:  # ... or turned: the fingers curled alike at every other
+            R_kept = forward_nb(self.rig, kept, self.base)[0, :3, :3]  # orientation the normal
+            for q in getattr(self, "_search_fingered", []):  # search's finger search ran on
+                Rq = forward_nb(self.rig, q, self.base)[0, :3, :3]
+                if angle_between_deg(R_kept, Rq) >= C.SEARCH_SEPARATION_DEG:
+                    yield self._slide_start(q, None, 0.0, st, s), k
         # the joint hypotheses in the place of the best fit so far: the turn may have righted the
         # orientation (a hand turned over, fingers wrong: seed 7 organic pose 20)
         at, s_at = self._widen_best[1].copy(), self._widen_best[2]
