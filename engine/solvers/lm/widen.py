@@ -13,11 +13,24 @@ than the tangle the LM has settled in. Natural hands curl their fingers together
 search, within a budget of WIDEN_FACTOR times the LM iterations the normal path used (at least
 WIDEN_MIN_ITERS, never past the fit's ``max_iter``), tries in order:
 
-0. *the hand turned over*: the kept fit turned 180 deg about each of its own axes (palm for back
+0a. *with a forearm, the hand slid along it*: a fist with its arm is found with the orientation
+   right but the hand up the arm, its fingers stretched into the fist's place (training seed 7,
+   forearm natural poses 4 and 15: 38 and 34 mm along the hand's own axis, the truth's objective
+   about half the fit's); the kept fit slid ARM_SLIDES_MM towards the fingers along its fitted
+   forearm's axis (the arm stays on the arm's silhouette), the fingers curled alike (every finger
+   one of HAND_CURLS, or as they were: 5 objective evaluations), HAND_ITERS LM iterations on
+   everything; each slide is then refined like every attempt (about 30 LM iterations a slide);
+0b. *the hand turned over*: the kept fit turned 180 deg about each of its own axes (palm for back
    has nearly the same outline), each given the search's short coarse fit; the best of the three
    gets the finger search only if its coarse objective is within TURN_KEEP times the kept fit's
    (a right orientation's turns score several times worse, so this costs about 30 coarse LM
    iterations when it finds nothing);
+0c. *with a forearm, the fingers curled alike at the other orientations*: the normal search's
+   finger search ran on up to FINGER_CANDIDATES orientations; at each one more than
+   SEARCH_SEPARATION_DEG from the kept fit's, the fingers curled alike as in 0a (without the
+   slide) and refined. A fist turned over (training seed 5, forearm natural pose 10, 127 deg off)
+   had its right orientation searched finger by finger (33 deg wrong: one finger at a time
+   cannot close a fist), and the joint hypotheses of step 1 go to the best fit only;
 1. *the fingers' joint hypotheses* in the place of the best fit so far (the turn's, when it
    refined to a lower objective: a hand fitted turned over has its fingers wrong too, and the
    hypotheses placed on the normal path's fit could not find them): every combination of HAND_CURLS
@@ -63,9 +76,10 @@ from ...model.rotations import angle_between_deg, set_root
 from . import config as C
 from .lost import concentrated, lost_measures, suspect, verdict
 
-#: The slides along the forearm (step 0 of the module doc): the kept fit moved this far (mm) towards
-#: the fingers along its own forearm's axis, its fingers curled together (ARM_SLIDE_CURLS of
-#: HAND_CURLS, every finger alike, or as they were).
+#: The slides along the forearm (module doc, step 0a): the kept fit moved this far (mm) towards the
+#: fingers along its own forearm's axis, its fingers curled alike (one of HAND_CURLS for every
+#: finger) or left as they were, whichever scores best. Training seed 7, forearm natural poses 4 and
+#: 15 (fists found 38 and 34 mm up the arm): slid 30-45 mm they refine to the hand, 15 mm does not.
 ARM_SLIDES_MM = (25.0, 45.0)
 
 
@@ -190,8 +204,8 @@ class Widening:
         self._begin_track(q2, s)
         return (yield from self._refine(k))
 
-    def _arm_axis(self, q, s):
-        """The unit direction (wrist towards elbow) of the fitted forearm at (q, s): from its
+    def _arm_axis(self, q):
+        """The unit direction (wrist towards elbow) of the fitted forearm at ``q``: from its
         link's origin to its vertices' centroid; None for a rig without a forearm."""
         if not self.rig.has_forearm:
             return None
@@ -208,7 +222,7 @@ class Widening:
         """Generator: ``q`` moved ``mm`` towards the fingers along ``axis`` (its forearm's),
         the fingers' curls (every finger alike, HAND_CURLS, or as they were) scored at ``stage``
         on the finger search's model subset, the best given HAND_ITERS LM iterations on
-        everything; returns the pose it ends at (module doc, step 0)."""
+        everything; returns the pose it ends at (module doc, steps 0a and 0c: ``mm`` 0)."""
         qs = q
         if mm:
             frames = forward_nb(self.rig, q, self.base)
@@ -235,7 +249,7 @@ class Widening:
         of the schedule its refinement starts from)."""
         k = max(len(self.stages) - 2, 0)
         st, s, kept = self.stages[k], self._s, self._q.copy()  # each attempt moves the track
-        axis = self._arm_axis(kept, s)
+        axis = self._arm_axis(kept)
         if axis is not None:  # a fist with its arm: the hand found too far up the arm
             for mm in ARM_SLIDES_MM:
                 yield self._slide_start(kept, axis, mm, st, s), k

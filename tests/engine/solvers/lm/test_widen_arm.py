@@ -78,13 +78,13 @@ def test_the_slides_follow_the_fitted_forearm(fist_4):
     k = rig.dof_names.index("wrist.flex")
     q[k] = 0.0
     q[rig.dof_names.index("wrist.dev")] = 0.0
-    a0 = f._arm_axis(q, 1.0)
+    a0 = f._arm_axis(q)
     R = forward_nb(rig, q, f.base)[0, :3, :3]
     assert math.degrees(math.acos(min(1.0, float(a0 @ -R[:, 1])))) < 3.0
     q[k] = 30.0
-    a1 = f._arm_axis(q, 1.0)
+    a1 = f._arm_axis(q)
     assert abs(math.degrees(math.acos(min(1.0, float(a0 @ a1)))) - 30.0) < 1.0
     hand = B._default_model(B.make_subject_for("forearm", 7, 4), False)
     fit = type(f).__new__(type(f))
     fit.rig = hand
-    assert fit._arm_axis(hand.zero_pose(), 1.0) is None
+    assert fit._arm_axis(hand.zero_pose()) is None
