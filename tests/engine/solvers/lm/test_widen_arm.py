@@ -88,3 +88,25 @@ def test_the_slides_follow_the_fitted_forearm(fist_4):
     fit = type(f).__new__(type(f))
     fit.rig = hand
     assert fit._arm_axis(hand.zero_pose()) is None
+
+
+def test_a_fist_turned_over_is_curled_at_the_orientation_the_finger_search_had():
+    """Training seed 5, forearm natural pose 10, a fist (MP about 86 deg, PIP about 95): the normal
+    path ends turned 66 deg off, and its right orientation, searched finger by finger, 33 deg
+    wrong (one finger at a time cannot close a fist); the widening's curls at the other searched
+    orientations close it there (measured 5.2 deg; before, the widening ended 127 deg off, 33.5
+    deg wrong, flagged lost)."""
+    from engine.model.rotations import angle_between_deg
+
+    subject, q, wrist, masks, hull = bench_scene("forearm", 5, 10)
+    rig = B._default_model(subject, True)
+    truth = B._starts(rig, q, subject, wrist, 5, 10)["truth"]
+    f = make_fit(hull, rig, surface=build_surface(rig), masks=masks, cameras=CAMS)
+    res = run_to_end(f)
+    ft = forward_nb(rig, truth, f.base)
+    turned = angle_between_deg(forward_nb(rig, f._widen_from[2], f.base)[0, :3, :3], ft[0, :3, :3])
+    assert res.widened and turned > 45.0, turned  # the normal path's fit was turned (66 deg)
+    assert angle_between_deg(forward_nb(rig, res.pose, f.base)[0, :3, :3], ft[0, :3, :3]) < 10.0
+    err = finger_error(rig, res.pose, q)
+    assert err < 8.0, err
+    assert not res.lost, res.lost_reason
