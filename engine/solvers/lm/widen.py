@@ -13,7 +13,11 @@ than the tangle the LM has settled in. Natural hands curl their fingers together
 search, within a budget of WIDEN_FACTOR times the LM iterations the normal path used (at least
 WIDEN_MIN_ITERS, never past the fit's ``max_iter``), tries in order:
 
-0a. *with a forearm, the hand slid along it*: a fist with its arm is found with the orientation
+0a. *with a forearm, the hand slid along it* (when the normal path's fit is misplaced: a digit
+   far outside a silhouette or the outline unexplained, the lost rule's LOST_FAR_OUTSIDE and
+   LOST_UNEXPLAINED; a fit lost only by its fingers' anatomy is a tangle, not a misplaced hand,
+   and on such fits the 0a and 0c attempts took budget the polish needed: training seed 3,
+   forearm pose 0, finger mean 2.86 -> 4.87 deg): a fist with its arm is found with the orientation
    right but the hand up the arm, its fingers stretched into the fist's place (training seed 7,
    forearm natural poses 4 and 15: 38 and 34 mm along the hand's own axis, the truth's objective
    about half the fit's); the kept fit slid ARM_SLIDES_MM towards the fingers along its fitted
@@ -25,7 +29,7 @@ WIDEN_MIN_ITERS, never past the fit's ``max_iter``), tries in order:
    gets the finger search only if its coarse objective is within TURN_KEEP times the kept fit's
    (a right orientation's turns score several times worse, so this costs about 30 coarse LM
    iterations when it finds nothing);
-0c. *with a forearm, the fingers curled alike at the other orientations*: the normal search's
+0c. *with a forearm and misplaced, the fingers curled alike at the other orientations*: the normal search's
    finger search ran on up to FINGER_CANDIDATES orientations; at each one more than
    SEARCH_SEPARATION_DEG from the kept fit's, the fingers curled alike as in 0a (without the
    slide) and refined. A fist turned over (training seed 5, forearm natural pose 10, 127 deg off)
@@ -249,8 +253,12 @@ class Widening:
         of the schedule its refinement starts from)."""
         k = max(len(self.stages) - 2, 0)
         st, s, kept = self.stages[k], self._s, self._q.copy()  # each attempt moves the track
-        axis = self._arm_axis(kept)
-        if axis is not None:  # a fist with its arm: the hand found too far up the arm
+        # with a forearm, and the normal path's fit misplaced (a digit far outside a silhouette or
+        # the outline unexplained, not only the fingers' anatomy): a fist found up its arm
+        m = lost_measures(self, kept, s)
+        misplaced = m["far_outside"] > C.LOST_FAR_OUTSIDE or m["unexplained"] > C.LOST_UNEXPLAINED
+        axis = self._arm_axis(kept) if misplaced else None
+        if axis is not None:
             for mm in ARM_SLIDES_MM:
                 yield self._slide_start(kept, axis, mm, st, s), k
         yield self._turn_search(kept, self._search_stage, s), 0
