@@ -13,11 +13,28 @@ than the tangle the LM has settled in. Natural hands curl their fingers together
 search, within a budget of WIDEN_FACTOR times the LM iterations the normal path used (at least
 WIDEN_MIN_ITERS, never past the fit's ``max_iter``), tries in order:
 
-0. *the hand turned over*: the kept fit turned 180 deg about each of its own axes (palm for back
+0a. *with a forearm, the hand slid along it* (when the normal path's fit is misplaced: a digit
+   far outside a silhouette or the outline unexplained, the lost rule's LOST_FAR_OUTSIDE and
+   LOST_UNEXPLAINED; a fit lost only by its fingers' anatomy is a tangle, not a misplaced hand,
+   and on such fits the 0a and 0c attempts took budget the polish needed: training seed 3,
+   forearm pose 0, finger mean 2.86 -> 4.87 deg): a fist with its arm is found with the orientation
+   right but the hand up the arm, its fingers stretched into the fist's place (training seed 7,
+   forearm natural poses 4 and 15: 38 and 34 mm along the hand's own axis, the truth's objective
+   about half the fit's); the kept fit slid ARM_SLIDES_MM towards the fingers along its fitted
+   forearm's axis (the arm stays on the arm's silhouette), the fingers curled alike (every finger
+   one of HAND_CURLS, or as they were: 5 objective evaluations), HAND_ITERS LM iterations on
+   everything; each slide is then refined like every attempt (about 30 LM iterations a slide);
+0b. *the hand turned over*: the kept fit turned 180 deg about each of its own axes (palm for back
    has nearly the same outline), each given the search's short coarse fit; the best of the three
    gets the finger search only if its coarse objective is within TURN_KEEP times the kept fit's
    (a right orientation's turns score several times worse, so this costs about 30 coarse LM
    iterations when it finds nothing);
+0c. *with a forearm and misplaced, the fingers curled alike at the other orientations*: the normal search's
+   finger search ran on up to FINGER_CANDIDATES orientations; at each one more than
+   SEARCH_SEPARATION_DEG from the kept fit's, the fingers curled alike as in 0a (without the
+   slide) and refined. A fist turned over (training seed 5, forearm natural pose 10, 127 deg off)
+   had its right orientation searched finger by finger (33 deg wrong: one finger at a time
+   cannot close a fist), and the joint hypotheses of step 1 go to the best fit only;
 1. *the fingers' joint hypotheses* in the place of the best fit so far (the turn's, when it
    refined to a lower objective: a hand fitted turned over has its fingers wrong too, and the
    hypotheses placed on the normal path's fit could not find them): every combination of HAND_CURLS
@@ -57,11 +74,17 @@ import itertools
 
 import numpy as np
 
-from ...model.kinematics import forward_nb
+from ...model.kinematics import forward_nb, pose_points_nb
 from ...model.rig import Rig
-from ...model.rotations import angle_between_deg
+from ...model.rotations import angle_between_deg, set_root
 from . import config as C
 from .lost import concentrated, lost_measures, suspect, verdict
+
+#: The slides along the forearm (module doc, step 0a): the kept fit moved this far (mm) towards the
+#: fingers along its own forearm's axis, its fingers curled alike (one of HAND_CURLS for every
+#: finger) or left as they were, whichever scores best. Training seed 7, forearm natural poses 4 and
+#: 15 (fists found 38 and 34 mm up the arm): slid 30-45 mm they refine to the hand, 15 mm does not.
+ARM_SLIDES_MM = (25.0, 45.0)
 
 
 def hand_hypotheses(rig: Rig):
@@ -185,12 +208,66 @@ class Widening:
         self._begin_track(q2, s)
         return (yield from self._refine(k))
 
+    def _arm_axis(self, q):
+        """The unit direction (wrist towards elbow) of the fitted forearm at ``q``: from its
+        link's origin to its vertices' centroid; None for a rig without a forearm."""
+        if not self.rig.has_forearm:
+            return None
+        arm_k = np.flatnonzero(~self.rig.hand_dofs)
+        link = int(self.rig.dof_link[arm_k[0]])
+        frames = forward_nb(self.rig, q, self.base)
+        on = self._vlink == link
+        v = pose_points_nb(frames, self.surface.local[on], self._vlink[on])
+        d = v.mean(axis=0) - frames[link, :3, 3]
+        n = float(np.linalg.norm(d))
+        return d / n if n > 1e-9 else None
+
+    def _slide_start(self, q, axis, mm, stage, s):
+        """Generator: ``q`` moved ``mm`` towards the fingers along ``axis`` (its forearm's),
+        the fingers' curls (every finger alike, HAND_CURLS, or as they were) scored at ``stage``
+        on the finger search's model subset, the best given HAND_ITERS LM iterations on
+        everything; returns the pose it ends at (module doc, steps 0a and 0c: ``mm`` 0)."""
+        qs = q
+        if mm:
+            frames = forward_nb(self.rig, q, self.base)
+            M = frames[0].copy()
+            M[:3, 3] -= mm * axis
+            qs = set_root(self.rig, q, self.base, M, self._root_parent_inv)
+        fst = stage._replace(subset=max(stage.subset, C.FINGER_SUBSET))
+        dofs, grid = hand_hypotheses(self.rig)
+        n = len(C.HAND_CURLS)  # the grid is HAND_CURLS ** fingers in product order: the rows
+        step = (len(grid) - 1) // (n - 1)  # of one curl for every finger are h * (1 + n + n^2 ..)
+        alike = [qs]  # the fingers as they were, then each curl for all of them
+        for h in range(n):
+            q2 = qs.copy()
+            q2[dofs] = grid[h * step]
+            alike.append(self.rig.clamp(q2))
+        scored = sorted((self._pose_cost(q2, fst, s), h, q2) for h, q2 in enumerate(alike))
+        held = np.ones(self.P, bool)
+        held[self.rig.n_dofs :] = False
+        _, q3, _ = yield from self._short_fit(scored[0][2], fst, free=held, iters=C.HAND_ITERS, s=s)
+        return q3
+
     def _attempts(self):
         """The widened search's attempts in order: (generator returning a start pose, the stage
         of the schedule its refinement starts from)."""
         k = max(len(self.stages) - 2, 0)
         st, s, kept = self.stages[k], self._s, self._q.copy()  # each attempt moves the track
+        # with a forearm, and the normal path's fit misplaced (a digit far outside a silhouette or
+        # the outline unexplained, not only the fingers' anatomy): a fist found up its arm
+        m = lost_measures(self, kept, s)
+        misplaced = m["far_outside"] > C.LOST_FAR_OUTSIDE or m["unexplained"] > C.LOST_UNEXPLAINED
+        axis = self._arm_axis(kept) if misplaced else None
+        if axis is not None:
+            for mm in ARM_SLIDES_MM:
+                yield self._slide_start(kept, axis, mm, st, s), k
         yield self._turn_search(kept, self._search_stage, s), 0
+        if axis is not None:  # ... or turned: the fingers curled alike at every other
+            R_kept = forward_nb(self.rig, kept, self.base)[0, :3, :3]  # orientation the normal
+            for q in getattr(self, "_search_fingered", []):  # search's finger search ran on
+                Rq = forward_nb(self.rig, q, self.base)[0, :3, :3]
+                if angle_between_deg(R_kept, Rq) >= C.SEARCH_SEPARATION_DEG:
+                    yield self._slide_start(q, None, 0.0, st, s), k
         # the joint hypotheses in the place of the best fit so far: the turn may have righted the
         # orientation (a hand turned over, fingers wrong: seed 7 organic pose 20)
         at, s_at = self._widen_best[1].copy(), self._widen_best[2]
