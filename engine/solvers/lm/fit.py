@@ -83,7 +83,7 @@ class LMFit(SlackStage, Objective, GlobalSearch, Widening):
         COUPLING_FREE_DEG apart (COUPLING_PAIRS), and of a finger's MP abduction beyond what its
         MP flexion leaves (ABD_FLEXED_DEG at ABD_LOCK_FLEX_DEG; default W_COUPLING); 0 disables both.
     max_iter : int
-        Cap on LM iterations in all (search and stages together).
+        Cap on LM iterations in all (search and stages; a widened fit's slack stage on top).
     pyramid : tuple of int
         Pyramid factors of the silhouette mode, coarse to fine, ending in 1 (default PYRAMID).
     tracking_iters, rest_iters : dict, optional
@@ -412,7 +412,7 @@ class LMFit(SlackStage, Objective, GlobalSearch, Widening):
                 self._begin_track(first[0], first[1])
                 self.converged, cost = first[2], first[3]
         if self._looks_lost(cost, self._q, self._s):  # the widened search (engine.solvers.lm.widen)
-            yield from self._reserving(self._widen(cost))  # the slack's iterations kept
+            yield from self._reserving(self._widen(cost))  # then the slack's iterations on top
 
     def _rows_at(self, q, s, stage, jacobian=True):
         """:meth:`Objective._rows_at`, remembering which point and stage the row buffers hold, so

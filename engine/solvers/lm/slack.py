@@ -34,7 +34,7 @@ jointly with the pose, under the prior :data:`W_SLACK` (mm^2 of objective per un
 than the rig's: the rigid fit from rest has bent joints to make up for the shape, further from the
 slack's optimum than a tracking start near the truth; training seed 5, 21 poses each, from rest:
 organic finger median 2.55 -> 2.07 deg, proportions 1.95 -> 1.21 on 10, the rig's own hand
-unchanged). The widened search's budget leaves these iterations to the stage (``_reserving``).
+unchanged). After a widened search these iterations come on top of ``max_iter`` (``_reserving``).
 
 Tracking (``slack_start``): a tracked sequence shows one person, so the tracker
 (:mod:`engine.tracking.sequence`) carries the last frame's slack into the next fit. That fit poses
@@ -329,16 +329,16 @@ class SlackStage:
         return SLACK_ITERS_REST
 
     def _reserving(self, gen):
-        """Generator: drive ``gen`` (the widened search, which runs until ``max_iter - 1``) with
-        the slack stage's iterations (:meth:`_slack_reserve`) kept out of the fit's ``max_iter``,
-        so that a fit whose widening uses its whole budget still ends with the slack stage (before,
-        it got 1 of its 6 iterations); returns what ``gen`` returns."""
-        cap = self.max_iter
-        self.max_iter = max(cap - self._slack_reserve(), 1)
-        try:
-            return (yield from gen)
-        finally:
-            self.max_iter = cap
+        """Generator: drive ``gen`` (the widened search, which runs until ``max_iter - 1``), then
+        raise the fit's ``max_iter`` by the slack stage's iterations (:meth:`_slack_reserve`), so
+        that a fit whose widening used its whole budget still ends with the whole slack stage
+        (before, it got 1 of its 6 iterations and the result was the rigid fit). The widening
+        keeps its budget: cutting the reserve out of it instead lost issue 12's half-fist in
+        Blender, whose ring and little fingers the widening finds in its last iterations.
+        Returns what ``gen`` returns."""
+        out = yield from gen
+        self.max_iter += self._slack_reserve()
+        return out
 
     def _slack_stage(self, iters=None):
         """Generator: the joint pose-and-slack LM (module doc) from the current pose and the

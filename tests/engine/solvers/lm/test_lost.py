@@ -139,11 +139,12 @@ def test_the_widening_keeps_to_its_budget_and_never_returns_worse(fist_scene, mo
     assert used < res.iterations <= used + budget + slack.SLACK_ITERS_REST  # then the slack's stage
     assert res.cost <= cost
     cut = run_to_end(make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS, max_iter=used + 20))
-    assert cut.iterations <= used + 20 and cut.cost <= cost  # cut short: the best finished fit
+    # cut short: the best finished fit, its slack stage on top of the cap
+    assert cut.iterations <= used + 20 + slack.SLACK_ITERS_REST and cut.cost <= cost
 
 
 def test_a_widening_cut_by_max_iter_still_ends_with_the_whole_slack_stage(fist_scene, monkeypatch):
-    # the widening runs until max_iter - 1; the slack stage's iterations are kept out of it, so a
+    # the widening runs until max_iter - 1; the slack stage's iterations come on top of it, so a
     # fit whose widening used its whole budget still gets its slack (before: 1 of its 6
     # iterations, the stage never finished, and the result was the rigid fit with no slack)
     q, masks, hull = fist_scene
@@ -159,9 +160,9 @@ def test_a_widening_cut_by_max_iter_still_ends_with_the_whole_slack_stage(fist_s
         if start is None and job._theta is not None:
             start = job.iteration
     res = job.result()
-    assert res.widened and res.iterations <= cap
+    assert res.widened and cap - 1 <= res.iterations <= cap + slack.SLACK_ITERS_REST
     assert res.slack is not None  # the slack stage finished (its factors are the result's)
-    assert start is not None and start <= cap - slack.SLACK_ITERS_REST, (start, cap)
+    assert start is not None and start <= cap, (start, cap)
     assert res.cost <= job._widen_from[1]
 
 
