@@ -189,6 +189,23 @@ def pose_plan(n: int, classes=POSE_MIX) -> list:
     return plan
 
 
+def pose_scene(kind: str, seed: int, j: int, cls: str, index: int, cameras, noise_px=1, level=8):
+    """Pose ``j`` of the subject rows (class ``cls``, its ``index``-th): the subject, its true
+    pose (31,), wrist angles (deg), masks (1 px outline noise by default) and the hull carved
+    from them at ``level``, as :func:`run_subjects` scores it (tests rebuild a row's pose here)."""
+    from ..model.surface import build_surface
+    from ..synth.poses import make_pose
+    from ..synth.subjects import subject_masks
+    from ..voxels.carve import carve
+
+    subject = make_subject_for(kind, seed, j)
+    q = make_pose(subject.rig, cls, index, seed, build_surface(subject.rig))
+    wrist = wrist_angles(seed, j)
+    rng = np.random.default_rng([seed, _NOISE, j])
+    masks = subject_masks(subject, q, cameras, wrist, noise_px=int(noise_px), rng=rng)
+    return subject, q, wrist, masks, carve(masks, cameras, level=int(level))
+
+
 def wrist_angles(seed: int, j: int) -> tuple:
     """The forearm's (flexion, deviation) of pose ``j``, deg (the same for every kind)."""
     rng = np.random.default_rng([int(seed), _WRIST, int(j)])
@@ -346,10 +363,6 @@ def run_subjects(
     per_fit : list of dict (one per fit)
     """
     from ..cameras.camera import make_layout
-    from ..model.surface import build_surface
-    from ..synth.poses import make_pose
-    from ..synth.subjects import subject_masks
-    from ..voxels.carve import carve
 
     kinds, models, forearms, inits, solvers = (tuple(x) for x in (kinds, models, forearms, inits, solvers))
     _check(kinds, models, forearms, inits, solvers, n_poses, n_cameras, level, noise_px, seed)
@@ -361,18 +374,7 @@ def run_subjects(
     for kind in kinds:
         t_kind = time.perf_counter()
         for j, (cls, index) in enumerate(plan):
-            subject = make_subject_for(kind, seed, j)
-            q = make_pose(subject.rig, cls, index, seed, build_surface(subject.rig))
-            wrist = wrist_angles(seed, j)
-            masks = subject_masks(
-                subject,
-                q,
-                cameras,
-                wrist,
-                noise_px=int(noise_px),
-                rng=np.random.default_rng([seed, _NOISE, j]),
-            )
-            hull = carve(masks, cameras, level=int(level))
+            subject, q, wrist, masks, hull = pose_scene(kind, seed, j, cls, index, cameras, noise_px, level)
             for model in models:
                 for mode in forearms:
                     made = set(_SHAPES)

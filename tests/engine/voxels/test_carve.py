@@ -20,9 +20,10 @@ from engine.errors import CameraError, HandHullError, MaskError
 from engine.voxels import carve_kernels
 from engine.voxels.carve import carve, carve_files
 from engine.voxels.edt import edt_nearest
-from engine.voxels.hull import EMPTY, FULL, PARTIAL, Hull, HullError, load_hull
+from engine.voxels.hull import EMPTY, FULL, PARTIAL, HullError, load_hull
 from engine.voxels.sat import cropped_tables, rect_count, summed_area_tables
 from tests.helpers import ROOT
+from tests.helpers.hulls import voxel_hull
 from tests.helpers.naive_carve import (
     OFFSETS,
     brute_distance,
@@ -368,21 +369,7 @@ def test_default_origin_centres_the_root_on_the_rig(hand):
 def random_hull(rng, h=2.0):
     ijk = np.unique(rng.integers(0, 12, (150, 3)), axis=0).astype(np.int32)
     ijk = np.concatenate([ijk, ijk + 30])  # two clusters, far apart
-    z = np.zeros(0, np.int8)
-    return Hull(
-        voxel_size_mm=h,
-        origin_mm=np.array([-20.0, 5.0, 3.0]),
-        level=8,
-        root_edge_mm=512.0,
-        partial="keep",
-        ijk=ijk,
-        node_level=z,
-        node_ijk=np.zeros((0, 3), np.int32),
-        node_state=z,
-        node_child=np.zeros(0, np.int32),
-        level_start=np.zeros(10, np.int64),
-        stats={},
-    )
+    return voxel_hull(ijk, h)
 
 
 def test_contains_distance_nearest_against_brute_force():

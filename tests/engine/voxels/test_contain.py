@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from engine.voxels.contain import contains_parallel, contains_serial, point_in_grid
-from engine.voxels.hull import Hull
+from tests.helpers.hulls import voxel_hull
 from tests.helpers.reference import naive_contains
 
 
@@ -53,21 +53,7 @@ def test_hand_picked_cells_and_faces():
 def test_hull_contains_uses_the_kernel_on_its_occupancy_grid():
     rng = np.random.default_rng(9)
     ijk = np.unique(rng.integers(0, 10, (120, 3)), axis=0).astype(np.int32)
-    z = np.zeros(0, np.int8)
-    hull = Hull(
-        voxel_size_mm=2.0,
-        origin_mm=np.array([-20.0, 5.0, 3.0]),
-        level=8,
-        root_edge_mm=512.0,
-        partial="keep",
-        ijk=ijk,
-        node_level=z,
-        node_ijk=np.zeros((0, 3), np.int32),
-        node_state=z,
-        node_child=np.zeros(0, np.int32),
-        level_start=np.zeros(10, np.int64),
-        stats={},
-    )
+    hull = voxel_hull(ijk)
     g0, occ = hull.occupancy_grid()
     lo, hi = hull.bounds_mm()
     pts = np.concatenate(
@@ -115,22 +101,8 @@ def test_occupancy_grid_and_bounds_are_numpys(seed):
     n = (1, 57, 400)[seed]
     ijk = np.unique(rng.integers(-40, 60, (n, 3)), axis=0).astype(np.int32)
     rng.shuffle(ijk)
-    z = np.zeros(0, np.int8)
     h = 2.0
-    hull = Hull(
-        voxel_size_mm=h,
-        origin_mm=np.array([-20.0, 5.0, 3.0]),
-        level=8,
-        root_edge_mm=512.0,
-        partial="keep",
-        ijk=ijk,
-        node_level=z,
-        node_ijk=np.zeros((0, 3), np.int32),
-        node_state=z,
-        node_child=np.zeros(0, np.int32),
-        level_start=np.zeros(10, np.int64),
-        stats={},
-    )
+    hull = voxel_hull(ijk, h)
     margin = max(2, int(np.ceil(GRID_MARGIN_MM / h)))
     lo = ijk.min(0).astype(np.int64) - margin
     want = np.zeros(tuple(ijk.max(0).astype(np.int64) + 1 + margin - lo), np.uint8)

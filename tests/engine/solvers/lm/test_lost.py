@@ -363,13 +363,10 @@ def test_a_wrong_organic_fist_from_rest_is_flagged_lost():
 
     seed, j = 7, 5
     cls, index = B.pose_plan(21)[j]
-    subject = B.make_subject_for("organic_cut", seed, j)
-    q = make_pose(subject.rig, cls, index, seed, build_surface(subject.rig))
-    rng = np.random.default_rng([seed, B._NOISE, j])
-    masks = subjects.subject_masks(subject, q, CAMS, B.wrist_angles(seed, j), noise_px=1, rng=rng)
+    subject, q, _, masks, hull = B.pose_scene("organic_cut", seed, j, cls, index, CAMS)
     rig = B.MODELS["default"](subject, resolve_forearm("auto", masks))
     surf = build_surface(rig)
-    res = fit(carve(masks, CAMS, level=8), rig, surface=surf, masks=masks, cameras=CAMS)
+    res = fit(hull, rig, surface=surf, masks=masks, cameras=CAMS)
     fingers = (rig.dof_link != 0) & rig.hand_dofs
     err = np.abs(res.pose[: len(q)] - q)[fingers[: len(q)]]
     if err.mean() > 10.0:  # a wrong fit is never silent

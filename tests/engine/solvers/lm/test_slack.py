@@ -134,14 +134,11 @@ def test_an_organic_hand_from_rest_ends_with_its_slack_converged():
     seed, j = 5, 4
     cams = make_layout("sphere", 8, 500.0, 640, 480)
     cls, index = B.pose_plan(21)[j]
-    subject = B.make_subject_for("organic", seed, j)
-    q = make_pose(subject.rig, cls, index, seed, build_surface(subject.rig))
-    rng = np.random.default_rng([seed, B._NOISE, j])
-    masks = S.subject_masks(subject, q, cams, B.wrist_angles(seed, j), noise_px=1, rng=rng)
+    subject, q, _, masks, hull = B.pose_scene("organic", seed, j, cls, index, cams)
     rig = B.MODELS["default"](subject, resolve_forearm("auto", masks))
     assert rig.n_dofs > 31  # the forearm is in view
     surf = build_surface(rig)
-    res = fit(carve(masks, cams, level=8), rig, surface=surf, masks=masks, cameras=cams)
+    res = fit(hull, rig, surface=surf, masks=masks, cameras=cams)
     assert res.widened and res.slack is not None
     fingers = (rig.dof_link != 0) & rig.hand_dofs
     err = np.abs(res.pose[: len(q)] - q)[fingers[: len(q)]]

@@ -21,9 +21,6 @@ from engine.cameras.camera import make_layout
 from engine.model.kinematics import forward_nb
 from engine.model.surface import build_surface
 from engine.solvers import make_fit, run_to_end
-from engine.synth.poses import make_pose
-from engine.synth.subjects import subject_masks
-from engine.voxels.carve import carve
 
 CAMS = make_layout("sphere", 8, 500.0, 640, 480)
 
@@ -31,12 +28,8 @@ CAMS = make_layout("sphere", 8, 500.0, 640, 480)
 def bench_scene(kind, seed, j):
     """The subject, true pose, wrist angles, masks and hull of natural pose ``j`` of the rows."""
     cls, index = B.pose_plan(j + 1, ("natural",))[j]
-    subject = B.make_subject_for(kind, seed, j)
-    q = make_pose(subject.rig, cls, index, seed, build_surface(subject.rig))
-    wrist = B.wrist_angles(seed, j)
-    rng = np.random.default_rng([seed, B._NOISE, j])
-    masks = subject_masks(subject, q, CAMS, wrist, noise_px=1, rng=rng)
-    return subject, q, wrist, masks, carve(masks, CAMS, level=8)
+    subject, q, wrist, masks, hull = B.pose_scene(kind, seed, j, cls, index, CAMS)
+    return subject, q, wrist, masks, hull
 
 
 @pytest.fixture(scope="module")
