@@ -10,7 +10,10 @@ record's ``lost``) is marked with ``handhull_lost`` = 1 (keyed; a frame that is 
 once the property has keys, so a re-estimate clears an old mark) and listed in ``lost_frames``
 for the operator's warning. A frame is keyed only once its fit has finished, so a cancelled
 or failed run keeps exactly the frames finished so far. Units: engine mm and degrees in, the
-armature's own channels (radians, metres) out.
+armature's own channels (radians, metres) out. While a frame is fitted, the next frame's masks
+are read and carved on the engine's read-ahead thread (``read_ahead=True``: reading a masks
+folder touches no Blender data), so the UI's ticks carry only the fit; the tracker's
+``finish()`` in the cleanup joins that thread however the job ends.
 
 The forearm (``forearm``: ``"on"``, ``"off"``, ``"auto"``, the panel's setting in lower case) is
 the engine's: ``SequenceJob`` decides it on the first frame's masks by the same rule as
@@ -127,6 +130,7 @@ class EstimateRangeJob(Job):
             base=armature_base_mm(arm),
             on_record=self._key,
             forearm=forearm,
+            read_ahead=True,  # the next frame read and carved on a thread: _read_masks is bpy-free
             **settings,
         )
         self.rig = self.tracker.rig

@@ -75,6 +75,34 @@ def test_estimate_range_keys_the_engine_trackers_poses(tmp_path):
     assert job.recovered_frames == [int(f) for f in ref.frames[ref.recovered]]
 
 
+def test_estimate_range_reads_and_carves_the_next_frame_off_the_main_thread(tmp_path, monkeypatch):
+    import threading
+
+    frames = [1, 2, 3]
+    arm, rig, q = _scene(tmp_path, frames, count=4)
+    threads = []
+    read = EstimateRangeJob._read_masks
+
+    def spy(self, frame):
+        threads.append((frame, threading.current_thread().name))
+        return read(self, frame)
+
+    monkeypatch.setattr(EstimateRangeJob, "_read_masks", spy)
+    ctx = bpy.context
+    ctx.view_layer.update()
+    start = np.clip(read_pose(arm, rig), rig.dof_min, rig.dof_max)
+    job = EstimateRangeJob(ctx, arm, camera_objects(ctx), masks_folder(ctx), frames, level=6, max_iter=60)
+    run_job(job)
+    assert job.error is None and job.done_frames == frames
+    main = threading.current_thread().name
+    assert [f for f, _ in threads] == frames  # each frame read once, in order
+    assert threads[0][1] == main and all(name == "handhull-read-ahead" for _, name in threads[1:])
+    assert not [t for t in threading.enumerate() if t.name == "handhull-read-ahead"]  # joined
+    ref = _engine_run(arm, start, frames, level=6, solver_options={"max_iter": 60}, read_ahead=False)
+    for f, rec in zip(frames, ref.records):  # the hull carved ahead is the hull carved in turn
+        assert np.array_equal(job.result()[f].pose, rec.pose)
+
+
 def test_a_lost_frame_is_recovered_the_same_way(tmp_path):
     arm, rig, q = _scene(tmp_path, [1], count=6)
     turned = q.copy()  # a start turned 180 deg: only the LM's global search finds the hand
