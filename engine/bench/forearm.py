@@ -173,16 +173,19 @@ def summarise(per_fit) -> list:
 
 def run_tracking(seed: int, n_frames: int = 30, level: int = LEVEL, verbose=True) -> list:
     """Track a moving subject (the test motion of :mod:`engine.synth.motion`, the wrist swinging
-    -40..40 flexion and -15..10 deviation) with its forearm, forearm off and on, and the same subject
-    without its forearm (a sleeve; forearm off: the time "without it"). The tracker runs as a user
-    runs it (its default recovery of lost frames): without recovery one lost frame leaves the
-    rest of the take lost, and the time of a lost track says nothing about tracking. The time per
-    frame is therefore taken over the frames that needed one fit (neither lost nor recovered: a
-    recovery's re-fits and global searches are the lost rule's cost, not the forearm's), and the
-    re-fitted frames are counted. Per row: median fit ms per single-fit frame (the first, searched
-    frame excluded), median carve ms, process CPU s of the run, finger median / 90th pct error,
-    frames whose median finger error is over 10 deg, frames re-fitted, frames the lost rule still
-    flags."""
+    -40..40 flexion and -15..10 deviation) with its forearm, forearm off and on, and the same
+    subject without its forearm (a sleeve; forearm off: the time "without it").
+
+    The tracker runs as a user runs it (its default recovery of lost frames): without recovery
+    one lost frame leaves the rest of the take lost, and the time of a lost track says nothing
+    about tracking. Times per frame are therefore taken over the frames that needed one fit
+    (neither lost nor recovered: a recovery's re-fits and global searches are the lost rule's
+    cost, not the forearm's; the first, searched frame excluded), and the re-fitted frames are
+    counted. Per row: median fit ms (wall), median carve ms (wall), median process CPU ms per
+    frame (every thread's: reading, carving on the read-ahead thread and fitting; the figure to
+    compare on a shared machine), process CPU s of the run, finger median / 90th pct error,
+    frames whose median finger error is over 10 deg, frames re-fitted, frames the lost rule
+    still flags."""
     from ..cameras.camera import make_layout
     from ..model.rig import load_rig
     from ..solvers import run_to_end
@@ -204,14 +207,24 @@ def run_tracking(seed: int, n_frames: int = 30, level: int = LEVEL, verbose=True
             for q, wr in zip(truth, wrist)
         ]
         rig = load_rig(hand_length_mm=matching_hand_length(sub), forearm=on)
-        job = SequenceJob(rig, cams, lambda f, m=masks: m[f - 1], list(range(1, n_frames + 1)), level=level)
+        stamps: list = []  # the process's CPU time (every thread's: the read-ahead carve too) per record
+        job = SequenceJob(
+            rig,
+            cams,
+            lambda f, m=masks: m[f - 1],
+            list(range(1, n_frames + 1)),
+            level=level,
+            on_record=lambda rec, out=stamps: out.append(time.process_time()),
+        )
         c0 = time.process_time()
         res = run_to_end(job)
         cpu = time.process_time() - c0
+        frame_cpu = np.diff(np.concatenate([[c0], stamps]))
         finger = rig.dof_link[:31] != 0
         errs = [np.abs(r.pose[:31] - q)[finger] for r, q in zip(res.records, truth)]
         err = np.concatenate(errs)
-        single = [r.fit_ms for r in res.records[1:] if not (r.lost or r.recovered)]
+        one = [i for i, r in enumerate(res.records) if i > 0 and not (r.lost or r.recovered)]
+        single = [res.records[i].fit_ms for i in one]
         rows.append(
             dict(
                 subject=subject,
@@ -219,6 +232,7 @@ def run_tracking(seed: int, n_frames: int = 30, level: int = LEVEL, verbose=True
                 frames=n_frames,
                 fit_ms=f"{np.median(single):.0f}" if single else "-",
                 carve_ms=f"{np.median([r.carve_ms for r in res.records]):.0f}",
+                cpu_ms=f"{1000 * np.median(frame_cpu[one]):.0f}" if one else "-",
                 cpu_s=f"{cpu:.1f}",
                 median=f"{np.median(err):.1f}",
                 p90=f"{np.percentile(err, 90):.1f}",
