@@ -335,14 +335,42 @@ class SequenceJob:
 
     # -- one frame ---------------------------------------------------------------------------
     def _load(self, frame, serial=False):
-        """:func:`~engine.tracking.frame.load_frame` of ``frame``: (masks, hull, read s, carve s)."""
-        return load_frame(self._masks, self._first, self.cameras, self.level, self.partial, frame, serial)
+        """:func:`~engine.tracking.frame.load_frame` of ``frame``: (masks, hull, read s, carve s,
+        the LM's silhouette pyramid cache). Read ahead (``serial``), the pyramid's levels a
+        predicted fit uses are prepared there too (:meth:`_ahead_factors`)."""
+        masks, hull, read_s, hull_s = load_frame(
+            self._masks, self._first, self.cameras, self.level, self.partial, frame, serial
+        )
+        prepared = {}
+        factors = self._ahead_factors() if serial and not hull.is_empty else ()
+        if factors:
+            from ..cameras.fisheye import fit_masks
+            from ..solvers.lm.prepare import prepare_ahead
+
+            prepare_ahead(fit_masks(masks), self.cameras, hull, factors, prepared)
+        return masks, hull, read_s, hull_s, prepared
+
+    def _ahead_factors(self) -> tuple:
+        """The pyramid factors the read-ahead thread prepares for the next frame's LM fit: those of
+        the predicted fit's schedule (the schedule of most frames; a fit needing others prepares
+        them itself, the cache is shared), none for another solver or without silhouettes."""
+        from ..solvers.lm.config import PYRAMID
+
+        if (self.solver or "lm") != "lm" or self.silhouettes is False:
+            return ()
+        many = len(self.cameras) >= PREDICTED_MANY_CAMERAS
+        iters = self.options.get("tracking_iters", PREDICTED_ITERS if many else PREDICTED_ITERS_FEW)
+        pyramid = self.options.get("pyramid", PYRAMID)
+        try:
+            return tuple(int(f) for f in pyramid if int(iters.get(f, 0)) > 0)
+        except (TypeError, ValueError, AttributeError):
+            return ()  # options the fit will refuse with its own error
 
     def _begin(self, frame):
         """Load and carve ``frame`` (or take it from the read-ahead), start its tracking fit."""
         t0 = time.perf_counter()
         pending = self._reader.pending
-        masks, hull, read_s, hull_s = self._reader.get(frame)
+        masks, hull, read_s, hull_s, prepared = self._reader.get(frame)
         if pending == frame:  # read and carved ahead: this thread only waited
             read_s = time.perf_counter() - t0
         if hull.is_empty:
@@ -358,6 +386,7 @@ class SequenceJob:
         if self.predict == "velocity" and self._before is not None:
             name, q = "predicted", self._predicted()
         cur = FrameState(frame, hull, masks, q, carve_s=t1 - t0, name=name, read_s=read_s, hull_s=hull_s)
+        cur.prepared = prepared  # the pyramid's levels prepared ahead (empty: the fit prepares them)
         cur.job = self._make_fit(cur, q, predicted=name == "predicted")
         cur.fit_s = time.perf_counter() - t1
         self._current = cur

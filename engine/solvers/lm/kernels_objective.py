@@ -311,7 +311,7 @@ def _put_jac(cols, jrow, L, g0, g1, g2, J3, chain, nchain):
 # rows and their reduction
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)  # the tracker's read-ahead thread runs beside it
 def silhouette_rows(
     verts,
     normals,
@@ -577,7 +577,7 @@ def hull_rows(
     n_out[0] = n
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def normal_equations(r_out, k_out, cols_out, J_out, n_out, w_push, w_pull, c_pull, c_push, JtJ, g, cost):
     """Per slot: ``JtJ[c] = sum w J^T J``, ``g[c] = sum w J^T r``, ``cost[c] = sum rho(r)`` with the
     Cauchy kernel ``rho = c^2 / 2 log(1 + r^2 / c^2)`` (IRLS weight 1 / (1 + r^2 / c^2)) of scale

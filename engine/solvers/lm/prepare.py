@@ -80,15 +80,18 @@ def _smoothed_gradient(img, ix, iy) -> np.ndarray:
     import cv2
 
     r = 5  # the blur's 9 taps and the Sobel's 3 make an 11 x 11 kernel
-    if not _GRADIENT_KERNELS:  # the impulse responses: exactly OpenCV's kernels
+    kernels = _GRADIENT_KERNELS[0] if _GRADIENT_KERNELS else None
+    if kernels is None:  # the impulse responses: exactly OpenCV's kernels
         imp = np.zeros((4 * r + 1, 4 * r + 1), np.float32)
         imp[2 * r, 2 * r] = 1.0
         sm = cv2.GaussianBlur(imp, (0, 0), 1.0)
-        for dx, dy in ((1, 0), (0, 1)):
-            k = cv2.Sobel(sm, cv2.CV_32F, dx, dy, ksize=3)[r : 3 * r + 1, r : 3 * r + 1]
-            _GRADIENT_KERNELS.append(k.astype(np.float64))
+        kernels = tuple(
+            cv2.Sobel(sm, cv2.CV_32F, dx, dy, ksize=3)[r : 3 * r + 1, r : 3 * r + 1].astype(np.float64)
+            for dx, dy in ((1, 0), (0, 1))
+        )
+        _GRADIENT_KERNELS[:] = [kernels]  # one item, whole: a tracker's read-ahead thread prepares too
     out = np.empty((len(ix), 2))
-    gradient_at(np.ascontiguousarray(img), ix, iy, _GRADIENT_KERNELS[0], _GRADIENT_KERNELS[1], out)
+    gradient_at(np.ascontiguousarray(img), ix, iy, kernels[0], kernels[1], out)
     return out
 
 
@@ -225,6 +228,27 @@ def prepare_silhouettes(masks, cameras, centre_mm, factors=C.PYRAMID, cache=None
     return {f: levels[f] for f in factors}
 
 
+def prepare_ahead(masks, cameras, hull, factors, cache=None) -> dict:
+    """The silhouette pyramid of a frame, prepared before its fit (the tracker's read-ahead
+    thread, beside the fit of the frame before): ``cache`` (a new dict by default) filled with the
+    levels ``factors`` exactly as :class:`~engine.solvers.lm.fit.LMFit`'s set-up prepares them
+    (the masks checked as it checks them, the hull's voxel centroid as the centre), so that the
+    fit given it as ``prepared`` takes them from it. Masks the fit would refuse (no hand in a
+    camera, the wrong size) leave the cache as it was: the fit then raises its own error."""
+    from ...capture.masks import check_masks
+    from .setup import hull_extent
+
+    cache = {} if cache is None else cache
+    try:
+        checked = check_masks(masks, cameras)
+        part = {}  # filled here, merged whole: a refused mask leaves no half-prepared level
+        prepare_silhouettes(checked, cameras, hull_extent(hull)[0], tuple(factors), cache=part)
+    except HandHullError:
+        return cache
+    cache.update(part)
+    return cache
+
+
 def hull_surface_points(hull, max_points=C.HULL_POINTS) -> np.ndarray:
     """Centres (k, 3) mm of the hull's surface voxels (an empty 6-neighbour), evenly subsampled."""
     g0, occ = hull.occupancy_grid()
@@ -242,7 +266,7 @@ def hull_surface_points(hull, max_points=C.HULL_POINTS) -> np.ndarray:
     return np.ascontiguousarray(g0 + (ijk + 0.5) * hull.voxel_size_mm)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def gradient_at(img, ix, iy, kx, ky, out):
     """``out[n] = (sum kx * img, sum ky * img)`` over the (2r+1)^2 window at (ix[n], iy[n]), the
     window's pixel at offset (dy, dx) being ``img[iy - dy, ix - dx]`` (a convolution), borders
@@ -267,7 +291,7 @@ def gradient_at(img, ix, iy, kx, ky, out):
         out[n, 1] = gy
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def block_mask(m8, y0, x0, f, out):
     """``out[i, j]`` = 1 where half or more of the f x f pixels of the 0/1 mask ``m8`` at
     (y0 + f i, x0 + f j) are set, else 0: OpenCV's area-averaged downsampling of the 0/255 mask

@@ -49,6 +49,23 @@ def test_read_ahead_tracks_the_same_and_reads_off_the_main_thread(scene, monkeyp
         return hull
 
     monkeypatch.setattr(CV, "carve", spy)
+    from engine.solvers.lm import fit as F
+    from engine.solvers.lm import prepare as PR
+
+    prepared = []  # (thread, factors) of every pyramid prepared ahead, and the fits' own
+    plain_ahead, plain_prepare = PR.prepare_ahead, F.prepare_silhouettes
+
+    def spy_ahead(m, c, hull, factors, cache=None):
+        prepared.append((threading.current_thread().name, tuple(factors)))
+        return plain_ahead(m, c, hull, factors, cache)
+
+    def spy_prepare(m, c, centre, factors, cache=None):
+        fits.append(threading.current_thread().name)
+        return plain_prepare(m, c, centre, factors, cache=cache)
+
+    fits = []
+    monkeypatch.setattr(PR, "prepare_ahead", spy_ahead)
+    monkeypatch.setattr(F, "prepare_silhouettes", spy_prepare)
 
     def read(k):
         calls.append((k, threading.current_thread().name))
@@ -70,6 +87,9 @@ def test_read_ahead_tracks_the_same_and_reads_off_the_main_thread(scene, monkeyp
         assert np.array_equal(a.ijk, b.ijk) and np.array_equal(a.node_state, b.node_state)
         assert np.array_equal(a.node_ijk, b.node_ijk) and a.stats["tests"] == b.stats["tests"]
     np.testing.assert_array_equal(plain.poses, ahead.poses)
+    # the predicted fit's pyramid levels (6 cameras: the coarse stage too) prepared on that thread
+    assert prepared == [("handhull-read-ahead", (2, 1))] * 3
+    assert fits and set(fits) == {"MainThread"}  # the fits themselves: on the tracker's thread
     assert all(0 <= r.read_ms <= r.carve_ms and r.hull_ms > 0 for r in ahead.records)
     assert not _alive()
 

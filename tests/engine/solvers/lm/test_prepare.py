@@ -11,7 +11,7 @@ from engine.cameras.camera import make_layout
 from engine.model.rig import load_rig
 from engine.model.surface import build_surface
 from engine.solvers.lm.fit import LMFit
-from engine.solvers.lm.prepare import _hand_box, block_mask, prepare_silhouettes
+from engine.solvers.lm.prepare import _hand_box, block_mask, prepare_ahead, prepare_silhouettes
 from engine.solvers.lm.setup import hull_extent, inverse_transform
 from engine.synth.raster import simulate
 from engine.voxels.carve import carve
@@ -95,6 +95,52 @@ def test_pyramid_cache_gives_the_same_levels_and_fills_in_the_missing_ones(scene
     other = prepare_silhouettes(bool_masks, cams, centre + 50.0, (1,), cache=cache)
     assert other[1] is not a[1]  # another centre (another hull) is another level
     assert not np.array_equal(other[1]["mm_per_px"], a[1]["mm_per_px"])
+
+
+def test_prepared_ahead_is_what_the_fit_prepares_and_the_fit_takes_it(scene, monkeypatch):
+    """The tracker's read-ahead prepares a frame's levels before its fit (prepare_ahead): the same
+    arrays as the fit's own set-up, and a fit given them prepares nothing more."""
+    from engine.solvers.lm import fit as F
+
+    rig, surface, cams, masks, hull = scene
+    q0 = rig.zero_pose()
+    q0[rig.dof_names.index("global.tx")] = 1.0
+    own = LMFit(hull, rig, init=q0, surface=surface, masks=masks, cameras=cams, tracking_iters={2: 1, 1: 2})
+    ahead = prepare_ahead(masks, cams, hull, (2, 1))
+    assert {k for k in ahead if k != "boxes"} == {(f, hull_extent(hull)[0].tobytes()) for f in (2, 1)}
+    for f in (2, 1):
+        lv = ahead[(f, hull_extent(hull)[0].tobytes())]
+        assert lv.keys() == own._levels[f].keys()
+        for k, v in lv.items():
+            mine = own._levels[f][k]
+            assert np.array_equal(v, mine) and np.asarray(v).dtype == np.asarray(mine).dtype
+
+    def counted(masks, cameras, centre, factors, cache=None):
+        out = prepare_silhouettes(masks, cameras, centre, factors, cache=cache)
+        calls.append(factors)
+        return out
+
+    calls = []
+    monkeypatch.setattr(F, "prepare_silhouettes", counted)
+    kw = dict(init=q0, surface=surface, masks=masks, cameras=cams, tracking_iters={2: 1, 1: 2})
+    taken = LMFit(hull, rig, prepared=ahead, **kw)
+    for f in (2, 1):
+        assert all(taken._levels[f][k] is v for k, v in ahead[(f, hull_extent(hull)[0].tobytes())].items())
+    assert calls == [(2, 1)] and len(ahead) == 3  # asked, found in the cache, nothing added
+    while own.step():
+        pass
+    while taken.step():
+        pass
+    assert np.array_equal(own.result().pose, taken.result().pose)
+
+
+def test_prepare_ahead_leaves_refused_masks_to_the_fit(scene):
+    rig, surface, cams, masks, hull = scene
+    empty = [m.copy() for m in masks]
+    empty[2][:] = 0  # a camera without the hand: the fit's own error, not the read-ahead's
+    cache = {"kept": 1}
+    assert prepare_ahead(empty, cams, hull, (1,), cache) is cache and cache == {"kept": 1}
+    assert prepare_ahead(masks[:3], cams, hull, (1,)) == {}  # one mask short
 
 
 def test_hull_extent_and_inverse_match_numpy(scene):
