@@ -349,6 +349,7 @@ class LMFit(SlackStage, Objective, GlobalSearch, Widening):
             delta = np.zeros(self.P)
             delta[idx] = step
             q2, s2 = self.apply_step(self._q, self._s, delta)
+            self._rows_protect = self._rows_key_of(self._q, self._s, stage)  # (Objective._rows_at)
             new = self._normal_equations(q2, s2, stage, jacobian=not last)
             if last:
                 new = (new[0], None, None)
@@ -414,16 +415,6 @@ class LMFit(SlackStage, Objective, GlobalSearch, Widening):
         if self._looks_lost(cost, self._q, self._s):  # the widened search (engine.solvers.lm.widen)
             yield from self._reserving(self._widen(cost))  # then the slack's iterations on top
 
-    def _rows_at(self, q, s, stage, jacobian=True):
-        """:meth:`Objective._rows_at`, remembering which point and stage the row buffers hold, so
-        that the lost rule (:func:`engine.solvers.lm.lost.rule_rows`) reuses the final stage's
-        rows of the last accepted step instead of evaluating them again."""
-        out = super()._rows_at(q, s, stage, jacobian)
-        q = np.asarray(q, np.float64)
-        self._rows_key = (q.tobytes(), float(s), stage.factor, stage.stride, stage.subset)
-        self._rows_out = out
-        return out
-
     # -- steppable interface -------------------------------------------------------------------
     @property
     def progress(self) -> float:
@@ -454,7 +445,7 @@ class LMFit(SlackStage, Objective, GlobalSearch, Widening):
         stage = self.stages[-1] if self.stages else Stage(1, 0, 3.0, 1, 1, 0.0)
         if self._cur is not None and self._cur_stage == stage:
             cost = self._cur[0]  # already evaluated at the final point by the last iteration
-        else:
+        else:  # (the buffers may hold these rows: Objective._rows_at)
             cost = self._normal_equations(q, s, stage, jacobian=False)[0]
         hist_q = np.array(self._hist_q + [q.copy()]) if self.keep_history else q.copy()[None]
         sets = joint_sets(self.rig, self.surface)

@@ -167,11 +167,7 @@ def rule_rows(fit, q, s=1.0):
     factor = min(fit._levels)  # the finest level prepared (1 unless the schedule skips it)
     stage = Stage(factor, 0, 3.0, C.LOST_VERTEX_STRIDE, 1, 0.0)
     q = np.asarray(q, np.float64)
-    key = (q.tobytes(), float(s), stage.factor, stage.stride, stage.subset)
-    if getattr(fit, "_rows_key", None) == key:  # the buffers hold these rows already
-        frames, verts = fit._rows_out
-    else:
-        frames, verts = fit._rows_at(q, float(s), stage)
+    frames, verts = fit._rows_at(q, float(s), stage, jacobian=False)  # (often result()'s: Objective._rows_at)
     R = fit._rows
     lv = fit._levels[factor]
     nv, n_all = verts.shape[0], fit.surface.n_vertices

@@ -113,7 +113,36 @@ class Objective:
 
     def _rows_at(self, q, s, stage, jacobian=True):
         """Fill the residual rows at (q, s) for a stage; returns (frames, verts). ``jacobian=False``
-        fills the silhouette rows' values alone (no columns: ``silhouette_rows``)."""
+        fills the silhouette rows' values alone (no columns: ``silhouette_rows``).
+
+        Two sets of row buffers: the rows are written into the set that does not hold the last
+        evaluation, whose rows stay (with their key, :meth:`_rows_key_of`), so that rows asked for
+        again are not evaluated again: the LM's current point while it tries a step
+        (``_rows_protect``, the key the LM sets before a trial: a set holding it is not
+        overwritten), which the slack stage starts from after the rigid schedule and which
+        ``result()`` and the lost rule (:func:`engine.solvers.lm.lost.rule_rows`) read after a
+        rejected last step. Bit for bit the rows a new evaluation would fill (the same kernel on
+        the same inputs; rows without columns are the same values)."""
+        if self._holds_rows(q, s, stage, jacobian):
+            return self._rows_out
+        spare = getattr(self, "_rows_spare", None)
+        if spare is None:  # the second set, made at the second evaluation
+            spare = (
+                {
+                    k: np.zeros(v.shape, v.dtype) if k == "n" else np.empty_like(v)
+                    for k, v in self._rows.items()
+                },
+            )
+        key, jac, out = (getattr(self, name, None) for name in ("_rows_key", "_rows_jac", "_rows_out"))
+        if len(spare) < 4 or spare[1] != getattr(self, "_rows_protect", None) or key == spare[1]:
+            self._rows, self._rows_spare = spare[0], (self._rows, key, jac, out)  # the older set
+        self._rows_key = None  # (else the other set holds the protected point's rows: this one)
+        out = self._fill_rows(q, s, stage, jacobian)
+        self._rows_key, self._rows_jac, self._rows_out = self._rows_key_of(q, s, stage), bool(jacobian), out
+        return out
+
+    def _fill_rows(self, q, s, stage, jacobian):
+        """:meth:`_rows_at`'s evaluation, into ``self._rows``."""
         f, stride, msub = stage.factor, stage.stride, stage.subset
         frames, verts, normals, cols = self._geometry(q, s)
         R = self._rows
@@ -290,6 +319,32 @@ class Objective:
         """(cost, JtJ (P, P), g (P,)) at (q, s) for a stage; with ``jacobian=False`` the cost
         alone is right (JtJ and g hold the priors' terms only: rows without columns)."""
         self._rows_at(q, s, stage, jacobian)
+        return self._equations(q, stage)
+
+    def _rows_key_of(self, q, s, stage, theta=False) -> tuple:
+        """What the row buffers' content depends on beyond the fit's fixed data: the point (q, s),
+        the slack posing the model (``_theta``, None: the rigid model) and the stage's resolution,
+        vertex stride and model subset (the Cauchy scales act in the reduction alone).
+        ``theta``: that slack instead of ``_theta``."""
+        theta = getattr(self, "_theta", None) if theta is False else theta
+        th = None if theta is None else np.asarray(theta, np.float64).tobytes()
+        return (np.asarray(q, np.float64).tobytes(), float(s), stage.factor, stage.stride, stage.subset, th)
+
+    def _holds_rows(self, q, s, stage, jacobian=False) -> bool:
+        """Do the row buffers (either set, :meth:`_rows_at`) hold the rows at (q, s) of ``stage``
+        (``jacobian``: with their columns)? If the other set does, it becomes ``self._rows``."""
+        key = self._rows_key_of(q, s, stage)
+        if getattr(self, "_rows_key", None) == key and (self._rows_jac or not jacobian):
+            return True
+        spare = getattr(self, "_rows_spare", None)
+        if spare is None or len(spare) < 4 or spare[1] != key or not (spare[2] or not jacobian):
+            return False
+        self._rows_spare = (self._rows, self._rows_key, self._rows_jac, self._rows_out)
+        self._rows, self._rows_key, self._rows_jac, self._rows_out = spare
+        return True
+
+    def _equations(self, q, stage):
+        """:meth:`_normal_equations` of the rows in the buffers (evaluated at q for the stage)."""
         JtJ, g, cost = self._reduce_rows(stage)
         A, b, c = JtJ.sum(axis=0), g.sum(axis=0), float(cost.sum())
         pr, pj = self._prior_terms(q)
@@ -421,7 +476,7 @@ class Objective:
         self.rig, self.surface = rig, surface
         self._nloc, self._chain, self._nchain = model_arrays(rig, surface, self.estimate_scale)
         self.__dict__.pop("_armcut", None)
-        self._cur = None
+        self._cur = self._rows_key = self._rows_spare = None  # rows of the old model
 
     def refine_from(self, q, factors=(1,), iters=6):
         """LM iterations from pose ``q`` at each prepared pyramid factor in turn (at most ``iters``

@@ -228,6 +228,7 @@ class SlackStage:
         super().use_model(rig, surface)
         self.__dict__.pop("_slack_m", None)
         self._theta = None
+        self._rows_key = self._rows_spare = None  # the buffers hold the old model's rows
 
     def _vertices(self, q, s):
         if self._theta is None:
@@ -248,7 +249,7 @@ class SlackStage:
         """(cost, A (P + n, P + n), b) of the pose and the slack at (q, theta), with the prior."""
         m = self._slack_model()
         self._theta = theta
-        frames, _ = self._rows_at(q, 1.0, stage)
+        frames, _ = self._rows_at(q, 1.0, stage)  # the first: often the rigid schedule's rows
         JtJ, g, cost = self._reduce_rows(stage)
         P, n = self.P, m.n
         A = np.zeros((P + n, P + n))
@@ -288,14 +289,12 @@ class SlackStage:
         A[P:, P:] += np.diag(m.prior)
         b[P:] += m.prior * theta
         c += 0.5 * float(m.prior @ (theta * theta))
-        self._rows_key = None  # the buffers hold rows of this slack, which the key does not name
         return c, A, b
 
     def _slack_cost(self, q, theta, stage):
         """The objective of :meth:`_slack_normal_equations` at (q, theta), without the Jacobian."""
         self._theta = theta
         c = self._normal_equations(q, 1.0, stage, jacobian=False)[0]
-        self._rows_key = None
         return c + 0.5 * float(self._slack_model().prior @ (theta * theta))
 
     def _slack_vertex_index(self, frames, stage):
@@ -380,6 +379,7 @@ class SlackStage:
             q2, _ = self.apply_step(q, 1.0, delta[:P])
             t2 = np.clip(theta + delta[P:], m.lo, m.hi)
             last = it + (1 if carried else 0) >= iters  # the last (accepted) iteration
+            self._rows_protect = self._rows_key_of(q, 1.0, stage, theta)  # (Objective._rows_at)
             if last:  # its trial point needs its cost alone
                 new = (self._slack_cost(q2, t2, stage), None, None)
             else:
