@@ -45,7 +45,7 @@ from .objective import Objective
 from .prepare import hull_surface_points, model_arrays, prepare_silhouettes
 from .result import LMResult
 from .search import GlobalSearch, digit_pairs, digit_shapes
-from .setup import hull_extent, inverse_transform, per_rig
+from .setup import hull_extent, inverse_transform, per_rig, row_buffers
 from .slack import SlackStage
 from .widen import Widening
 
@@ -240,14 +240,7 @@ class LMFit(SlackStage, Objective, GlobalSearch, Widening):
             self._bpts = hull_surface_points(hull)
             nslot, maxc = 1, len(self._bpts)
         nv = self.surface.n_vertices
-        self._rows = {  # the kernels fill rows 0..n-1 of each slot; nothing reads past them
-            "r": np.empty((nslot, nv + maxc)),
-            "k": np.empty((nslot, nv + maxc), np.int8),
-            "cols": np.empty((nslot, nv + maxc, 12), np.int64),
-            "J": np.empty((nslot, nv + maxc, 12)),
-            "id": np.empty((nslot, nv + maxc), np.int64),
-            "n": np.zeros(nslot, np.int64),
-        }
+        self._rows = row_buffers(self, nslot, nv + maxc)  # (setup.py: reused from ended fits)
         self._ne = (np.zeros((nslot, self.P, self.P)), np.zeros((nslot, self.P)), np.zeros(nslot))
 
         # the schedule: (factor, iterations, cauchy mm, vertex stride) per stage

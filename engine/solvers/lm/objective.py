@@ -126,13 +126,10 @@ class Objective:
         if self._holds_rows(q, s, stage, jacobian):
             return self._rows_out
         spare = getattr(self, "_rows_spare", None)
-        if spare is None:  # the second set, made at the second evaluation
-            spare = (
-                {
-                    k: np.zeros(v.shape, v.dtype) if k == "n" else np.empty_like(v)
-                    for k, v in self._rows.items()
-                },
-            )
+        if spare is None:  # the second set, taken at the second evaluation
+            from .setup import row_buffers
+
+            spare = (row_buffers(self, *self._rows["r"].shape),)
         key, jac, out = (getattr(self, name, None) for name in ("_rows_key", "_rows_jac", "_rows_out"))
         if len(spare) < 4 or spare[1] != getattr(self, "_rows_protect", None) or key == spare[1]:
             self._rows, self._rows_spare = spare[0], (self._rows, key, jac, out)  # the older set

@@ -1,9 +1,10 @@
 """What an LM fit's set-up derives once (:class:`engine.solvers.lm.fit.LMFit`'s ``__init__``): values
 kept per rig object, the inverse of a rig-to-world transform, the hull's centroid and bounds in one
-pass."""
+pass, the row buffers (reused from fits that have ended)."""
 
 from __future__ import annotations
 
+import threading
 import weakref
 
 import numpy as np
@@ -20,6 +21,44 @@ def per_rig(rig, name, build):
     if name not in per:
         per[name] = build(rig)
     return per[name]
+
+
+_ROW_SETS: dict = {}  # (slots, rows) -> row buffer sets of fits that have ended, free to take
+_ROW_LOCK = threading.Lock()
+#: Free row buffer sets kept per shape (a tracked frame's fit uses two: Objective._rows_at).
+ROW_SETS_KEPT = 2
+
+
+def row_buffers(owner, nslot, width) -> dict:
+    """A set of the LM's row buffers for ``nslot`` camera slots of ``width`` rows (``r``, ``k``,
+    ``cols``, ``J``, ``id``, and the counts ``n`` = 0), lent to ``owner`` (a fit) until it is
+    garbage collected, then kept for the next fit (at most :data:`ROW_SETS_KEPT` a shape). The
+    kernels fill rows 0..n-1 of each slot and nothing reads past them, so a set's old contents
+    are never read; a fresh set of 8 cameras' rows (8 MB) costs about 1.2 ms of page faults when
+    the kernels first touch it, once a tracked frame per set."""
+    key = (int(nslot), int(width))
+    with _ROW_LOCK:
+        free = _ROW_SETS.get(key)
+        R = free.pop() if free else None
+    if R is None:
+        R = {
+            "r": np.empty(key),
+            "k": np.empty(key, np.int8),
+            "cols": np.empty(key + (12,), np.int64),
+            "J": np.empty(key + (12,)),
+            "id": np.empty(key, np.int64),
+            "n": np.zeros(key[0], np.int64),
+        }
+    R["n"][:] = 0
+    weakref.finalize(owner, _return_rows, key, R)
+    return R
+
+
+def _return_rows(key, R):
+    with _ROW_LOCK:
+        free = _ROW_SETS.setdefault(key, [])
+        if len(free) < ROW_SETS_KEPT:
+            free.append(R)
 
 
 def inverse_transform(M):
