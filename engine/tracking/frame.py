@@ -63,11 +63,13 @@ class FrameState:
     prepared: dict = field(default_factory=dict)  # the LM's silhouette pyramid, shared by the frame's fits
 
 
-def load_frame(read, first, cameras, level, partial, frame, serial=False):
-    """(masks, hull, read s, carve s) of ``frame``: its masks (``first[frame]`` when the forearm's
-    rule read them, taken out; else ``read(frame)``) and their hull; ``serial``: every octree
-    level on this thread (the tracker's read-ahead thread, so that no parallel launch competes with
-    the fit's kernels; the same hull, :data:`engine.voxels.carve.SERIAL_PARENTS`)."""
+def load_frame(read, first, cameras, level, partial, frame, serial=False, factors=()):
+    """(masks, hull, read s, carve s, LM pyramid) of ``frame``: its masks (``first[frame]`` when
+    the forearm's rule read them, taken out; else ``read(frame)``) and their hull; ``serial``:
+    every octree level on this thread (the tracker's read-ahead thread, so that no parallel launch
+    competes with the fit's kernels; the same hull, :data:`engine.voxels.carve.SERIAL_PARENTS`),
+    and the LM's silhouette pyramid levels ``factors`` prepared there too (the fits' ``prepared``
+    cache, :func:`engine.solvers.lm.prepare.prepare_ahead`; empty when not ``serial``)."""
     from ..voxels.carve import SERIAL_PARENTS, carve
 
     t0 = time.perf_counter()
@@ -75,7 +77,33 @@ def load_frame(read, first, cameras, level, partial, frame, serial=False):
     t1 = time.perf_counter()
     kw = {"parallel_min": SERIAL_PARENTS} if serial else {}
     hull = carve(masks, cameras, level=level, partial=partial, **kw)
-    return masks, hull, t1 - t0, time.perf_counter() - t1
+    t2 = time.perf_counter()
+    prepared = {}
+    if serial and factors and not hull.is_empty:
+        from ..cameras.fisheye import fit_masks
+        from ..solvers.lm.prepare import prepare_ahead
+
+        prepare_ahead(fit_masks(masks), cameras, hull, factors, prepared)
+    return masks, hull, t1 - t0, t2 - t1, prepared
+
+
+def ahead_factors(job) -> tuple:
+    """The pyramid factors a tracker's read-ahead thread prepares for the next frame's LM fit
+    (:class:`engine.tracking.sequence.SequenceJob` ``job``): those of the predicted fit's schedule
+    (its ``PREDICTED_ITERS`` or ``PREDICTED_ITERS_FEW``, or the job's ``tracking_iters``: most
+    frames'; a fit needing others prepares them itself, the cache is shared); none for another
+    solver or without silhouettes."""
+    from ..solvers.lm.config import PYRAMID
+    from . import sequence as S
+
+    if (job.solver or "lm") != "lm" or job.silhouettes is False:
+        return ()
+    many = len(job.cameras) >= S.PREDICTED_MANY_CAMERAS
+    iters = job.options.get("tracking_iters", S.PREDICTED_ITERS if many else S.PREDICTED_ITERS_FEW)
+    try:
+        return tuple(int(f) for f in job.options.get("pyramid", PYRAMID) if int(iters.get(f, 0)) > 0)
+    except (TypeError, ValueError, AttributeError):
+        return ()  # options the fit will refuse with its own error
 
 
 class ReadAhead:

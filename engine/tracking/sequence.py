@@ -8,16 +8,13 @@ are the engine's (mm, degrees), the world frame is the cameras'. This is the one
 
 Per frame: load the masks (``<folder>/<camera name>/<frame:06d>.png``, or any callable
 ``frame -> masks``), carve the hull (with ``read_ahead`` the next frame's masks are read and
-carved on a thread while this one is fitted; the same hull, its levels on that one thread),
-fit the rig starting from the previous frame's estimate (tracking; the first frame starts from
-``init`` or the rest pose) or, once two frames in a row were not lost, from the
-constant-velocity prediction ``2 q[t-1] - q[t-2]`` within the joint limits
-(``predict="velocity"``, the default; the record's ``init`` is then ``"predicted"``), which the
-LM fits with a short schedule (:data:`PREDICTED_ITERS`, :data:`PREDICTED_ITERS_FEW`). A
-frame's fits share the LM's silhouette pyramid (it depends on the masks alone), and the tracker
-asks the LM for no per-iterate history (:class:`engine.solvers.lm.fit.LMFit`'s ``history``). A
-``step()`` carves one frame or runs one solver iteration, so a UI can step the job from a timer
-and cancel between steps.
+carved on a thread while this one is fitted, the same hull, and the LM's silhouette pyramid of
+the predicted fit prepared there), fit the rig from the previous frame's estimate (the first
+frame from ``init`` or the rest pose) or, once two frames in a row were not lost, from the
+constant-velocity prediction ``2 q[t-1] - q[t-2]`` within the joint limits (``predict``; the
+record's ``init`` ``"predicted"``) with a short schedule (:data:`PREDICTED_ITERS`, ``_FEW``). A
+frame's fits share the pyramid, without history (``LMFit``'s). A ``step()`` carves one frame or
+runs one solver iteration, so a UI can step the job from a timer and cancel between steps.
 The fit's quality (``outside_fraction``, ``residual_mm``) and the comparison of two fits are
 :mod:`engine.tracking.quality`'s; a solver's own residual, when its result has a ``residual`` or
 ``cost`` attribute (the LM's objective), is kept as ``fit_residual``.
@@ -79,6 +76,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import HandHullError, PoseError
+from . import frame as frame_mod
 from .frame import FrameState, ReadAhead, SlackCarry, load_frame, rest_at, solver_options, solver_residual
 from .quality import LOST_OUTSIDE, LOST_RESIDUAL_MM, better, fit_quality, frame_lost
 from .records import FrameRecord, SequenceResult
@@ -335,36 +333,9 @@ class SequenceJob:
 
     # -- one frame ---------------------------------------------------------------------------
     def _load(self, frame, serial=False):
-        """:func:`~engine.tracking.frame.load_frame` of ``frame``: (masks, hull, read s, carve s,
-        the LM's silhouette pyramid cache). Read ahead (``serial``), the pyramid's levels a
-        predicted fit uses are prepared there too (:meth:`_ahead_factors`)."""
-        masks, hull, read_s, hull_s = load_frame(
-            self._masks, self._first, self.cameras, self.level, self.partial, frame, serial
-        )
-        prepared = {}
-        factors = self._ahead_factors() if serial and not hull.is_empty else ()
-        if factors:
-            from ..cameras.fisheye import fit_masks
-            from ..solvers.lm.prepare import prepare_ahead
-
-            prepare_ahead(fit_masks(masks), self.cameras, hull, factors, prepared)
-        return masks, hull, read_s, hull_s, prepared
-
-    def _ahead_factors(self) -> tuple:
-        """The pyramid factors the read-ahead thread prepares for the next frame's LM fit: those of
-        the predicted fit's schedule (the schedule of most frames; a fit needing others prepares
-        them itself, the cache is shared), none for another solver or without silhouettes."""
-        from ..solvers.lm.config import PYRAMID
-
-        if (self.solver or "lm") != "lm" or self.silhouettes is False:
-            return ()
-        many = len(self.cameras) >= PREDICTED_MANY_CAMERAS
-        iters = self.options.get("tracking_iters", PREDICTED_ITERS if many else PREDICTED_ITERS_FEW)
-        pyramid = self.options.get("pyramid", PYRAMID)
-        try:
-            return tuple(int(f) for f in pyramid if int(iters.get(f, 0)) > 0)
-        except (TypeError, ValueError, AttributeError):
-            return ()  # options the fit will refuse with its own error
+        """:func:`~engine.tracking.frame.load_frame` of ``frame`` (read ahead: and its LM pyramid)."""
+        lm = serial and frame_mod.ahead_factors(self)
+        return load_frame(self._masks, self._first, self.cameras, self.level, self.partial, frame, serial, lm)
 
     def _begin(self, frame):
         """Load and carve ``frame`` (or take it from the read-ahead), start its tracking fit."""

@@ -187,11 +187,12 @@ def test_rows_without_jacobian_are_the_rows_values():
     job = LMFit(carve(masks, cams, level=6), rig, init=q, surface=surf, masks=masks, cameras=cams)
     st = job.stages[-1]
     q2 = tracking_shift(rig, q)
-    R = job._rows
     full = job._normal_equations(q2, 1.0, st)
-    rows = {k: R[k].copy() for k in ("r", "k", "id", "n")}
+    rows = {k: job._rows[k].copy() for k in ("r", "k", "id", "n")}
     assert rows["n"].sum() > 100 and np.abs(full[2]).max() > 0
+    job._rows_key = job._rows_spare = None  # forget the rows held (Objective._rows_at): evaluate again
     values = job._normal_equations(q2, 1.0, st, jacobian=False)
+    R = job._rows
     np.testing.assert_array_equal(R["n"], rows["n"])
     for c, n in enumerate(rows["n"]):
         for k in ("r", "k", "id"):

@@ -107,14 +107,16 @@ def test_row_buffers_of_ended_fits_are_reused_and_their_contents_never_read(scen
 
     from engine.solvers.lm import setup as SU
 
+    gc.collect()  # earlier tests' fits give their sets back now, not during this test
     SU._ROW_SETS.clear()
     kw = {"tracking_iters": {2: 2, 1: 3}}
     job, res, measures, _ = _fit(scene, **kw)
     sets = [job._rows, job._rows_spare[0]]
     ids = {id(R["r"]) for R in sets}
+    job_shape = sets[0]["r"].shape
     del job
     gc.collect()
-    free = [R for v in SU._ROW_SETS.values() for R in v]
+    free = SU._ROW_SETS[job_shape]
     assert {id(R["r"]) for R in free} == ids  # both sets given back
     for R in free:
         for v in R.values():
