@@ -118,20 +118,26 @@ class Objective:
         frames, verts, normals, cols = self._geometry(q, s)
         R = self._rows
         beyond = self._arm_beyond(frames, verts)
+        self._row_vertices = None  # the kernel's vertex k is the surface's (see residuals)
         if self.mode == "silhouette":
             lv = self._levels[f]
             vlink = self._vlink
+            nfull, rowv = len(verts), None
             if msub > 1:  # the stage's model subset (MODEL_SUBSET)
                 verts = np.ascontiguousarray(verts[::msub])
                 normals = np.ascontiguousarray(normals[::msub])
                 vlink = self._vlink_sub[msub]
                 stride = max(1, stride // msub)
                 beyond = None if beyond is None else beyond[::msub]
+                rowv = np.arange(0, nfull, msub)
             if beyond is not None and beyond.any():  # the arm beyond the hull's cut: no rows
                 keep = ~beyond
                 verts = np.ascontiguousarray(verts[keep])
                 normals = np.ascontiguousarray(normals[keep])
                 vlink = np.ascontiguousarray(vlink[keep])
+                rowv = (np.arange(nfull) if rowv is None else rowv)[keep]
+            if rowv is not None:  # the kernel's vertex k is the surface's rowv[k]
+                self._row_vertices = (nfull, rowv)
             K.silhouette_rows(
                 verts,
                 normals,
@@ -309,17 +315,23 @@ class Objective:
             Columns per parameter (module doc of :mod:`~engine.solvers.lm.kernels_objective`:
             rotation columns per degree, the root's rotation columns as world-frame increments).
         ids : (m, 2) int64
-            (camera slot, what the row measures; see ``silhouette_rows``): rows of two
-            evaluations with equal ids measure the same thing (finite-difference tests).
+            (camera slot, what the row measures; see ``silhouette_rows``), its vertex numbers the
+            surface's whatever the stage's model subset or the arm's cut: rows of two evaluations
+            with equal ids measure the same thing (finite differences, the shape fit's Jacobian).
         """
         self._rows_at(np.asarray(q, np.float64), float(s), Stage(factor, 0, cauchy_mm, stride, 1, 0.0))
         R = self._rows
+        remap = self._row_vertices
         r, kind, J, ids = [], [], [], []
         for c in range(len(R["n"])):
             n = int(R["n"][c])
             r.append(R["r"][c, :n].copy())
             kind.append(R["k"][c, :n].copy())
-            ids.append(np.column_stack([np.full(n, c), R["id"][c, :n]]))
+            what = R["id"][c, :n]
+            if remap is not None:  # the kernel's vertices were a subset: the surface's numbers
+                nfull, rowv = remap
+                what = nfull * (what // len(rowv)) + rowv[what % len(rowv)]
+            ids.append(np.column_stack([np.full(n, c), what]))
             if not jacobian:
                 continue
             Jd = np.zeros((n, self.P + 1))

@@ -102,3 +102,36 @@ def test_tracking_quality_is_the_hands(scene):
     # the whole surface would look lost: the arm's far end lies outside the cut hull
     full = fit_quality(scene["hull"], build_surface(rig), forward_nb(rig, scene["truth"]))
     assert full[0] > 0.05
+
+
+def test_residual_ids_name_the_surfaces_vertices_with_the_arm_cut(scene):
+    """``residuals`` ids (the shape fit's finite differences match rows by them) name the surface's
+    vertices and the contour points even when the arm beyond the hull's cut is left out of the
+    kernel (its vertices were numbered within the kept ones: contour points decoded twice)."""
+    from engine.solvers.lm.fit import LMFit
+
+    rig = scene["rigs"][True]
+    s = build_surface(rig)
+    fit = LMFit(
+        scene["hull"], rig, init=scene["truth"], surface=s, masks=scene["masks"], cameras=scene["cams"]
+    )
+    frames = forward_nb(rig, scene["truth"])
+    verts = posed_vertices(s, frames)
+    beyond = ArmCut(rig, s, scene["hull"]).beyond(frames, verts)
+    assert beyond.any()  # the case in question
+    r, kind, _, ids = fit.residuals(scene["truth"], 1.0, factor=1, jacobian=False)
+    nv = s.n_vertices
+    vertex = ids[:, 1] % nv
+    assert not beyond[vertex].any()  # no row measures the arm beyond the cut
+    for c, cam in enumerate(scene["cams"]):
+        push = (ids[:, 0] == c) & (kind == 0)
+        pull = (ids[:, 0] == c) & (kind == 1)
+        assert ids[push, 1].max() < nv
+        points = ids[pull, 1] // nv
+        assert len(np.unique(points)) == pull.sum()  # one row per contour point
+        # a push row's vertex projects outside the silhouette (or off the picture)
+        uv = np.rint(cam.project(verts[ids[push, 1]])).astype(int)
+        h, w = scene["masks"][c].shape
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+        on = scene["masks"][c][uv[inside, 1], uv[inside, 0]] > 0
+        assert on.mean() < 0.1, (c, on.mean())
