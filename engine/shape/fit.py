@@ -22,7 +22,7 @@ over time as an iterated Kalman filter does, here over a batch of calibration fr
 2. Levenberg-Marquardt on the 45 factors (:meth:`engine.shape.model.HandShape.names`; a link's own
    thickness under a prior :data:`LINK_PRIOR` times the others'): the residual rows of every frame
    at the current poses, their Jacobian in the pose (analytic, the solver's) and in the factors
-   (forward differences on a surface of fixed topology, :func:`engine.shape.model.reshaped_surface`);
+   (central differences on a surface of fixed topology, :func:`engine.shape.model.reshaped_surface`);
    each frame's pose is eliminated (Schur complement: a shape step is judged with the poses free
    to follow it, DOFs at a joint limit held); after a step every frame's pose is refitted from
    where it was (warm start) and the step is kept if the summed objective fell;
@@ -56,10 +56,15 @@ PRIOR_WEIGHT = 400.0
 LINK_PRIOR = 6.0
 #: The prior of the segment lengths is this many times PRIOR_WEIGHT.
 LENGTH_PRIOR = 1.0
-#: Forward-difference step of the factors (2 %: about 0.5-1 mm on a phalanx, the scale of the
+#: Finite-difference step of the factors (2 %: about 0.5-1 mm on a phalanx, the scale of the
 #: outline sampling: a secant over the matching of contour points to outline vertices, which a
 #: smaller step sees as steps).
 DIFF_STEP = 0.02
+#: Central differences of the factors (forward or backward where a bound is within a step): the rows
+#: are kinked where an outline vertex appears or a push row starts, so one side's secant is biased
+#: (on a training subject with a forearm the forward one's gradient had the wrong sign for some
+#: phalanges, and the fit stopped 17 % above the objective of the subject's true shape).
+CENTRAL = True
 #: The shape's LM iterations per pyramid factor, coarse to fine (the coarse levels' wider Cauchy
 #: scales pull segments that are 10 % off from afar), and the pose iterations of each frame's refit
 #: after a shape step.
@@ -224,8 +229,8 @@ def _colours(names, rig, surface):
 
 def _jacobian(shape, frames, x, factor):
     """Per frame (r, w, Jq, Js) at the current poses: residuals, IRLS weights, pose and shape
-    Jacobians. The shape's are forward differences of the rows matched by what they measure, with
-    the parameters of different digits perturbed together (:func:`_colours`)."""
+    Jacobians. The shape's are central differences (:data:`CENTRAL`) of the rows matched by what
+    they measure, with the parameters of different digits perturbed together (:func:`_colours`)."""
     from ..solvers.lm import config as C
 
     c = C.CAUCHY_MM.get(factor, 3.0)
@@ -236,21 +241,37 @@ def _jacobian(shape, frames, x, factor):
     base = [frames.rows(k, factor) for k in range(len(frames.q))]
     rowgroup = [vgroup[b[4] % nv] for b in base]
     Js = [np.zeros((len(b[0]), len(x))) for b in base]
+
+    def matched(k, r0, keys0, kind0):  # frame k's rows at the current model, in the order of keys0
+        r1, keys1, _, _, _ = frames.rows(k, factor, jacobian=False)
+        order = np.argsort(keys1)
+        pos = np.minimum(np.searchsorted(keys1[order], keys0), len(keys1) - 1)
+        found = keys1[order][pos] == keys0
+        v = np.where(kind0 == 0, 0.0, r0)  # a push row gone: inside now (0); a pull row: unchanged
+        v[found] = r1[order][pos[found]]
+        return v
+
     for colour in colours:
-        h = np.zeros(len(x))
-        for p in colour.values():
-            h[p] = DIFF_STEP if x[p] + DIFF_STEP <= shape.hi[p] else -DIFF_STEP
-        frames.use(*shape.model(x + h))
-        for k, (r0, keys0, kind0, _, _) in enumerate(base):
-            r1, keys1, _, _, _ = frames.rows(k, factor, jacobian=False)
-            order = np.argsort(keys1)
-            pos = np.minimum(np.searchsorted(keys1[order], keys0), len(keys1) - 1)
-            found = keys1[order][pos] == keys0
-            v = np.where(kind0 == 0, 0.0, r0)  # a push row gone: inside now (0); a pull row: unchanged
-            v[found] = r1[order][pos[found]]
+        # central differences where both sides are within the bounds (a vertex crossing an outline
+        # makes the rows kinked: one side's secant alone is biased), else the side that is
+        ps = list(colour.values())
+        up = all(x[p] + DIFF_STEP <= shape.hi[p] for p in ps)
+        down = all(x[p] - DIFF_STEP >= shape.lo[p] for p in ps)
+        steps = [s for s, ok in ((DIFF_STEP, up), (-DIFF_STEP, down)) if ok and (s > 0 or CENTRAL or not up)]
+        vs = []
+        for step in steps:
+            h = np.zeros(len(x))
+            h[ps] = step
+            frames.use(*shape.model(x + h))
+            vs.append([matched(k, r0, keys0, kind0) for k, (r0, keys0, kind0, _, _) in enumerate(base)])
+        for k, (r0, _, _, _, _) in enumerate(base):
+            if len(steps) == 2:
+                d, span = vs[0][k] - vs[1][k], 2.0 * DIFF_STEP
+            else:
+                d, span = vs[0][k] - r0, steps[0]
             for g, p in colour.items():
                 rows = slice(None) if g is None else rowgroup[k] == g
-                Js[k][rows, p] = (v[rows] - r0[rows]) / h[p]
+                Js[k][rows, p] = d[rows] / span
     out = []
     for (r, _, kind, Jq, _), J in zip(base, Js):
         w = np.where(kind == 1, 1.0 / (1.0 + (r / c) ** 2), 1.0)

@@ -196,3 +196,25 @@ def test_the_fitted_rig_tracks_the_subject_better_than_the_default(recovered):
             errs[name].append(np.abs(est - q)[finger])
     med = {k: float(np.median(np.concatenate(v))) for k, v in errs.items()}
     assert med["fitted"] < med["default"], med
+
+
+def test_a_subject_with_a_forearm_in_view_has_its_shape_recovered():
+    """A generated capsule subject with a bare forearm in every picture (a training subject of the
+    benchmark, seed 5), fitted with the rig's forearm from the calibration poses moved by 3 deg
+    per finger DOF. The arm beyond the hull's cut leaves the kernel's vertices renumbered, and
+    one-sided differences are biased at the rows' kinks: before both were handled the lengths came
+    out 3.9-4.4 % off (median), the thickness 4.9 %, the objective 17 % above the true shape's;
+    now 1.1 % and 2.2 %."""
+    subject = random_subject(50000, forearm=True, organic=False)
+    cams = make_layout("sphere", 8, 500.0, 640, 480)
+    Q, masks = _calibration(subject, 8, cams)
+    rng = np.random.default_rng(9)
+    finger = subject.rig.dof_link != 0
+    starts = [
+        np.concatenate([subject.rig.clamp(q + finger * rng.normal(0.0, 3.0, len(q))), [0.0, 0.0]]) for q in Q
+    ]
+    L = matching_hand_length(subject)
+    res = fit_shape(masks, cams, hand_length_mm=L, forearm=True, poses=starts)
+    le, th = _errors(subject, res.rig)
+    assert np.median(le) <= 2.5 and np.median(th) <= 3.5, (np.median(le), np.median(th))
+    assert th.max() <= 10.0
