@@ -56,15 +56,13 @@ PRIOR_WEIGHT = 400.0
 LINK_PRIOR = 6.0
 #: The prior of the segment lengths is this many times PRIOR_WEIGHT.
 LENGTH_PRIOR = 1.0
-#: Finite-difference step of the factors (2 %: about 0.5-1 mm on a phalanx, the scale of the
-#: outline sampling: a secant over the matching of contour points to outline vertices, which a
-#: smaller step sees as steps).
+#: Finite-difference step of the factors, each side of a central difference (one side shorter where
+#: a bound is within a step): the rows are kinked where an outline vertex appears or a push row
+#: starts, so one side's secant is biased (on a training subject with a forearm the forward and the
+#: backward ones differed in sign, and the fit stopped 17 % above the objective of the true shape).
+#: 2 %: about 0.5-1 mm on a phalanx, the scale of the outline sampling (a secant over the matching
+#: of contour points to outline vertices, which a smaller step sees as steps).
 DIFF_STEP = 0.02
-#: Central differences of the factors (forward or backward where a bound is within a step): the rows
-#: are kinked where an outline vertex appears or a push row starts, so one side's secant is biased
-#: (on a training subject with a forearm the forward one's gradient had the wrong sign for some
-#: phalanges, and the fit stopped 17 % above the objective of the subject's true shape).
-CENTRAL = True
 #: The shape's LM iterations per pyramid factor, coarse to fine (the coarse levels' wider Cauchy
 #: scales pull segments that are 10 % off from afar), and the pose iterations of each frame's refit
 #: after a shape step.
@@ -229,7 +227,7 @@ def _colours(names, rig, surface):
 
 def _jacobian(shape, frames, x, factor):
     """Per frame (r, w, Jq, Js) at the current poses: residuals, IRLS weights, pose and shape
-    Jacobians. The shape's are central differences (:data:`CENTRAL`) of the rows matched by what
+    Jacobians. The shape's are central differences (:data:`DIFF_STEP`) of the rows matched by what
     they measure, with the parameters of different digits perturbed together (:func:`_colours`)."""
     from ..solvers.lm import config as C
 
@@ -252,24 +250,20 @@ def _jacobian(shape, frames, x, factor):
         return v
 
     for colour in colours:
-        # central differences where both sides are within the bounds (a vertex crossing an outline
-        # makes the rows kinked: one side's secant alone is biased), else the side that is
-        ps = list(colour.values())
-        up = all(x[p] + DIFF_STEP <= shape.hi[p] for p in ps)
-        down = all(x[p] - DIFF_STEP >= shape.lo[p] for p in ps)
-        steps = [s for s, ok in ((DIFF_STEP, up), (-DIFF_STEP, down)) if ok and (s > 0 or CENTRAL or not up)]
+        # central differences (a vertex crossing an outline makes the rows kinked: one side's secant
+        # alone is biased), each side shortened to the bound where one is within a step
+        ps = np.array(list(colour.values()))
+        up = np.minimum(DIFF_STEP, shape.hi[ps] - x[ps])
+        down = np.minimum(DIFF_STEP, x[ps] - shape.lo[ps])
         vs = []
-        for step in steps:
+        for side in (up, -down):
             h = np.zeros(len(x))
-            h[ps] = step
+            h[ps] = side
             frames.use(*shape.model(x + h))
             vs.append([matched(k, r0, keys0, kind0) for k, (r0, keys0, kind0, _, _) in enumerate(base)])
-        for k, (r0, _, _, _, _) in enumerate(base):
-            if len(steps) == 2:
-                d, span = vs[0][k] - vs[1][k], 2.0 * DIFF_STEP
-            else:
-                d, span = vs[0][k] - r0, steps[0]
-            for g, p in colour.items():
+        for k in range(len(base)):
+            d = vs[0][k] - vs[1][k]
+            for (g, p), span in zip(colour.items(), up + down):
                 rows = slice(None) if g is None else rowgroup[k] == g
                 Js[k][rows, p] = d[rows] / span
     out = []
