@@ -113,16 +113,12 @@ class Objective:
 
     def _rows_at(self, q, s, stage, jacobian=True):
         """Fill the residual rows at (q, s) for a stage; returns (frames, verts). ``jacobian=False``
-        fills the silhouette rows' values alone (no columns: ``silhouette_rows``).
-
-        Two sets of row buffers: the rows are written into the set that does not hold the last
-        evaluation, whose rows stay (with their key, :meth:`_rows_key_of`), so that rows asked for
-        again are not evaluated again: the LM's current point while it tries a step
-        (``_rows_protect``, the key the LM sets before a trial: a set holding it is not
-        overwritten), which the slack stage starts from after the rigid schedule and which
-        ``result()`` and the lost rule (:func:`engine.solvers.lm.lost.rule_rows`) read after a
-        rejected last step. Bit for bit the rows a new evaluation would fill (the same kernel on
-        the same inputs; rows without columns are the same values)."""
+        fills the silhouette rows' values alone (no columns: ``silhouette_rows``). Two sets of row
+        buffers: rows go into the set not holding the last evaluation, whose rows stay with their
+        key (:meth:`_rows_key_of`) and are not evaluated again when asked for: the LM's current
+        point while it tries a step (``_rows_protect``: a set holding it is not overwritten), which
+        the slack stage, ``result()`` and the lost rule (:func:`~.lost.rule_rows`) read after a
+        rejected last step; bit for bit the rows a new evaluation fills."""
         if self._holds_rows(q, s, stage, jacobian):
             return self._rows_out
         spare = getattr(self, "_rows_spare", None)
@@ -144,7 +140,7 @@ class Objective:
         frames, verts, normals, cols = self._geometry(q, s)
         R = self._rows
         beyond = self._arm_beyond(frames, verts)
-        self._row_vertices = None  # the kernel's vertex k is the surface's (see residuals)
+        R["rowv"] = None  # the kernel's vertex k is the surface's (residuals); kept with its set
         if self.mode == "silhouette":
             lv = self._levels[f]
             vlink = self._vlink
@@ -163,7 +159,7 @@ class Objective:
                 vlink = np.ascontiguousarray(vlink[keep])
                 rowv = (np.arange(nfull) if rowv is None else rowv)[keep]
             if rowv is not None:  # the kernel's vertex k is the surface's rowv[k]
-                self._row_vertices = (nfull, rowv)
+                R["rowv"] = (nfull, rowv)
             K.silhouette_rows(
                 verts,
                 normals,
@@ -334,8 +330,7 @@ class Objective:
         return (np.asarray(q, np.float64).tobytes(), float(s), stage.factor, stage.stride, stage.subset, th)
 
     def _holds_rows(self, q, s, stage, jacobian=False) -> bool:
-        """Do the row buffers (either set, :meth:`_rows_at`) hold the rows at (q, s) of ``stage``
-        (``jacobian``: with their columns)? If the other set does, it becomes ``self._rows``."""
+        """Does a row set hold the rows at (q, s) of ``stage`` (columns if ``jacobian``)? Made current."""
         key = self._rows_key_of(q, s, stage)
         if getattr(self, "_rows_key", None) == key and (self._rows_jac or not jacobian):
             return True
@@ -373,7 +368,7 @@ class Objective:
         """
         self._rows_at(np.asarray(q, np.float64), float(s), Stage(factor, 0, cauchy_mm, stride, 1, 0.0))
         R = self._rows
-        remap = self._row_vertices
+        remap = R.get("rowv")
         r, kind, J, ids = [], [], [], []
         for c in range(len(R["n"])):
             n = int(R["n"][c])

@@ -135,3 +135,28 @@ def test_residual_ids_name_the_surfaces_vertices_with_the_arm_cut(scene):
         inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
         on = scene["masks"][c][uv[inside, 1], uv[inside, 0]] > 0
         assert on.mean() < 0.1, (c, on.mean())
+
+
+def test_residual_ids_stay_with_their_row_set(scene):
+    """The LM keeps two row sets and hands back the one holding the protected point's rows when
+    they are asked for again; each set's vertex numbering travels with it: rows at the truth
+    (protected), then at a pose whose arm is cut elsewhere, then at the truth again (the kept
+    set) give the first call's ids."""
+    from engine.solvers.lm.fit import LMFit
+
+    rig = scene["rigs"][True]
+    s = build_surface(rig)
+    fit = LMFit(
+        scene["hull"], rig, init=scene["truth"], surface=s, masks=scene["masks"], cameras=scene["cams"]
+    )
+    first = fit.residuals(scene["truth"], 1.0, factor=1, jacobian=False)
+    fit._rows_protect = fit._rows_key  # as the LM does before a trial step: these rows are kept
+    other = scene["truth"].copy()
+    other[rig.dof_index("global.ty")] += 30.0  # the hand 30 mm up its arm: fewer arm vertices cut
+    moved = fit.residuals(other, 1.0, factor=1, jacobian=False)
+    assert not np.array_equal(moved[3], first[3])
+    again = fit.residuals(scene["truth"], 1.0, factor=1, jacobian=False)
+    assert fit._rows_key == fit._rows_protect  # the kept set, not a new evaluation
+    for a, b in zip(first, again):
+        if a is not None:
+            assert np.array_equal(a, b)
