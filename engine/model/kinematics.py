@@ -5,6 +5,10 @@ Frames are 4x4 homogeneous matrices in millimetres. A link's posed frame is
 the link's rotation DOFs (mode "ABC": ``R_C @ R_B @ R_A``) - exactly how Blender evaluates a pose
 bone (``matrix_basis = Loc @ Rot``), so the engine and the add-on agree to float precision.
 ``base`` (the armature object's matrix in mm) premultiplies the root.
+
+numba's cache and this module: :mod:`engine.solvers.torque_kernels` calls the kernels here from
+its compiled iteration, and numba checks only the caller's file for changes, so after an edit of
+this file that cache is stale until its ``__pycache__`` entries are deleted.
 """
 
 from __future__ import annotations

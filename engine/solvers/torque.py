@@ -43,9 +43,10 @@ The fit ends when no running DOF feels a torque, or at ``max_iter``.
 Inside the hull means the engine's one containment test, that of :meth:`Hull.contains`
 (:func:`engine.voxels.contain.point_in_grid` for the circle probes, ``contains_serial`` for the
 posed vertices: serial, since a fit asks for a few thousand points at a time and a thread pool's
-start-up costs more than that) on the hull's dense grid ``(g0, h, occ)``, mm. As for every kernel
-imported from another file, this file's numba cache does not notice edits to that one. The kernels live in
-:mod:`engine.solvers.torque_kernels`.
+start-up costs more than that) on the hull's dense grid ``(g0, h, occ)``, mm. The kernels live in
+:mod:`engine.solvers.torque_kernels`: each iteration's finger stage and the model's evaluation at
+its new pose are one compiled call (``torque_iteration``); the global stage, the history and the
+arm cut stay here (an iteration of the finger stage costs about 10 us of Python).
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ import time
 import numpy as np
 
 from ..errors import FitError
-from ..model.kinematics import dof_axes_nb, forward_nb, pose_points_nb
+from ..model.kinematics import dof_axes_nb, forward_nb, kernel_args, pose_points_nb
 from ..model.rig import KIND_LOCATION, Rig
 from ..model.rotations import rigid_inverse, rotation_about, set_root
 from ..model.surface import build_surface, hand_vertices
@@ -64,12 +65,13 @@ from ..voxels.contain import contains_serial
 from .base import ArmCut, FitResult, check_fit_inputs, check_frame_overlap, hull_lost, joint_sets
 from .torque_kernels import (
     _REASONS,
-    AT_LIMIT,
     OSCILLATION,
     RUNNING,
     WINDOW_CELLS,
     _joint_torques,
     _nearest_in_window,
+    apply_steps,
+    torque_iteration,
 )
 
 
@@ -158,10 +160,13 @@ class TorqueFit:
                 link = int(rig.parents[link])
             digit_of.setdefault(link, []).append(int(k))
         self.chains = [sorted(ks, key=lambda k: (rig.dof_link[k], k)) for _, ks in sorted(digit_of.items())]
-        self.focus = [0] * len(self.chains)
+        self._chain_len = np.array([len(c) for c in self.chains], np.int64)
+        self._chains = np.zeros((len(self.chains), max(self._chain_len, default=0)), np.int64)
+        for c, chain in enumerate(self.chains):
+            self._chains[c, : len(chain)] = chain
+        self.focus = np.zeros(len(self.chains), np.int64)  # each chain's focused position
         self.max_sweeps = int(max_sweeps)
-        self.sweep = 0
-        self._sweep_moved = False
+        self._sweep = np.zeros(2, np.int64)  # sweeps done; whether the current one moved anything
         self.step_size = np.where(rig.dof_kind == KIND_LOCATION, float(step_mm), float(step_deg))
         self.state = np.full(d, RUNNING)
         self.last_sign = np.zeros(d)
@@ -194,6 +199,23 @@ class TorqueFit:
         check_frame_overlap(hull, verts)
         self._cache = (frames, verts, inside)
         self._q_evaluated = self.q.copy()  # the pose self._cache was evaluated at
+        # the compiled iteration's fixed arguments (torque_iteration)
+        self._base_c = np.ascontiguousarray(self.base)
+        self._const = (
+            kernel_args(rig),
+            np.ascontiguousarray(rig.dof_min, np.float64),
+            np.ascontiguousarray(rig.dof_max, np.float64),
+            self._base_c,
+            np.ascontiguousarray(self.surface.local, np.float64),
+            self._vlink,
+            self._desc,
+            np.ascontiguousarray(self.finger),
+            self._chains,
+            self._chain_len,
+            self._grid,
+            (math.radians(self.probe_deg), float(np.radians(self.search_deg)), self._cos_m, self._sin_m),
+            (bool(self.adaptive), self.min_step, self.max_sweeps, self.joint_order == "focused"),
+        )
 
     # -- state -------------------------------------------------------------------------------
     def _evaluate(self):
@@ -256,21 +278,39 @@ class TorqueFit:
         t0 = time.perf_counter()
         frames, verts, inside = self._cache
         self._record(inside)
-        outside = ~inside
         moved = False
         if self.stage in ("global", "both"):
-            moved_g = self._global_step(frames, verts, outside)
+            moved_g = self._global_step(frames, verts, ~inside)
             if self.stage == "global" and not moved_g:
                 self.stage = "fingers"
             moved |= moved_g
-        if self.stage in ("fingers", "both"):
-            moved |= self._finger_step(frames, verts, outside)
+        # the finger stage and the model's evaluation at the new pose, compiled (torque_iteration)
+        fresh = np.empty(len(inside), np.bool_)
+        moved_f, changed = torque_iteration(
+            *self._const,
+            self.q,
+            self._q_evaluated,
+            self.state,
+            self.last_sign,
+            self.reversals,
+            self.step_size,
+            self.focus,
+            self._sweep,
+            frames,
+            verts,
+            inside,
+            self.stage != "global",
+            fresh,
+        )
+        moved |= moved_f
         self.iteration += 1
-        if not np.array_equal(self.q, self._q_evaluated):
+        if changed:
             # an iteration whose steps all stopped (a focus moving down a chain with no torque)
             # leaves the pose, so the model's evaluation stands (about half of a late iteration)
-            self._cache = self._evaluate()
-            self._q_evaluated = self.q.copy()
+            beyond = self._arm_cut.beyond(frames, verts)
+            if beyond is not None:  # as in _evaluate
+                fresh |= beyond
+            self._cache = (frames, verts, fresh)
         if not moved and self.stage != "global":
             self.done, self.converged = True, True
         elif self.iteration >= self.max_iter:
@@ -313,65 +353,21 @@ class TorqueFit:
         return torque
 
     def _apply_steps(self, active, torque) -> bool:
-        """Step every active DOF by the sign of its torque; oscillation and limit bookkeeping."""
-        rig = self.rig
-        moved = False
-        for k in np.flatnonzero(active & (torque != 0.0)):
-            s = 1.0 if torque[k] > 0 else -1.0
-            if self.last_sign[k] != 0 and s != self.last_sign[k]:
-                self.reversals[k] += 1
-                if self.adaptive:
-                    self.step_size[k] *= 0.5
-                    if self.step_size[k] < self.min_step:
-                        self.state[k] = OSCILLATION
-                elif self.reversals[k] >= 2:
-                    self.state[k] = OSCILLATION
-            elif self.last_sign[k] != 0:
-                self.reversals[k] = 0
-            self.last_sign[k] = s
-            if self.state[k] != RUNNING:
-                continue
-            new = self.q[k] + s * self.step_size[k]
-            lo, hi = rig.dof_min[k], rig.dof_max[k]
-            if new <= lo or new >= hi:
-                new = min(max(new, lo), hi)
-                self.state[k] = AT_LIMIT
-            moved |= new != self.q[k]
-            self.q[k] = new
-        return moved
-
-    def _finger_step(self, frames, verts, outside) -> bool:
-        running = self.finger & (self.state == RUNNING)
-        if self.joint_order == "focused":
-            focus = [chain[pos] for chain, pos in zip(self.chains, self.focus) if pos < len(chain)]
-            active = np.zeros_like(running)
-            active[focus] = True
-            active &= running
-        else:
-            active = running
-        torque = self._torques(frames, verts, outside, active)
-        moved = self._apply_steps(active, torque)
-        if self.joint_order == "focused":
-            self._sweep_moved |= moved
-            # the focused DOF of a digit is done when it stopped or feels no torque
-            for c, chain in enumerate(self.chains):
-                pos = self.focus[c]
-                if pos < len(chain) and (self.state[chain[pos]] != RUNNING or torque[chain[pos]] == 0.0):
-                    self.focus[c] += 1
-                    moved = True  # the next DOF of the chain gets its turn
-            if all(pos >= len(chain) for chain, pos in zip(self.chains, self.focus)):
-                # a sweep down every chain is over: sweep again while the last one moved anything
-                self.sweep += 1
-                if self._sweep_moved and self.sweep < self.max_sweeps:
-                    self.focus = [0] * len(self.chains)
-                    self.state[self.finger] = RUNNING
-                    self.last_sign[self.finger] = 0.0
-                    self.reversals[self.finger] = 0
-                    self._sweep_moved = False
-                    moved = True
-                else:
-                    moved = False
-        return moved
+        """Step every active DOF by the sign of its torque; oscillation and limit bookkeeping
+        (:func:`engine.solvers.torque_kernels.apply_steps`)."""
+        return apply_steps(
+            active,
+            torque,
+            self.q,
+            self.state,
+            self.last_sign,
+            self.reversals,
+            self.step_size,
+            self._const[1],
+            self._const[2],
+            bool(self.adaptive),
+            self.min_step,
+        )
 
     def _global_step(self, frames, verts, outside) -> bool:
         sel = outside & self.palm

@@ -1,10 +1,17 @@
 """Numba kernels of the paper's torque fit (:mod:`engine.solvers.torque`): the per-joint torques from
-the circle probes around each vertex, and the windowed nearest-voxel search of the global stage.
+the circle probes around each vertex, the windowed nearest-voxel search of the global stage, the
+DOF steps (:func:`apply_steps`) and the compiled iteration (:func:`torque_iteration`: the finger
+stage and the model's evaluation at the new pose, everything of an iteration but the global stage
+and the history, in one call; bit-identical to the Python it replaced, which
+``tests/helpers/torque_reference.py`` keeps as the tests' reference).
 
 Units: world mm; the hull's dense grid is ``(g0, h, occ)`` (origin mm, voxel edge mm, occupancy),
 and inside means :func:`engine.voxels.contain.point_in_grid` (the engine's one containment test).
 A kernel and the jitted helpers it calls stay in this file (numba's cache sees only the caller's
-file; the shared containment kernel is the documented exception).
+file), with two documented exceptions: the shared containment kernel and the forward kinematics
+(:mod:`engine.model.kinematics`' forward, DOF-axis and vertex-posing kernels, which the iteration
+calls so that its pose is the one :func:`~engine.model.kinematics.forward_nb` gives). After an
+edit of either file this file's cache is stale until its ``__pycache__`` entries are deleted.
 """
 
 from __future__ import annotations
@@ -14,7 +21,8 @@ import math
 import numpy as np
 from numba import njit
 
-from ..voxels.contain import cell_floor
+from ..model.kinematics import _dof_axes_kernel, _forward_kernel, _pose_points_kernel
+from ..voxels.contain import cell_floor, contains_serial
 
 RUNNING, AT_LIMIT, OSCILLATION = 0, 1, 2
 #: Half-width (cells) of the window searched for a vertex's nearest occupied voxel before the
@@ -136,3 +144,252 @@ def _joint_torques(
                             s -= rho
                             break
         out[k] = s
+
+
+@njit(cache=True)
+def apply_steps(
+    active, torque, q, state, last_sign, reversals, step_size, dof_min, dof_max, adaptive, min_step
+):
+    """Step every active DOF with a torque by its sign (``q``, ``state``, ``last_sign``,
+    ``reversals`` and ``step_size`` updated in place); returns whether a DOF moved.
+
+    A reversal of the torque's sign counts; with ``adaptive`` it halves the step (the DOF stops,
+    OSCILLATION, once the step is below ``min_step``), else the second reversal in a row stops
+    it. A step that reaches a limit is clamped there and stops the DOF (AT_LIMIT)."""
+    moved = False
+    for k in range(q.shape[0]):
+        if not active[k] or torque[k] == 0.0:
+            continue
+        s = 1.0 if torque[k] > 0 else -1.0
+        if last_sign[k] != 0 and s != last_sign[k]:
+            reversals[k] += 1
+            if adaptive:
+                step_size[k] *= 0.5
+                if step_size[k] < min_step:
+                    state[k] = OSCILLATION
+            elif reversals[k] >= 2:
+                state[k] = OSCILLATION
+        elif last_sign[k] != 0:
+            reversals[k] = 0
+        last_sign[k] = s
+        if state[k] != RUNNING:
+            continue
+        new = q[k] + s * step_size[k]
+        lo = dof_min[k]
+        hi = dof_max[k]
+        if new <= lo or new >= hi:
+            # min(max(new, lo), hi) with Python's tie rule (the first argument wins a tie)
+            new = lo if lo > new else new
+            new = hi if hi < new else new
+            state[k] = AT_LIMIT
+        if new != q[k]:
+            moved = True
+        q[k] = new
+    return moved
+
+
+@njit(cache=True)
+def _finger_step(
+    rig_args,
+    dof_min,
+    dof_max,
+    base,
+    vlink,
+    descendant,
+    finger,
+    chains,
+    chain_len,
+    grid,
+    probes,
+    options,
+    q,
+    state,
+    last_sign,
+    reversals,
+    step_size,
+    focus,
+    sweep,
+    frames,
+    verts,
+    inside,
+):
+    """The finger stage of one iteration (torques of the focused DOFs, their steps, the focus and
+    sweep bookkeeping): :meth:`engine.solvers.torque.TorqueFit.step`'s rules, in place."""
+    dof_link = rig_args[3]
+    g0, h, occ = grid
+    probe_rad, reach, cos_m, sin_m = probes
+    adaptive, min_step, max_sweeps, focused = options
+    d = q.shape[0]
+    active = np.zeros(d, np.bool_)
+    if focused:
+        for c in range(chains.shape[0]):
+            if focus[c] < chain_len[c]:
+                k = chains[c, focus[c]]
+                active[k] = finger[k] and state[k] == RUNNING
+    else:
+        for k in range(d):
+            active[k] = finger[k] and state[k] == RUNNING
+    torque = np.zeros(d)
+    n_out = 0
+    for v in range(inside.shape[0]):
+        if not inside[v]:
+            n_out += 1
+    if n_out > 0 and active.any():  # else no vertex, or no DOF, to feel a torque
+        outside_idx = np.empty(n_out, np.int64)
+        n_out = 0
+        for v in range(inside.shape[0]):
+            if not inside[v]:
+                outside_idx[n_out] = v
+                n_out += 1
+        axes = np.empty((d, 3))
+        pivots = np.empty((d, 3))
+        _dof_axes_kernel(*rig_args, q, base, frames, axes, pivots)
+        up = np.empty(d)
+        down = np.empty(d)
+        for k in range(d):
+            x = (dof_max[k] - q[k]) * (np.pi / 180.0)  # np.minimum(np.radians(...), reach)
+            up[k] = x if x < reach else reach
+            x = (q[k] - dof_min[k]) * (np.pi / 180.0)
+            down[k] = x if x < reach else reach
+        _joint_torques(
+            verts,
+            vlink,
+            outside_idx,
+            dof_link,
+            axes,
+            pivots,
+            active,
+            descendant,
+            up,
+            down,
+            probe_rad,
+            cos_m,
+            sin_m,
+            g0,
+            h,
+            occ,
+            torque,
+        )
+    moved = apply_steps(
+        active, torque, q, state, last_sign, reversals, step_size, dof_min, dof_max, adaptive, min_step
+    )
+    if not focused:
+        return moved
+    if moved:
+        sweep[1] = 1
+    # the focused DOF of a digit is done when it stopped or feels no torque
+    over = True
+    for c in range(chains.shape[0]):
+        if focus[c] < chain_len[c]:
+            k = chains[c, focus[c]]
+            if state[k] != RUNNING or torque[k] == 0.0:
+                focus[c] += 1
+                moved = True  # the next DOF of the chain gets its turn
+        if focus[c] < chain_len[c]:
+            over = False
+    if over:
+        # a sweep down every chain is over: sweep again while the last one moved anything
+        sweep[0] += 1
+        if sweep[1] != 0 and sweep[0] < max_sweeps:
+            focus[:] = 0
+            for k in range(d):
+                if finger[k]:
+                    state[k] = RUNNING
+                    last_sign[k] = 0.0
+                    reversals[k] = 0
+            sweep[1] = 0
+            moved = True
+        else:
+            moved = False
+    return moved
+
+
+@njit(cache=True)
+def torque_iteration(
+    rig_args,
+    dof_min,
+    dof_max,
+    base,
+    local,
+    vlink,
+    descendant,
+    finger,
+    chains,
+    chain_len,
+    grid,
+    probes,
+    options,
+    q,
+    q_eval,
+    state,
+    last_sign,
+    reversals,
+    step_size,
+    focus,
+    sweep,
+    frames,
+    verts,
+    inside,
+    fingers,
+    inside_out,
+):
+    """The compiled part of one torque iteration: the finger stage (if ``fingers``), then, if
+    the pose changed since ``q_eval``, the model's evaluation at it.
+
+    Parameters (world mm, degrees; the rig's arrays as :func:`engine.model.kinematics.kernel_args`)
+    ----------
+    rig_args : tuple of the rig's 7 kernel arrays ; dof_min, dof_max : (d,) float64
+    base : (4, 4) float64 ; local : (v, 3) float64 the surface's vertices in their links' frames
+    vlink : (v,) int64 ; descendant : (n, n) bool
+    finger : (d,) bool the finger DOFs ; chains : (c, m) int64 each digit's DOFs, proximal first,
+        padded ; chain_len : (c,) int64
+    grid : (g0, h, occ) the hull's dense grid ; probes : (probe_rad, reach_rad, cos_m, sin_m)
+    options : (adaptive, min_step_deg, max_sweeps, focused)
+    q, q_eval : (d,) float64 the pose and the pose ``frames, verts, inside`` were evaluated at
+    state, reversals : (d,) int64 ; last_sign, step_size : (d,) float64
+    focus : (c,) int64 each digit's focused position ; sweep : (2,) int64 sweeps done, whether
+        the current one moved anything
+    frames : (n, 4, 4) ; verts : (v, 3) ; inside : (v,) bool - the model at ``q_eval``
+    inside_out : (v,) bool, written when the pose changed (``inside`` is never written)
+
+    Everything but ``inside`` is updated in place (``frames`` and ``verts`` to the new pose).
+    Returns (moved, changed): whether the finger stage moved or its focus or sweep advanced, and
+    whether the pose changed (then ``q_eval = q`` and the model was evaluated into ``frames``,
+    ``verts``, ``inside_out``; the arm cut is the caller's)."""
+    moved = False
+    if fingers:
+        moved = _finger_step(
+            rig_args,
+            dof_min,
+            dof_max,
+            base,
+            vlink,
+            descendant,
+            finger,
+            chains,
+            chain_len,
+            grid,
+            probes,
+            options,
+            q,
+            state,
+            last_sign,
+            reversals,
+            step_size,
+            focus,
+            sweep,
+            frames,
+            verts,
+            inside,
+        )
+    changed = False
+    for k in range(q.shape[0]):
+        if q[k] != q_eval[k]:
+            changed = True
+    if changed:
+        q_eval[:] = q
+        _forward_kernel(*rig_args, q, base, frames)
+        _pose_points_kernel(frames, local, vlink, verts)
+        g0, h, occ = grid
+        contains_serial(verts, g0, h, occ, inside_out)
+    return moved, changed

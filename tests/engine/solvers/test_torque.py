@@ -318,3 +318,73 @@ def test_history_counts_match_a_direct_count_and_do_not_depend_on_vertex_order()
     shuffled = job._history()
     np.testing.assert_array_equal(shuffled["outside"], hist["outside"])
     np.testing.assert_array_equal(shuffled["ratio"], hist["ratio"])
+
+
+def _same_fit(a, b):
+    """Two results of one fit agree bit for bit: pose, iterations, histories, stop reasons."""
+    assert a.pose.tobytes() == b.pose.tobytes()
+    assert (a.iterations, a.converged, a.lost, a.stop_reasons) == (
+        b.iterations,
+        b.converged,
+        b.lost,
+        b.stop_reasons,
+    )
+    assert a.outside_fraction == b.outside_fraction
+    for key in ("outside", "ratio", "angles"):
+        assert a.history[key].tobytes() == b.history[key].tobytes(), key
+
+
+def test_compiled_iteration_matches_the_python_one():
+    """The compiled iteration (torque_iteration) gives the fit of the Python it replaced
+    (tests/helpers/torque_reference.py), bit for bit: the paper's default (focused joints, fixed
+    steps), adaptive steps, interleaved stages and simultaneous joints, from rest and from an
+    offset start (the global stage moves the wrist, the palm arch and then the fingers), an
+    iteration cap, and a rig with the forearm (its arm cut is applied after the compiled call)."""
+    from engine.bench.table1 import TARGET, paper_layout
+    from engine.solvers import run_to_end
+    from engine.solvers.torque import TorqueFit
+    from tests.helpers.torque_reference import PythonTorqueFit
+
+    cams = paper_layout(3)
+    hulls = {
+        level: carve(simulate(RIG, RIG.pose_vector(TARGET), cams, SURF), cams, level=level)
+        for level in (6, 7)
+    }
+    off = RIG.zero_pose()
+    off[0] += 6.0  # mm
+    off[4] += 4.0  # deg
+    off[RIG.dof_index("index.mp.abd")] = 5.0
+    cases = [
+        (6, None, {}),
+        (7, None, {}),
+        (6, off, {}),
+        (6, off, {"adaptive": True}),
+        (7, off, {"schedule": "interleaved"}),
+        (6, None, {"joint_order": "simultaneous"}),
+        (
+            7,
+            off,
+            {"adaptive": True, "schedule": "interleaved", "step_deg": 2.0, "step_mm": 1.5, "max_iter": 40},
+        ),
+    ]
+    moved_global = 0
+    for level, init, options in cases:
+        ours = run_to_end(TorqueFit(hulls[level], RIG, init=init, surface=SURF, **options))
+        ref = run_to_end(PythonTorqueFit(hulls[level], RIG, init=init, surface=SURF, **options))
+        _same_fit(ours, ref)
+        assert ours.iterations > 10
+        moved_global += not np.array_equal(
+            ours.history["angles"][:, :6],
+            ours.history["angles"][:1, :6].repeat(len(ours.history["angles"]), 0),
+        )
+    assert moved_global >= 3  # the offset starts did run the global stage
+    arm = load_rig(forearm=True)
+    arm_surf = build_surface(arm)
+    q = arm.pose_vector({"index.mp.flex": 30.0, "wrist.flex": 20.0})
+    cams = make_layout("sphere", 6, 500.0, 320, 240)
+    hull = carve(simulate(arm, q, cams, arm_surf), cams, level=7)
+    job = TorqueFit(hull, arm, surface=arm_surf)
+    ours = run_to_end(job)
+    assert job._arm_cut.beyond(*job._cache[:2]).sum() > 100  # the cut matters (281 here)
+    _same_fit(ours, run_to_end(PythonTorqueFit(hull, arm, surface=arm_surf)))
+    assert ours.iterations > 10
