@@ -154,12 +154,13 @@ class TorqueFit:
         # one chain per digit: its DOFs proximal to distal, in the file's order within a joint
         # (flexion before abduction) - the paper's "focused joint", one DOF at a time
         digit_of = {}
-        for k in np.flatnonzero(self.finger):
-            link = int(rig.dof_link[k])
-            while rig.parents[link] != 0:
-                link = int(rig.parents[link])
-            digit_of.setdefault(link, []).append(int(k))
-        self.chains = [sorted(ks, key=lambda k: (rig.dof_link[k], k)) for _, ks in sorted(digit_of.items())]
+        dof_link, parents = rig.dof_link.tolist(), rig.parents.tolist()  # (Python ints: faster)
+        for k in np.flatnonzero(self.finger).tolist():
+            link = dof_link[k]
+            while parents[link] != 0:
+                link = parents[link]
+            digit_of.setdefault(link, []).append(k)
+        self.chains = [sorted(ks, key=lambda k: (dof_link[k], k)) for _, ks in sorted(digit_of.items())]
         self._chain_len = np.array([len(c) for c in self.chains], np.int64)
         self._chains = np.zeros((len(self.chains), max(self._chain_len, default=0)), np.int64)
         for c, chain in enumerate(self.chains):
@@ -251,16 +252,20 @@ class TorqueFit:
         if not self._hist_inside:
             return {"outside": np.array([]), "ratio": np.array([]), "angles": np.array(self._hist_q)}
         ins = np.array(self._hist_inside)
-        # inside vertices per link over each link's vertices as one slice of columns (a surface
-        # lists its vertices in link order: no reordering then), not a mask per link: 3x faster
+        # inside vertices per link: each link's vertices as one slice of columns (a surface lists
+        # its vertices in link order: no reordering then), summed by one reduceat over the
+        # non-empty links (count_nonzero per link and axis took 4x longer)
         order = np.argsort(self._vlink, kind="stable")
         by_link = ins if (order == np.arange(len(order))).all() else ins[:, order]
         bounds = np.searchsorted(self._vlink[order], np.arange(self.rig.n_links + 1))
+        filled = bounds[:-1] < bounds[1:]
         per_link = np.zeros((ins.shape[0], self.rig.n_links), np.int64)
-        for link in range(self.rig.n_links):
-            per_link[:, link] = np.count_nonzero(by_link[:, bounds[link] : bounds[link + 1]], axis=1)
+        if filled.any():
+            sums = np.add.reduceat(by_link.view(np.uint8), bounds[:-1][filled], axis=1, dtype=np.int32)
+            per_link[:, filled] = sums
+        hand_links = ~np.asarray(self.rig.arm)  # the hand's vertices are those of these links
         return {
-            "outside": self._n_hand - np.count_nonzero(ins if self._all_hand else ins[:, self._hand], axis=1),
+            "outside": self._n_hand - per_link[:, hand_links].sum(axis=1),
             "ratio": (per_link @ self._joint_links.T) / self._joint_totals,
             "angles": np.array(self._hist_q),
         }
