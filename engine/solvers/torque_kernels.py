@@ -291,7 +291,8 @@ def _finger_step(
         # a sweep down every chain is over: sweep again while the last one moved anything
         sweep[0] += 1
         if sweep[1] != 0 and sweep[0] < max_sweeps:
-            focus[:] = 0
+            for c in range(focus.shape[0]):  # (loops, not slice assignments: those compile 2 s longer)
+                focus[c] = 0
             for k in range(d):
                 if finger[k]:
                     state[k] = RUNNING
@@ -387,7 +388,8 @@ def torque_iteration(
         if q[k] != q_eval[k]:
             changed = True
     if changed:
-        q_eval[:] = q
+        for k in range(q.shape[0]):
+            q_eval[k] = q[k]
         _forward_kernel(*rig_args, q, base, frames)
         _pose_points_kernel(frames, local, vlink, verts)
         g0, h, occ = grid
