@@ -190,7 +190,7 @@ class TorqueFit:
         self._grid = (g0, float(hull.voxel_size_mm), occ)
         self._arm_cut = ArmCut(rig, self.surface, hull)
         self._hand = hand_vertices(rig, self.surface)
-        self._n_hand, self._all_hand = int(self._hand.sum()), bool(self._hand.all())  # (no forearm)
+        self._n_hand = int(self._hand.sum())
         # convergence ratio bookkeeping: which links each joint's related vertices lie on
         self._joint_links = self.sets.descendant[self.sets.link].astype(np.int64)
         self._joint_links[0] = 1
@@ -201,12 +201,11 @@ class TorqueFit:
         self._cache = (frames, verts, inside)
         self._q_evaluated = self.q.copy()  # the pose self._cache was evaluated at
         # the compiled iteration's fixed arguments (torque_iteration)
-        self._base_c = np.ascontiguousarray(self.base)
         self._const = (
             kernel_args(rig),
             np.ascontiguousarray(rig.dof_min, np.float64),
             np.ascontiguousarray(rig.dof_max, np.float64),
-            self._base_c,
+            np.ascontiguousarray(self.base),
             np.ascontiguousarray(self.surface.local, np.float64),
             self._vlink,
             self._desc,
