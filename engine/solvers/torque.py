@@ -43,9 +43,10 @@ The fit ends when no running DOF feels a torque, or at ``max_iter``.
 Inside the hull means the engine's one containment test, that of :meth:`Hull.contains`
 (:func:`engine.voxels.contain.point_in_grid` for the circle probes, ``contains_serial`` for the
 posed vertices: serial, since a fit asks for a few thousand points at a time and a thread pool's
-start-up costs more than that) on the hull's dense grid ``(g0, h, occ)``, mm. As for every kernel
-imported from another file, this file's numba cache does not notice edits to that one. The kernels live in
-:mod:`engine.solvers.torque_kernels`.
+start-up costs more than that) on the hull's dense grid ``(g0, h, occ)``, mm. The kernels live in
+:mod:`engine.solvers.torque_kernels`: each iteration's finger stage and the model's evaluation at
+its new pose are one compiled call (``torque_iteration``); the global stage, the history and the
+arm cut stay here (an iteration of the finger stage costs about 10 us of Python).
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ import time
 import numpy as np
 
 from ..errors import FitError
-from ..model.kinematics import dof_axes_nb, forward_nb, pose_points_nb
+from ..model.kinematics import dof_axes_nb, forward_nb, kernel_args, pose_points_nb
 from ..model.rig import KIND_LOCATION, Rig
 from ..model.rotations import rigid_inverse, rotation_about, set_root
 from ..model.surface import build_surface, hand_vertices
@@ -64,12 +65,13 @@ from ..voxels.contain import contains_serial
 from .base import ArmCut, FitResult, check_fit_inputs, check_frame_overlap, hull_lost, joint_sets
 from .torque_kernels import (
     _REASONS,
-    AT_LIMIT,
     OSCILLATION,
     RUNNING,
     WINDOW_CELLS,
     _joint_torques,
     _nearest_in_window,
+    apply_steps,
+    torque_iteration,
 )
 
 
@@ -152,16 +154,20 @@ class TorqueFit:
         # one chain per digit: its DOFs proximal to distal, in the file's order within a joint
         # (flexion before abduction) - the paper's "focused joint", one DOF at a time
         digit_of = {}
-        for k in np.flatnonzero(self.finger):
-            link = int(rig.dof_link[k])
-            while rig.parents[link] != 0:
-                link = int(rig.parents[link])
-            digit_of.setdefault(link, []).append(int(k))
-        self.chains = [sorted(ks, key=lambda k: (rig.dof_link[k], k)) for _, ks in sorted(digit_of.items())]
-        self.focus = [0] * len(self.chains)
+        dof_link, parents = rig.dof_link.tolist(), rig.parents.tolist()  # (Python ints: faster)
+        for k in np.flatnonzero(self.finger).tolist():
+            link = dof_link[k]
+            while parents[link] != 0:
+                link = parents[link]
+            digit_of.setdefault(link, []).append(k)
+        self.chains = [sorted(ks, key=lambda k: (dof_link[k], k)) for _, ks in sorted(digit_of.items())]
+        self._chain_len = np.array([len(c) for c in self.chains], np.int64)
+        self._chains = np.zeros((len(self.chains), max(self._chain_len, default=0)), np.int64)
+        for c, chain in enumerate(self.chains):
+            self._chains[c, : len(chain)] = chain
+        self.focus = np.zeros(len(self.chains), np.int64)  # each chain's focused position
         self.max_sweeps = int(max_sweeps)
-        self.sweep = 0
-        self._sweep_moved = False
+        self._sweep = np.zeros(2, np.int64)  # sweeps done; whether the current one moved anything
         self.step_size = np.where(rig.dof_kind == KIND_LOCATION, float(step_mm), float(step_deg))
         self.state = np.full(d, RUNNING)
         self.last_sign = np.zeros(d)
@@ -184,7 +190,7 @@ class TorqueFit:
         self._grid = (g0, float(hull.voxel_size_mm), occ)
         self._arm_cut = ArmCut(rig, self.surface, hull)
         self._hand = hand_vertices(rig, self.surface)
-        self._n_hand, self._all_hand = int(self._hand.sum()), bool(self._hand.all())  # (no forearm)
+        self._n_hand = int(self._hand.sum())
         # convergence ratio bookkeeping: which links each joint's related vertices lie on
         self._joint_links = self.sets.descendant[self.sets.link].astype(np.int64)
         self._joint_links[0] = 1
@@ -194,6 +200,22 @@ class TorqueFit:
         check_frame_overlap(hull, verts)
         self._cache = (frames, verts, inside)
         self._q_evaluated = self.q.copy()  # the pose self._cache was evaluated at
+        # the compiled iteration's fixed arguments (torque_iteration)
+        self._const = (
+            kernel_args(rig),
+            np.ascontiguousarray(rig.dof_min, np.float64),
+            np.ascontiguousarray(rig.dof_max, np.float64),
+            np.ascontiguousarray(self.base),
+            np.ascontiguousarray(self.surface.local, np.float64),
+            self._vlink,
+            self._desc,
+            np.ascontiguousarray(self.finger),
+            self._chains,
+            self._chain_len,
+            self._grid,
+            (math.radians(self.probe_deg), float(np.radians(self.search_deg)), self._cos_m, self._sin_m),
+            (bool(self.adaptive), self.min_step, self.max_sweeps, self.joint_order == "focused"),
+        )
 
     # -- state -------------------------------------------------------------------------------
     def _evaluate(self):
@@ -229,16 +251,20 @@ class TorqueFit:
         if not self._hist_inside:
             return {"outside": np.array([]), "ratio": np.array([]), "angles": np.array(self._hist_q)}
         ins = np.array(self._hist_inside)
-        # inside vertices per link over each link's vertices as one slice of columns (a surface
-        # lists its vertices in link order: no reordering then), not a mask per link: 3x faster
+        # inside vertices per link: each link's vertices as one slice of columns (a surface lists
+        # its vertices in link order: no reordering then), summed by one reduceat over the
+        # non-empty links (count_nonzero per link and axis took 4x longer)
         order = np.argsort(self._vlink, kind="stable")
         by_link = ins if (order == np.arange(len(order))).all() else ins[:, order]
         bounds = np.searchsorted(self._vlink[order], np.arange(self.rig.n_links + 1))
+        filled = bounds[:-1] < bounds[1:]
         per_link = np.zeros((ins.shape[0], self.rig.n_links), np.int64)
-        for link in range(self.rig.n_links):
-            per_link[:, link] = np.count_nonzero(by_link[:, bounds[link] : bounds[link + 1]], axis=1)
+        if filled.any():
+            sums = np.add.reduceat(by_link.view(np.uint8), bounds[:-1][filled], axis=1, dtype=np.int32)
+            per_link[:, filled] = sums
+        hand_links = ~np.asarray(self.rig.arm)  # the hand's vertices are those of these links
         return {
-            "outside": self._n_hand - np.count_nonzero(ins if self._all_hand else ins[:, self._hand], axis=1),
+            "outside": self._n_hand - per_link[:, hand_links].sum(axis=1),
             "ratio": (per_link @ self._joint_links.T) / self._joint_totals,
             "angles": np.array(self._hist_q),
         }
@@ -256,21 +282,39 @@ class TorqueFit:
         t0 = time.perf_counter()
         frames, verts, inside = self._cache
         self._record(inside)
-        outside = ~inside
         moved = False
         if self.stage in ("global", "both"):
-            moved_g = self._global_step(frames, verts, outside)
+            moved_g = self._global_step(frames, verts, ~inside)
             if self.stage == "global" and not moved_g:
                 self.stage = "fingers"
             moved |= moved_g
-        if self.stage in ("fingers", "both"):
-            moved |= self._finger_step(frames, verts, outside)
+        # the finger stage and the model's evaluation at the new pose, compiled (torque_iteration)
+        fresh = np.empty(len(inside), np.bool_)
+        moved_f, changed = torque_iteration(
+            *self._const,
+            self.q,
+            self._q_evaluated,
+            self.state,
+            self.last_sign,
+            self.reversals,
+            self.step_size,
+            self.focus,
+            self._sweep,
+            frames,
+            verts,
+            inside,
+            self.stage != "global",
+            fresh,
+        )
+        moved |= moved_f
         self.iteration += 1
-        if not np.array_equal(self.q, self._q_evaluated):
+        if changed:
             # an iteration whose steps all stopped (a focus moving down a chain with no torque)
             # leaves the pose, so the model's evaluation stands (about half of a late iteration)
-            self._cache = self._evaluate()
-            self._q_evaluated = self.q.copy()
+            beyond = self._arm_cut.beyond(frames, verts)
+            if beyond is not None:  # as in _evaluate
+                fresh |= beyond
+            self._cache = (frames, verts, fresh)
         if not moved and self.stage != "global":
             self.done, self.converged = True, True
         elif self.iteration >= self.max_iter:
@@ -313,65 +357,21 @@ class TorqueFit:
         return torque
 
     def _apply_steps(self, active, torque) -> bool:
-        """Step every active DOF by the sign of its torque; oscillation and limit bookkeeping."""
-        rig = self.rig
-        moved = False
-        for k in np.flatnonzero(active & (torque != 0.0)):
-            s = 1.0 if torque[k] > 0 else -1.0
-            if self.last_sign[k] != 0 and s != self.last_sign[k]:
-                self.reversals[k] += 1
-                if self.adaptive:
-                    self.step_size[k] *= 0.5
-                    if self.step_size[k] < self.min_step:
-                        self.state[k] = OSCILLATION
-                elif self.reversals[k] >= 2:
-                    self.state[k] = OSCILLATION
-            elif self.last_sign[k] != 0:
-                self.reversals[k] = 0
-            self.last_sign[k] = s
-            if self.state[k] != RUNNING:
-                continue
-            new = self.q[k] + s * self.step_size[k]
-            lo, hi = rig.dof_min[k], rig.dof_max[k]
-            if new <= lo or new >= hi:
-                new = min(max(new, lo), hi)
-                self.state[k] = AT_LIMIT
-            moved |= new != self.q[k]
-            self.q[k] = new
-        return moved
-
-    def _finger_step(self, frames, verts, outside) -> bool:
-        running = self.finger & (self.state == RUNNING)
-        if self.joint_order == "focused":
-            focus = [chain[pos] for chain, pos in zip(self.chains, self.focus) if pos < len(chain)]
-            active = np.zeros_like(running)
-            active[focus] = True
-            active &= running
-        else:
-            active = running
-        torque = self._torques(frames, verts, outside, active)
-        moved = self._apply_steps(active, torque)
-        if self.joint_order == "focused":
-            self._sweep_moved |= moved
-            # the focused DOF of a digit is done when it stopped or feels no torque
-            for c, chain in enumerate(self.chains):
-                pos = self.focus[c]
-                if pos < len(chain) and (self.state[chain[pos]] != RUNNING or torque[chain[pos]] == 0.0):
-                    self.focus[c] += 1
-                    moved = True  # the next DOF of the chain gets its turn
-            if all(pos >= len(chain) for chain, pos in zip(self.chains, self.focus)):
-                # a sweep down every chain is over: sweep again while the last one moved anything
-                self.sweep += 1
-                if self._sweep_moved and self.sweep < self.max_sweeps:
-                    self.focus = [0] * len(self.chains)
-                    self.state[self.finger] = RUNNING
-                    self.last_sign[self.finger] = 0.0
-                    self.reversals[self.finger] = 0
-                    self._sweep_moved = False
-                    moved = True
-                else:
-                    moved = False
-        return moved
+        """Step every active DOF by the sign of its torque; oscillation and limit bookkeeping
+        (:func:`engine.solvers.torque_kernels.apply_steps`)."""
+        return apply_steps(
+            active,
+            torque,
+            self.q,
+            self.state,
+            self.last_sign,
+            self.reversals,
+            self.step_size,
+            self._const[1],
+            self._const[2],
+            bool(self.adaptive),
+            self.min_step,
+        )
 
     def _global_step(self, frames, verts, outside) -> bool:
         sel = outside & self.palm
