@@ -201,6 +201,13 @@ HAND_TRY, HAND_ITERS = 3, 8
 #: coarse objective is within TURN_KEEP times the kept fit's (a turn of a right orientation
 #: scores several times worse).
 TURN_KEEP = 1.5
+#: The widened search's further orientations (its step 2) get the finger search only when their
+#: short coarse fit's objective is within ORIENT_KEEP times the kept fit's at the same stage.
+ORIENT_KEEP = 2.0
+#: The widened search keeps an attempt that no longer looks lost over a best that does when its
+#: final objective is at most ACCEPT_MARGIN above the best's, and it stops at the first fit kept
+#: that does not look lost (engine/solvers/lm/widen.py ``_takes``).
+ACCEPT_MARGIN = 0.03
 #: The widened search's polish (the finger search once more from its kept fit, one level below
 #: full resolution) runs unless that fit's final objective per contour point is less than
 #: POLISH_MARGIN above the noise floor (FLOOR_EXACT ...): issue 12's half-fist with its ring

@@ -118,20 +118,32 @@ class Widening:
     the gates (``_final_gate``, ``_polish_gate``).
     """
 
-    def _looks_lost(self, cost, q, s) -> bool:
+    def _looks_lost(self, cost, q, s, widened=False) -> bool:
         """Does the fit from rest need the widened search: the fit's own lost rule
         (:mod:`engine.solvers.lm.lost`) at (q, s), or a final objective above the final gate
         (FINAL_GATE) with the fingers' anatomy suspect
         (:func:`~engine.solvers.lm.lost.suspect`) or the objective concentrated on a few contour
         points (:func:`~engine.solvers.lm.lost.concentrated`); the hull mode has none of its own
-        (its result takes the hull rule)."""
+        (its result takes the hull rule). ``widened``: judged as a widened fit's result (the
+        lost rule's stricter bounds after a widening, :func:`~engine.solvers.lm.lost.verdict`)."""
         if self.mode != "silhouette":
             return False
         m = lost_measures(self, q, s)
         above = self._final_gate is not None and cost > self._final_gate
-        if bool(verdict(m)):
+        if bool(verdict(m, widened)):
             return True
         return above and (bool(suspect(m)) or concentrated(m, cost / self._n_final))
+
+    def _takes(self, new, best) -> bool:
+        """Does the widened search keep attempt ``new`` over ``best`` (both (final objective,
+        q, s, converged, looks lost)): a lower objective, or one that no longer looks lost
+        within ACCEPT_MARGIN above a best that does (the objective of another person's hand is
+        off everywhere by a little: a tangle can score a shade lower than the right fingers,
+        training seed 7, organic pose 1: 2.576 against 2.592 per contour point, finger mean
+        12.1 against 9.7 deg)."""
+        if new[0] < best[0]:
+            return True
+        return best[4] and not new[4] and new[0] <= (1.0 + C.ACCEPT_MARGIN) * best[0]
 
     def _within(self, gen, limit):
         """Generator: drive ``gen`` (yielding as it does) until it returns, -> (True, its value),
@@ -171,12 +183,15 @@ class Widening:
         _, q3 = yield from self._finger_search(q2, c, stage, s=s)
         return q3
 
-    def _orientation_search(self, q, cost, stage):
+    def _orientation_search(self, q, cost, stage, c_kept):
         """Generator: the finger search from one more orientation (module doc, step 2), after
         the short coarse fit if the normal search did not give it one (``cost`` None); returns the
-        pose it ends at."""
+        pose it ends at, or None when that coarse objective is more than ORIENT_KEEP times the
+        kept fit's ``c_kept`` at ``stage`` (a wrong orientation: nothing worth refining)."""
         if cost is None:
             cost, q, _ = yield from self._short_fit(q, stage, held_iters=C.SEARCH_GLOBAL_ITERS)
+        if cost > C.ORIENT_KEEP * c_kept:
+            return None
         _, q2 = yield from self._finger_search(q, cost, stage, gate=self._gate)
         return q2
 
@@ -234,19 +249,25 @@ class Widening:
             M[:3, 3] -= mm * axis
             qs = set_root(self.rig, q, self.base, M, self._root_parent_inv)
         fst = stage._replace(subset=max(stage.subset, C.FINGER_SUBSET))
+        held = np.ones(self.P, bool)
+        held[self.rig.n_dofs :] = False
+        q2 = self._curled_alike(qs, stage, s)
+        _, q3, _ = yield from self._short_fit(q2, fst, free=held, iters=C.HAND_ITERS, s=s)
+        return q3
+
+    def _curled_alike(self, q, stage, s):
+        """``q`` with its fingers as they were or all curled alike (one of HAND_CURLS for every
+        finger), whichever scores best at ``stage`` on the finger search's model subset."""
+        fst = stage._replace(subset=max(stage.subset, C.FINGER_SUBSET))
         dofs, grid = hand_hypotheses(self.rig)
         n = len(C.HAND_CURLS)  # the grid is HAND_CURLS ** fingers in product order: the rows
         step = (len(grid) - 1) // (n - 1)  # of one curl for every finger are h * (1 + n + n^2 ..)
-        alike = [qs]  # the fingers as they were, then each curl for all of them
+        alike = [q]  # the fingers as they were, then each curl for all of them
         for h in range(n):
-            q2 = qs.copy()
+            q2 = q.copy()
             q2[dofs] = grid[h * step]
             alike.append(self.rig.clamp(q2))
-        scored = sorted((self._pose_cost(q2, fst, s), h, q2) for h, q2 in enumerate(alike))
-        held = np.ones(self.P, bool)
-        held[self.rig.n_dofs :] = False
-        _, q3, _ = yield from self._short_fit(scored[0][2], fst, free=held, iters=C.HAND_ITERS, s=s)
-        return q3
+        return min((self._pose_cost(q2, fst, s), h, q2) for h, q2 in enumerate(alike))[2]
 
     def _attempts(self):
         """The widened search's attempts in order: (generator returning a start pose, the stage
@@ -277,6 +298,7 @@ class Widening:
         pool = [(c, q) for c, _, q in sorted(self._search_finals, key=lambda t: (t[0], t[1]))]
         pool += [(None, q) for _, _, _, q in self._candidates[self._search_reached :]]
         tried = list(self._search_tried)
+        c_kept = self._normal_equations(kept, s, self._search_stage)[0]
         n = 0
         for c, q in pool:
             if n >= C.WIDEN_ORIENTATIONS:
@@ -286,14 +308,14 @@ class Widening:
                 continue
             tried.append(Rq)
             n += 1
-            yield self._orientation_search(q, c, self._search_stage), 0
+            yield self._orientation_search(q, c, self._search_stage, c_kept), 0
 
     def _widen(self, cost):
         """Generator: the widened search (module doc) from the normal path's refined fit, whose
         final objective is ``cost``. Leaves the best fit found on the track."""
         used = self.iteration
         limit = min(used + max(C.WIDEN_MIN_ITERS, int(C.WIDEN_FACTOR * used)), self.max_iter - 1)
-        best = (cost, self._q.copy(), self._s, self.converged)
+        best = (cost, self._q.copy(), self._s, self.converged, True)  # it looked lost
         self.widened = True
         self._widen_best = best  # what the attempts that start from the best so far read
         self._widen_from = (used, cost, best[1].copy())  # the normal path's end (tests, benchmarks)
@@ -307,11 +329,12 @@ class Widening:
             ok, c = yield from self._within(self._refine(k), limit)
             if not ok:
                 break
-            if c < best[0]:
-                best = (c, self._q.copy(), self._s, self.converged)
-                self._widen_best = best
-            if self._final_gate is not None and best[0] <= self._final_gate:
-                break  # found: the final objective of a hand that fits (the final gate)
+            new = (c, self._q.copy(), self._s, self.converged)
+            new += (self._looks_lost(c, new[1], new[2], widened=True),)
+            if self._takes(new, best):
+                best = self._widen_best = new
+            if not best[4] or (self._final_gate is not None and best[0] <= self._final_gate):
+                break  # found: a fit that no longer looks lost, or one below the final gate
         # the polish: the kept fit's fingers searched once more one level below full resolution,
         # the others now right (a digit hidden in a fist, wrong by less than the gate sees); not
         # for a fit already near the noise floor (POLISH_MARGIN: the hand found)
@@ -321,7 +344,7 @@ class Widening:
             self._begin_track(best[1], best[2])
             ok, c = yield from self._within(self._polish(k), limit)
             if ok and c < best[0]:
-                best = (c, self._q.copy(), self._s, self.converged)
+                best = (c, self._q.copy(), self._s, self.converged, False)
         self._begin_track(best[1], best[2])
         self.converged = best[3]
         return best[0]
