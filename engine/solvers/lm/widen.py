@@ -48,11 +48,22 @@ WIDEN_MIN_ITERS, never past the fit's ``max_iter``), tries in order:
    starts; a start it never reached gets its short coarse fit first).
 
 Every attempt ends in a refinement to full resolution and is compared by the final objective; the
-lowest is kept. The widening stops early only when the kept fit's final objective passes the
-final gate (FINAL_GATE, :func:`engine.solvers.lm.lost.final_gates`;
-the hand is found: no longer looking lost is not enough, a finger can still be
-wrong by less than the lost rule sees); otherwise it runs every attempt the budget allows, and
-when the budget runs out the best finished attempt (or the normal path's fit) is restored.
+lowest is kept, or one that no longer looks lost (:meth:`Widening._looks_lost` with the lost
+rule's bounds after a widening) at most ACCEPT_MARGIN above a kept fit that does: another person's
+hand is off everywhere by a little, and a tangle can score a shade below the right fingers
+(training seed 7, organic pose 1: 2.576 against 2.592 per contour point, finger mean 12.1 against
+9.7 deg). The widening stops early when the kept fit's final objective passes the final gate
+(FINAL_GATE, :func:`engine.solvers.lm.lost.final_gates`), and before step 2 (and between its
+orientations) when the kept fit no longer looks lost: the joint hypotheses have then run from it.
+Not before: no longer looking lost is not enough after the turn alone (training seed 7, organic
+natural pose 20: turned back, 18 deg off and not looking lost, the hypotheses find 3.5). Step 2's
+orientations are the budget's largest share on a fit that was right all along (a pinch with its
+arm, training seed 5, pose 8: 3 deg, widened for its objective concentrated on a few contour
+points, CONCENTRATED_RATIO; each orientation refined to 4-8 times its objective), so one gets the
+finger search only when its short coarse fit is within ORIENT_KEEP times the kept fit's objective
+at that level.
+Otherwise the widening runs every attempt the budget allows, and when the budget runs out the
+best finished attempt (or the normal path's fit) is restored.
 
 3. *the polish*: unless the kept fit is less than POLISH_MARGIN above the noise floor, the finger
    search once more from it at the level before full resolution, refined, kept if its final
@@ -271,7 +282,7 @@ class Widening:
 
     def _attempts(self):
         """The widened search's attempts in order: (generator returning a start pose, the stage
-        of the schedule its refinement starts from)."""
+        of the schedule its refinement starts from, whether it is one of step 2's orientations)."""
         k = max(len(self.stages) - 2, 0)
         st, s, kept = self.stages[k], self._s, self._q.copy()  # each attempt moves the track
         # with a forearm, and the normal path's fit misplaced (a digit far outside a silhouette or
@@ -281,19 +292,19 @@ class Widening:
         axis = self._arm_axis(kept) if misplaced else None
         if axis is not None:
             for mm in ARM_SLIDES_MM:
-                yield self._slide_start(kept, axis, mm, st, s), k
-        yield self._turn_search(kept, self._search_stage, s), 0
+                yield self._slide_start(kept, axis, mm, st, s), k, False
+        yield self._turn_search(kept, self._search_stage, s), 0, False
         if axis is not None:  # ... or turned: the fingers curled alike at every other
             R_kept = forward_nb(self.rig, kept, self.base)[0, :3, :3]  # orientation the normal
             for q in getattr(self, "_search_fingered", []):  # search's finger search ran on
                 Rq = forward_nb(self.rig, q, self.base)[0, :3, :3]
                 if angle_between_deg(R_kept, Rq) >= C.SEARCH_SEPARATION_DEG:
-                    yield self._slide_start(q, None, 0.0, st, s), k
+                    yield self._slide_start(q, None, 0.0, st, s), k, False
         # the joint hypotheses in the place of the best fit so far: the turn may have righted the
         # orientation (a hand turned over, fingers wrong: seed 7 organic pose 20)
         at, s_at = self._widen_best[1].copy(), self._widen_best[2]
         for q in self._hand_starts(at, st, s_at):
-            yield self._hand_search(q, st, s_at), k
+            yield self._hand_search(q, st, s_at), k, False
         # the normal search's short fits by objective, then the kept starts it never reached
         pool = [(c, q) for c, _, q in sorted(self._search_finals, key=lambda t: (t[0], t[1]))]
         pool += [(None, q) for _, _, _, q in self._candidates[self._search_reached :]]
@@ -308,7 +319,7 @@ class Widening:
                 continue
             tried.append(Rq)
             n += 1
-            yield self._orientation_search(q, c, self._search_stage, c_kept), 0
+            yield self._orientation_search(q, c, self._search_stage, c_kept), 0, True
 
     def _widen(self, cost):
         """Generator: the widened search (module doc) from the normal path's refined fit, whose
@@ -319,7 +330,9 @@ class Widening:
         self.widened = True
         self._widen_best = best  # what the attempts that start from the best so far read
         self._widen_from = (used, cost, best[1].copy())  # the normal path's end (tests, benchmarks)
-        for start, k in self._attempts():
+        for start, k, further in self._attempts():
+            if further and not best[4]:
+                break  # the joint hypotheses ran from a fit that no longer looks lost: found
             ok, q = yield from self._within(start, limit)
             if not ok:
                 break
@@ -333,8 +346,8 @@ class Widening:
             new += (self._looks_lost(c, new[1], new[2], widened=True),)
             if self._takes(new, best):
                 best = self._widen_best = new
-            if not best[4] or (self._final_gate is not None and best[0] <= self._final_gate):
-                break  # found: a fit that no longer looks lost, or one below the final gate
+            if self._final_gate is not None and best[0] <= self._final_gate:
+                break  # found: the final objective of a hand that fits (the final gate)
         # the polish: the kept fit's fingers searched once more one level below full resolution,
         # the others now right (a digit hidden in a fist, wrong by less than the gate sees); not
         # for a fit already near the noise floor (POLISH_MARGIN: the hand found)
