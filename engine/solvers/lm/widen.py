@@ -48,11 +48,22 @@ WIDEN_MIN_ITERS, never past the fit's ``max_iter``), tries in order:
    starts; a start it never reached gets its short coarse fit first).
 
 Every attempt ends in a refinement to full resolution and is compared by the final objective; the
-lowest is kept. The widening stops early only when the kept fit's final objective passes the
-final gate (FINAL_GATE, :func:`engine.solvers.lm.lost.final_gates`;
-the hand is found: no longer looking lost is not enough, a finger can still be
-wrong by less than the lost rule sees); otherwise it runs every attempt the budget allows, and
-when the budget runs out the best finished attempt (or the normal path's fit) is restored.
+lowest is kept, or one that no longer looks lost (:meth:`Widening._looks_lost` with the lost
+rule's bounds after a widening) at most ACCEPT_MARGIN above a kept fit that does: another person's
+hand is off everywhere by a little, and a tangle can score a shade below the right fingers
+(training seed 7, organic pose 1: 2.576 against 2.592 per contour point, finger mean 12.1 against
+9.7 deg). The widening stops early when the kept fit's final objective passes the final gate
+(FINAL_GATE, :func:`engine.solvers.lm.lost.final_gates`), and before step 2 (and between its
+orientations) when the kept fit no longer looks lost: the joint hypotheses have then run from it.
+Not before: no longer looking lost is not enough after the turn alone (training seed 7, organic
+natural pose 20: turned back, 18 deg off and not looking lost, the hypotheses find 3.5). Step 2's
+orientations are the budget's largest share on a fit that was right all along (a pinch with its
+arm, training seed 5, pose 8: 3 deg, widened for its objective concentrated on a few contour
+points, CONCENTRATED_RATIO; each orientation refined to 4-8 times its objective), so one gets the
+finger search only when its short coarse fit is within ORIENT_KEEP times the kept fit's objective
+at that level.
+Otherwise the widening runs every attempt the budget allows, and when the budget runs out the
+best finished attempt (or the normal path's fit) is restored.
 
 3. *the polish*: unless the kept fit is less than POLISH_MARGIN above the noise floor, the finger
    search once more from it at the level before full resolution, refined, kept if its final
@@ -118,20 +129,32 @@ class Widening:
     the gates (``_final_gate``, ``_polish_gate``).
     """
 
-    def _looks_lost(self, cost, q, s) -> bool:
+    def _looks_lost(self, cost, q, s, widened=False) -> bool:
         """Does the fit from rest need the widened search: the fit's own lost rule
         (:mod:`engine.solvers.lm.lost`) at (q, s), or a final objective above the final gate
         (FINAL_GATE) with the fingers' anatomy suspect
         (:func:`~engine.solvers.lm.lost.suspect`) or the objective concentrated on a few contour
         points (:func:`~engine.solvers.lm.lost.concentrated`); the hull mode has none of its own
-        (its result takes the hull rule)."""
+        (its result takes the hull rule). ``widened``: judged as a widened fit's result (the
+        lost rule's stricter bounds after a widening, :func:`~engine.solvers.lm.lost.verdict`)."""
         if self.mode != "silhouette":
             return False
         m = lost_measures(self, q, s)
         above = self._final_gate is not None and cost > self._final_gate
-        if bool(verdict(m)):
+        if bool(verdict(m, widened)):
             return True
         return above and (bool(suspect(m)) or concentrated(m, cost / self._n_final))
+
+    def _takes(self, new, best) -> bool:
+        """Does the widened search keep attempt ``new`` over ``best`` (both (final objective,
+        q, s, converged, looks lost)): a lower objective, or one that no longer looks lost
+        within ACCEPT_MARGIN above a best that does (the objective of another person's hand is
+        off everywhere by a little: a tangle can score a shade lower than the right fingers,
+        training seed 7, organic pose 1: 2.576 against 2.592 per contour point, finger mean
+        12.1 against 9.7 deg)."""
+        if new[0] < best[0]:
+            return True
+        return best[4] and not new[4] and new[0] <= (1.0 + C.ACCEPT_MARGIN) * best[0]
 
     def _within(self, gen, limit):
         """Generator: drive ``gen`` (yielding as it does) until it returns, -> (True, its value),
@@ -171,12 +194,15 @@ class Widening:
         _, q3 = yield from self._finger_search(q2, c, stage, s=s)
         return q3
 
-    def _orientation_search(self, q, cost, stage):
+    def _orientation_search(self, q, cost, stage, c_kept):
         """Generator: the finger search from one more orientation (module doc, step 2), after
         the short coarse fit if the normal search did not give it one (``cost`` None); returns the
-        pose it ends at."""
+        pose it ends at, or None when that coarse objective is more than ORIENT_KEEP times the
+        kept fit's ``c_kept`` at ``stage`` (a wrong orientation: nothing worth refining)."""
         if cost is None:
             cost, q, _ = yield from self._short_fit(q, stage, held_iters=C.SEARCH_GLOBAL_ITERS)
+        if cost > C.ORIENT_KEEP * c_kept:
+            return None
         _, q2 = yield from self._finger_search(q, cost, stage, gate=self._gate)
         return q2
 
@@ -234,23 +260,29 @@ class Widening:
             M[:3, 3] -= mm * axis
             qs = set_root(self.rig, q, self.base, M, self._root_parent_inv)
         fst = stage._replace(subset=max(stage.subset, C.FINGER_SUBSET))
+        held = np.ones(self.P, bool)
+        held[self.rig.n_dofs :] = False
+        q2 = self._curled_alike(qs, stage, s)
+        _, q3, _ = yield from self._short_fit(q2, fst, free=held, iters=C.HAND_ITERS, s=s)
+        return q3
+
+    def _curled_alike(self, q, stage, s):
+        """``q`` with its fingers as they were or all curled alike (one of HAND_CURLS for every
+        finger), whichever scores best at ``stage`` on the finger search's model subset."""
+        fst = stage._replace(subset=max(stage.subset, C.FINGER_SUBSET))
         dofs, grid = hand_hypotheses(self.rig)
         n = len(C.HAND_CURLS)  # the grid is HAND_CURLS ** fingers in product order: the rows
         step = (len(grid) - 1) // (n - 1)  # of one curl for every finger are h * (1 + n + n^2 ..)
-        alike = [qs]  # the fingers as they were, then each curl for all of them
+        alike = [q]  # the fingers as they were, then each curl for all of them
         for h in range(n):
-            q2 = qs.copy()
+            q2 = q.copy()
             q2[dofs] = grid[h * step]
             alike.append(self.rig.clamp(q2))
-        scored = sorted((self._pose_cost(q2, fst, s), h, q2) for h, q2 in enumerate(alike))
-        held = np.ones(self.P, bool)
-        held[self.rig.n_dofs :] = False
-        _, q3, _ = yield from self._short_fit(scored[0][2], fst, free=held, iters=C.HAND_ITERS, s=s)
-        return q3
+        return min((self._pose_cost(q2, fst, s), h, q2) for h, q2 in enumerate(alike))[2]
 
     def _attempts(self):
         """The widened search's attempts in order: (generator returning a start pose, the stage
-        of the schedule its refinement starts from)."""
+        of the schedule its refinement starts from, whether it is one of step 2's orientations)."""
         k = max(len(self.stages) - 2, 0)
         st, s, kept = self.stages[k], self._s, self._q.copy()  # each attempt moves the track
         # with a forearm, and the normal path's fit misplaced (a digit far outside a silhouette or
@@ -260,23 +292,24 @@ class Widening:
         axis = self._arm_axis(kept) if misplaced else None
         if axis is not None:
             for mm in ARM_SLIDES_MM:
-                yield self._slide_start(kept, axis, mm, st, s), k
-        yield self._turn_search(kept, self._search_stage, s), 0
+                yield self._slide_start(kept, axis, mm, st, s), k, False
+        yield self._turn_search(kept, self._search_stage, s), 0, False
         if axis is not None:  # ... or turned: the fingers curled alike at every other
             R_kept = forward_nb(self.rig, kept, self.base)[0, :3, :3]  # orientation the normal
             for q in getattr(self, "_search_fingered", []):  # search's finger search ran on
                 Rq = forward_nb(self.rig, q, self.base)[0, :3, :3]
                 if angle_between_deg(R_kept, Rq) >= C.SEARCH_SEPARATION_DEG:
-                    yield self._slide_start(q, None, 0.0, st, s), k
+                    yield self._slide_start(q, None, 0.0, st, s), k, False
         # the joint hypotheses in the place of the best fit so far: the turn may have righted the
         # orientation (a hand turned over, fingers wrong: seed 7 organic pose 20)
         at, s_at = self._widen_best[1].copy(), self._widen_best[2]
         for q in self._hand_starts(at, st, s_at):
-            yield self._hand_search(q, st, s_at), k
+            yield self._hand_search(q, st, s_at), k, False
         # the normal search's short fits by objective, then the kept starts it never reached
         pool = [(c, q) for c, _, q in sorted(self._search_finals, key=lambda t: (t[0], t[1]))]
         pool += [(None, q) for _, _, _, q in self._candidates[self._search_reached :]]
         tried = list(self._search_tried)
+        c_kept = self._normal_equations(kept, s, self._search_stage)[0]
         n = 0
         for c, q in pool:
             if n >= C.WIDEN_ORIENTATIONS:
@@ -286,18 +319,20 @@ class Widening:
                 continue
             tried.append(Rq)
             n += 1
-            yield self._orientation_search(q, c, self._search_stage), 0
+            yield self._orientation_search(q, c, self._search_stage, c_kept), 0, True
 
     def _widen(self, cost):
         """Generator: the widened search (module doc) from the normal path's refined fit, whose
         final objective is ``cost``. Leaves the best fit found on the track."""
         used = self.iteration
         limit = min(used + max(C.WIDEN_MIN_ITERS, int(C.WIDEN_FACTOR * used)), self.max_iter - 1)
-        best = (cost, self._q.copy(), self._s, self.converged)
+        best = (cost, self._q.copy(), self._s, self.converged, True)  # it looked lost
         self.widened = True
         self._widen_best = best  # what the attempts that start from the best so far read
         self._widen_from = (used, cost, best[1].copy())  # the normal path's end (tests, benchmarks)
-        for start, k in self._attempts():
+        for start, k, further in self._attempts():
+            if further and not best[4]:
+                break  # the joint hypotheses ran from a fit that no longer looks lost: found
             ok, q = yield from self._within(start, limit)
             if not ok:
                 break
@@ -307,9 +342,10 @@ class Widening:
             ok, c = yield from self._within(self._refine(k), limit)
             if not ok:
                 break
-            if c < best[0]:
-                best = (c, self._q.copy(), self._s, self.converged)
-                self._widen_best = best
+            new = (c, self._q.copy(), self._s, self.converged)
+            new += (self._looks_lost(c, new[1], new[2], widened=True),)
+            if self._takes(new, best):
+                best = self._widen_best = new
             if self._final_gate is not None and best[0] <= self._final_gate:
                 break  # found: the final objective of a hand that fits (the final gate)
         # the polish: the kept fit's fingers searched once more one level below full resolution,
@@ -321,7 +357,7 @@ class Widening:
             self._begin_track(best[1], best[2])
             ok, c = yield from self._within(self._polish(k), limit)
             if ok and c < best[0]:
-                best = (c, self._q.copy(), self._s, self.converged)
+                best = (c, self._q.copy(), self._s, self.converged, False)
         self._begin_track(best[1], best[2])
         self.converged = best[3]
         return best[0]
