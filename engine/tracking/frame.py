@@ -14,6 +14,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+#: The LM's schedule (iterations per pyramid factor) of a fit that starts from the constant-velocity
+#: prediction, with PREDICTED_MANY_CAMERAS cameras or more / with fewer. The prediction starts a
+#: smooth motion within a fraction of a degree of the next pose, so the default's eight iterations
+#: (engine.solvers.lm.config.ITERS_TRACK, made for a start 3 deg off) buy little there. Measured on
+#: `bench track`'s motion (level 8; mean / worst per-frame finger error, LM iterations a frame):
+#: 8 cameras, previous pose and default schedule 0.85 / 1.97 deg, 8.3; prediction and {1: 3}
+#: 0.73 / 1.33, 3.4 (a coarse stage made it worse: {2: 2, 1: 3} 0.86 / 2.69). 4 cameras constrain
+#: the fingers less and need the coarse level's wide basin: previous pose, default 1.47 / 3.05, 8.8;
+#: prediction and {1: 3} 2.06 / 6.4; {2: 2, 1: 3} 1.42 / 3.17, 5.6. 6 cameras were not measured and
+#: take the safer schedule. A fit that looks lost is fitted again from the previous pose with the
+#: default schedule (the recovery, :mod:`engine.tracking.sequence`'s doc).
+PREDICTED_ITERS = {1: 3}
+PREDICTED_ITERS_FEW = {2: 2, 1: 3}
+PREDICTED_MANY_CAMERAS = 8
+
 
 @functools.cache
 def solver_options(name) -> tuple:
@@ -94,12 +109,11 @@ def ahead_factors(job) -> tuple:
     frames'; a fit needing others prepares them itself, the cache is shared); none for another
     solver or without silhouettes."""
     from ..solvers.lm.config import PYRAMID
-    from . import sequence as S
 
     if (job.solver or "lm") != "lm" or job.silhouettes is False:
         return ()
-    many = len(job.cameras) >= S.PREDICTED_MANY_CAMERAS
-    iters = job.options.get("tracking_iters", S.PREDICTED_ITERS if many else S.PREDICTED_ITERS_FEW)
+    many = len(job.cameras) >= PREDICTED_MANY_CAMERAS
+    iters = job.options.get("tracking_iters", PREDICTED_ITERS if many else PREDICTED_ITERS_FEW)
     try:
         return tuple(int(f) for f in job.options.get("pyramid", PYRAMID) if int(iters.get(f, 0)) > 0)
     except (TypeError, ValueError, AttributeError):

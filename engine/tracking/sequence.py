@@ -77,26 +77,23 @@ import numpy as np
 
 from ..errors import HandHullError, PoseError
 from . import frame as frame_mod
-from .frame import FrameState, ReadAhead, SlackCarry, load_frame, rest_at, solver_options, solver_residual
+from .frame import (  # PREDICTED_*: the predicted fit's schedule, defined beside the read-ahead
+    PREDICTED_ITERS,
+    PREDICTED_ITERS_FEW,
+    PREDICTED_MANY_CAMERAS,
+    FrameState,
+    ReadAhead,
+    SlackCarry,
+    load_frame,
+    rest_at,
+    solver_options,
+    solver_residual,
+)
 from .quality import LOST_OUTSIDE, LOST_RESIDUAL_MM, better, fit_quality, frame_lost
 from .records import FrameRecord, SequenceResult
 
 RECOVERY = ("last_good", "rest", "none")
 PREDICT = ("velocity", "none")
-#: The LM's schedule (iterations per pyramid factor) of a fit that starts from the constant-velocity
-#: prediction, with PREDICTED_MANY_CAMERAS cameras or more / with fewer. The prediction starts a
-#: smooth motion within a fraction of a degree of the next pose, so the default's eight iterations
-#: (engine.solvers.lm.config.ITERS_TRACK, made for a start 3 deg off) buy little there. Measured on
-#: `bench track`'s motion (level 8; mean / worst per-frame finger error, LM iterations a frame):
-#: 8 cameras, previous pose and default schedule 0.85 / 1.97 deg, 8.3; prediction and {1: 3}
-#: 0.73 / 1.33, 3.4 (a coarse stage made it worse: {2: 2, 1: 3} 0.86 / 2.69). 4 cameras constrain
-#: the fingers less and need the coarse level's wide basin: previous pose, default 1.47 / 3.05, 8.8;
-#: prediction and {1: 3} 2.06 / 6.4; {2: 2, 1: 3} 1.42 / 3.17, 5.6. 6 cameras were not measured and
-#: take the safer schedule. A fit that looks lost is fitted again from the previous pose with the
-#: default schedule (the recovery, module doc).
-PREDICTED_ITERS = {1: 3}
-PREDICTED_ITERS_FEW = {2: 2, 1: 3}
-PREDICTED_MANY_CAMERAS = 8
 #: Iterations the LM's global search of a lost frame gets at least: the search from the rest pose
 #: takes about 1000, its widened search (engine.solvers.lm.widen) up to the cap (engine.solvers.lm's
 #: default cap is this value); a lower cap would cut them short.

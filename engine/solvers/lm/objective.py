@@ -140,7 +140,7 @@ class Objective:
         frames, verts, normals, cols = self._geometry(q, s)
         R = self._rows
         beyond = self._arm_beyond(frames, verts)
-        R["rowv"] = None  # the kernel's vertex k is the surface's (residuals); kept with its set
+        R["rowv"] = np.empty(0, np.int64)  # the kernel's vertex k is the surface's (residuals); with its set
         if self.mode == "silhouette":
             lv = self._levels[f]
             vlink = self._vlink
@@ -159,7 +159,7 @@ class Objective:
                 vlink = np.ascontiguousarray(vlink[keep])
                 rowv = (np.arange(nfull) if rowv is None else rowv)[keep]
             if rowv is not None:  # the kernel's vertex k is the surface's rowv[k]
-                R["rowv"] = (nfull, rowv)
+                R["rowv"] = np.concatenate([[nfull], rowv]).astype(np.int64)  # [n, surface's numbers]
             K.silhouette_rows(
                 verts,
                 normals,
@@ -368,15 +368,15 @@ class Objective:
         """
         self._rows_at(np.asarray(q, np.float64), float(s), Stage(factor, 0, cauchy_mm, stride, 1, 0.0))
         R = self._rows
-        remap = R.get("rowv")
+        remap = R.get("rowv", ())
         r, kind, J, ids = [], [], [], []
         for c in range(len(R["n"])):
             n = int(R["n"][c])
             r.append(R["r"][c, :n].copy())
             kind.append(R["k"][c, :n].copy())
             what = R["id"][c, :n]
-            if remap is not None:  # the kernel's vertices were a subset: the surface's numbers
-                nfull, rowv = remap
+            if len(remap):  # the kernel's vertices were a subset: the surface's numbers
+                nfull, rowv = remap[0], remap[1:]
                 what = nfull * (what // len(rowv)) + rowv[what % len(rowv)]
             ids.append(np.column_stack([np.full(n, c), what]))
             if not jacobian:
