@@ -27,11 +27,17 @@ a host that runs kernels from threads of its own (a threaded Dask worker) calls 
   against 0.79-1.05, raster 0.56-0.75 against 0.71-0.79. The results do not change (each
   iteration writes its own output; tests/engine/test_runtime.py, and the thread-count tests run
   under it).
-- **OpenBLAS: one thread** (``OPENBLAS_NUM_THREADS=1``). numpy's linear algebra here is small
-  (4x4 inverses, 31x31 solves, 3x3 eigenvectors); OpenBLAS's own pool of spinning threads only
-  competes with numba's. Measured at load average 18: a 31x31 ``np.linalg.solve`` took 11.9 ms
-  with OpenBLAS's 2 threads and 27 us with one; a 4x4 inverse 22 us and 9 us. (Inside Blender
-  numpy is loaded before the add-on, so this default does not reach it.)
+- **BLAS: one thread, always** (:func:`limit_blas`). numpy's linear algebra here is small
+  (4x4 inverses, 31x31 solves, 3x3 eigenvectors, the slack stage's normal equations); OpenBLAS's
+  own pool of spinning threads only competes with numba's. Measured at load average 18: a 31x31
+  ``np.linalg.solve`` took 11.9 ms with OpenBLAS's 2 threads and 27 us with one; a 4x4 inverse
+  22 us and 9 us. It is also a matter of **determinism**: a threaded product sums in another
+  order, and the poses of six tracked frames differed in their last bits between
+  ``OPENBLAS_NUM_THREADS=1`` and ``2`` (tests/engine/test_blas_threads.py). So unlike the
+  defaults above this one is not the user's to change: ``OPENBLAS_NUM_THREADS`` is set to 1
+  (read when numpy loads), and when numpy is already loaded (inside Blender, or a script that
+  imports numpy first) its BLAS is set to one thread at run time through threadpoolctl, for the
+  whole process: the host's own numpy products run on one thread after the engine is imported.
 - **Threads: twice the cores** (``NUMBA_NUM_THREADS``, :data:`THREADS_PER_CORE`; the user's
   value, or the add-on's preference, wins). Beside busy processes a thread that loses its core
   holds up only its own chunks while the other threads take the rest, so more threads than cores
@@ -57,7 +63,7 @@ import sys
 
 #: OpenMP's wait policy (read by GNU and LLVM OpenMP when numba loads its OpenMP layer).
 WAIT_POLICY = "PASSIVE"
-#: OpenBLAS's thread count (numpy's BLAS in the pinned wheel).
+#: numpy's BLAS thread count (OpenBLAS in the pinned wheel), forced (see :func:`limit_blas`).
 BLAS_THREADS = "1"
 #: Iterations per chunk of a parallel loop (``numba.set_parallel_chunksize``).
 CHUNKSIZE = 16
@@ -74,11 +80,26 @@ def configure() -> dict:
     returned dict has it only when it is set.
     """
     os.environ.setdefault("OMP_WAIT_POLICY", WAIT_POLICY)
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", BLAS_THREADS)
     if "numba" not in sys.modules:
         os.environ.setdefault("NUMBA_NUM_THREADS", str(THREADS_PER_CORE * (os.cpu_count() or 1)))
+    limit_blas()
     keys = ("OMP_WAIT_POLICY", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS")
     return {k: os.environ[k] for k in keys if k in os.environ}
+
+
+def limit_blas() -> list:
+    """Run numpy's BLAS on :data:`BLAS_THREADS` threads from now on, whatever the environment said
+    (see the module doc: the results depend on it). Sets the variables a BLAS reads when it loads;
+    if numpy is loaded already, sets its library's count at run time (threadpoolctl). Returns the
+    thread counts in effect of the BLAS libraries loaded now (empty before numpy loads)."""
+    for var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = BLAS_THREADS
+    if "numpy" not in sys.modules:
+        return []
+    import threadpoolctl
+
+    threadpoolctl.threadpool_limits(limits=int(BLAS_THREADS), user_api="blas")
+    return [lib["num_threads"] for lib in threadpoolctl.threadpool_info() if lib["user_api"] == "blas"]
 
 
 configure()

@@ -1,4 +1,5 @@
-"""Build the HandHull extension zips, one per platform, with numba, llvmlite and OpenCV bundled.
+"""Build the HandHull extension zips, one per platform, with numba, llvmlite, OpenCV and threadpoolctl
+bundled.
 
     python tools/build_extension.py [--platform linux-x64 ...] [--wheels build/wheels] [--out dist]
 
@@ -17,6 +18,8 @@ Wheels: numba 0.68.1 + llvmlite 0.50.0 (the versions pinned in requirements.txt)
 except macos-x64, which numba stopped building for after 0.62: there numba 0.62.1 + llvmlite
 0.45.1. OpenCV (``opencv-python-headless``, for mask I/O, which ``engine/capture/masks.py``
 does with cv2) is an abi3 wheel: one file per platform serves both Python versions.
+threadpoolctl (``engine/runtime.py`` holds Blender's numpy BLAS at one thread with it) is pure
+Python: one wheel serves every platform and ships once.
 """
 
 from __future__ import annotations
@@ -36,20 +39,21 @@ ROOT = Path(__file__).resolve().parent.parent
 PYTHONS = ("3.11", "3.13")
 OPENCV = "opencv-python-headless==4.11.0.86"
 NUMBA = ("numba==0.68.1", "llvmlite==0.50.0")
+THREADPOOLCTL = "threadpoolctl==3.6.0"
 #: Blender platform -> (pip platform tags, packages)
 PLATFORMS = {
     "linux-x64": (
         ("manylinux_2_28_x86_64", "manylinux_2_17_x86_64", "manylinux2014_x86_64"),
-        (*NUMBA, OPENCV),
+        (*NUMBA, OPENCV, THREADPOOLCTL),
     ),
-    "windows-x64": (("win_amd64",), (*NUMBA, OPENCV)),
+    "windows-x64": (("win_amd64",), (*NUMBA, OPENCV, THREADPOOLCTL)),
     "macos-arm64": (
         ("macosx_11_0_arm64", "macosx_12_0_arm64", "macosx_13_0_arm64", "macosx_14_0_arm64"),
-        (*NUMBA, OPENCV),
+        (*NUMBA, OPENCV, THREADPOOLCTL),
     ),
     "macos-x64": (
         ("macosx_10_15_x86_64", "macosx_11_0_x86_64", "macosx_12_0_x86_64", "macosx_13_0_x86_64"),
-        ("numba==0.62.1", "llvmlite==0.45.1", OPENCV),
+        ("numba==0.62.1", "llvmlite==0.45.1", OPENCV, THREADPOOLCTL),
     ),
 }
 STAGED = ("__init__.py", "addon", "engine", "rigs")
@@ -124,10 +128,10 @@ def download_wheels(platform: str, cache: Path) -> list:
         if dist.lower() in names and versions[dist.lower()] == version:
             wheels.append(w)
     pys = {("cp311" in w.name, "cp313" in w.name, "abi3" in w.name) for w in wheels}
-    if len(wheels) != 5 or not pys:
+    if len(wheels) != 6 or not pys:
         raise SystemExit(
-            f"error: expected 5 wheels for {platform} (numba and llvmlite x 2 Pythons, "
-            f"opencv abi3), found {[w.name for w in wheels]}"
+            f"error: expected 6 wheels for {platform} (numba and llvmlite x 2 Pythons, "
+            f"opencv abi3, threadpoolctl), found {[w.name for w in wheels]}"
         )
     if any(w.name.startswith("numpy") for w in wheels):
         raise SystemExit("error: numpy must never be bundled")
@@ -181,7 +185,7 @@ def build(platforms: list, cache: Path, out: Path, stage_dir: Path) -> list:
     wheels = []
     for p in platforms:
         wheels += download_wheels(p, cache)
-    wheels = sorted(set(wheels), key=lambda w: w.name)
+    wheels = sorted({w.name: w for w in wheels}.values(), key=lambda w: w.name)  # a pure wheel once
     src = stage(platforms, wheels, stage_dir)
     out.mkdir(parents=True, exist_ok=True)
     subprocess.run([sys.executable, str(cli), "validate", str(src), f"--valid-tags={tags}"], check=True)

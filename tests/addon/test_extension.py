@@ -30,7 +30,7 @@ pytestmark = pytest.mark.blender
 #: max 1.37 deg on every seed (the recovery's search from rest decides), inside addon_scene.LIMITS
 #: (measured on 6 cameras) by a factor of 2.9-7.
 START = json.dumps({"seed": 2, "deg": FAR_DEG, "wrist_deg": FAR_WRIST_DEG, "shift_mm": FAR_SHIFT_MM})
-HIDDEN = ("numba", "llvmlite", "cv2", "opencv")
+HIDDEN = ("numba", "llvmlite", "cv2", "opencv", "threadpoolctl")
 #: Never in the zip: tests, benchmarks, the demo, caches, development files.
 NOT_SHIPPED = (
     "tests/",
@@ -144,11 +144,11 @@ def test_zip_ships_the_product_only(built):
         )
     assert names == _files(stage)  # the stage is what ships
     wheels = sorted(n.removeprefix("wheels/").split("-")[0] for n in names if n.startswith("wheels/"))
-    assert wheels == ["llvmlite", "llvmlite", "numba", "numba", "opencv_python_headless"]
+    assert wheels == ["llvmlite", "llvmlite", "numba", "numba", "opencv_python_headless", "threadpoolctl"]
 
 
 def _bare_site(tmp_path) -> Path:
-    """A folder of links to the venv's site-packages minus numba, llvmlite and OpenCV."""
+    """A folder of links to the venv's site-packages minus numba, llvmlite, OpenCV and threadpoolctl."""
     import numpy
 
     site = Path(numpy.__file__).resolve().parent.parent
@@ -178,12 +178,15 @@ def test_installed_zip_estimates_a_frame(built, tmp_path):
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
     assert r.returncode == 0 and lines, (r.stdout[-3000:], r.stderr[-5000:])
     res = json.loads(lines[-1][len("RESULT ") :])
-    assert res["preinstalled"] == []  # numba, llvmlite and cv2 come from the zip only
+    assert res["preinstalled"] == []  # numba, llvmlite, cv2 and threadpoolctl come from the zip only
     assert res["install"] == ["FINISHED"] and res["enabled"] and res["operator"] and res["prefs"]
     assert res["engine_at_register"] == []
     assert res["numba_file"].startswith(str(home)) and res["cv2_file"].startswith(str(home))
     assert res["numba_cache"] == res["user_dir"] and res["numba_cache"].startswith(str(home))
     assert res["cache_files"] > 0
+    # numpy was loaded before the add-on, as in Blender: the engine set its BLAS to one thread
+    assert res["threadpoolctl_file"].startswith(str(home))
+    assert res["blas_threads"] and set(res["blas_threads"]) == {1}  # numpy's, and any other loaded
     # enabling compiled the kernels in a background process of the installed extension, which
     # the estimate waited for, and left its stamp in the user folder
     assert res["kernels_at_enable"] == "compiling" and res["kernels_after"] == "ready"

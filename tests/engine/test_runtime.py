@@ -1,6 +1,7 @@
 """engine.runtime: importing the engine makes OpenMP wait passively unless the user chose a
 policy, before numba starts its threads; the policy changes no result (the thread-count tests
-run under it: tests/engine/tracking/test_track_threads.py)."""
+run under it: tests/engine/tracking/test_track_threads.py). numpy's BLAS runs on one thread
+whatever the environment or the import order (results depend on it: test_blas_threads.py)."""
 
 import os
 import subprocess
@@ -25,9 +26,8 @@ def _policy(env):
 
 def test_importing_the_engine_sets_a_passive_wait_policy_and_one_blas_thread():
     assert _policy({}) == "PASSIVE 1"
-    assert (
-        _policy({"OMP_WAIT_POLICY": "ACTIVE", "OPENBLAS_NUM_THREADS": "2"}) == "ACTIVE 2"
-    )  # the user's wins
+    # the user's wait policy wins; the BLAS thread count is not the user's (results depend on it)
+    assert _policy({"OMP_WAIT_POLICY": "ACTIVE", "OPENBLAS_NUM_THREADS": "2"}) == "ACTIVE 1"
 
 
 BLAS_THREADS = """
@@ -43,8 +43,8 @@ for name in ("openblas_get_num_threads64_", "openblas_get_num_threads"):
 """
 
 
-def _blas_threads(first):
-    env = {k: v for k, v in os.environ.items() if k not in INHERITED}
+def _blas_threads(first, env=None):
+    env = {**{k: v for k, v in os.environ.items() if k not in INHERITED}, **(env or {})}
     code = BLAS_THREADS.format(first=first)
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
@@ -54,6 +54,14 @@ def _blas_threads(first):
 def test_numpy_loaded_after_the_engine_runs_one_blas_thread():
     assert _blas_threads("import engine") == 1
     assert _blas_threads("") == min(2, os.cpu_count())  # numpy alone: OpenBLAS's own pool
+    assert _blas_threads("import engine", {"OPENBLAS_NUM_THREADS": "2"}) == 1
+
+
+def test_numpy_loaded_before_the_engine_is_set_to_one_blas_thread_at_run_time():
+    # as inside Blender, whose numpy is loaded before the add-on imports the engine
+    assert _blas_threads("import numpy\nimport engine") == 1
+    assert _blas_threads("import numpy\nimport engine", {"OPENBLAS_NUM_THREADS": "2"}) == 1
+    assert _blas_threads("import numpy", {"OPENBLAS_NUM_THREADS": "2"}) == min(2, os.cpu_count())
 
 
 def test_the_policy_is_in_effect_before_numba_launches_threads():

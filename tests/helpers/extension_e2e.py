@@ -18,7 +18,7 @@ ZIP = sys.argv[1]
 START = json.loads(sys.argv[2])
 MOD = "bl_ext.user_default.handhull"
 out = {}
-out["preinstalled"] = [m for m in ("numba", "llvmlite", "cv2") if importlib.util.find_spec(m) is not None]
+out["preinstalled"] = [m for m in ("numba", "llvmlite", "cv2", "threadpoolctl") if importlib.util.find_spec(m) is not None]
 
 import bpy  # noqa: E402
 
@@ -76,6 +76,9 @@ out["cv2_file"] = getattr(cv2, "__file__", None)
 out["numba_cache"] = os.environ.get("NUMBA_CACHE_DIR")
 out["user_dir"] = bpy.utils.extension_path_user(MOD, path="numba_cache")
 out["cache_files"] = sum(len(f) for _, _, f in os.walk(out["numba_cache"] or "/nonexistent"))
+threadpoolctl = sys.modules.get("threadpoolctl")
+out["threadpoolctl_file"] = getattr(threadpoolctl, "__file__", "")
+out["blas_threads"] = [x["num_threads"] for x in threadpoolctl.threadpool_info() if x["user_api"] == "blas"]
 out["kernels_after"], out["kernels_error"] = kernels.state(), kernels.CHILD_STATE["error"]
 out["stamp"] = (kernels.cache_folder() / kernels.STAMP).is_file()
 print("RESULT " + json.dumps(out))
