@@ -31,6 +31,7 @@ COMPILING = "compiling kernels (first run only)"
 #: re-exports ``torque_kernels``' under its own names).
 KERNEL_MODULES = (
     "cameras.projection",
+    "capture.png1",
     "model.kinematics",
     "solvers.lm.kernels_fit",
     "solvers.lm.kernels_objective",
@@ -79,6 +80,9 @@ def warm_all(log=None) -> float:
     warmup()
     say("simulating")
     rig, cams, masks, q = _tiny_scene()
+    from .capture.masks import decode_mask, encode_mask
+
+    decode_mask(encode_mask(masks[0]))  # the engine's one-bit mask files (capture.png1)
     hull = carve(masks, cams, level=5)
     forward_nb(rig, q)
     say("fitting (lm)")

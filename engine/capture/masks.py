@@ -1,7 +1,9 @@
 """Silhouette masks on disk: ``<folder>/<camera name>.png``, 255 = hand, 0 = background.
 
 The engine writes masks as one-bit PNGs (:func:`encode_mask`, :data:`MASK_PNG_PARAMS`), which any
-PNG reader returns as 8-bit 0/255; it reads any 8-bit or 16-bit PNG (below).
+PNG reader returns as 8-bit 0/255; it reads any 8-bit or 16-bit PNG (below). Its own one-bit PNGs
+are decoded by :func:`engine.capture.png1.decode_bilevel` (the same 0/255 mask as OpenCV's reader
+and the rule below, 2-3 times cheaper); every other image by OpenCV.
 
 In memory a mask is a (height, width) uint8 array indexed [row, col], row 0 at the top; any
 non-zero pixel counts as hand when read. Sequences use ``<folder>/<camera name>/<frame:06d>.png``.
@@ -27,6 +29,7 @@ import cv2
 import numpy as np
 
 from ..errors import MaskError, OutputError
+from .png1 import decode_bilevel
 
 
 def read_mask(path) -> np.ndarray:
@@ -34,6 +37,13 @@ def read_mask(path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise MaskError(f"mask {path} not found")
+    if path.suffix.lower() == ".png":  # the engine's one-bit masks: decoded here, the rule's 0/255
+        try:
+            out = decode_bilevel(path.read_bytes())
+        except OSError:
+            out = None  # unreadable now: OpenCV's reading says so as before
+        if out is not None:
+            return out
     return _as_mask(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), path)
 
 
@@ -44,6 +54,9 @@ def decode_mask(data, name="mask") -> np.ndarray:
     buf = np.asarray(buf)
     if buf.dtype != np.uint8 or buf.ndim != 1 or not buf.size:
         raise MaskError(f"mask {name}: expected the encoded image's bytes (a non-empty uint8 buffer)")
+    out = decode_bilevel(np.ascontiguousarray(buf))  # the engine's one-bit PNGs (capture.png1)
+    if out is not None:
+        return out
     return _as_mask(cv2.imdecode(buf, cv2.IMREAD_UNCHANGED), name)
 
 

@@ -205,7 +205,7 @@ class LMFit(SlackStage, Objective, GlobalSearch, Widening):
         centre, bounds = hull_extent(hull)
         if masks is not None or cameras is not None:
             from ...cameras.camera import Camera
-            from ...capture.masks import check_masks
+            from ...capture.masks import validate_masks
 
             if masks is None or cameras is None:
                 raise HandHullError("give both masks and cameras (the silhouette objective) or neither")
@@ -217,7 +217,7 @@ class LMFit(SlackStage, Objective, GlobalSearch, Widening):
                 raise HandHullError("cameras must be a non-empty list of engine.cameras.Camera")
             if not isinstance(masks, (list, tuple)):
                 raise HandHullError("masks must be a list of (height, width) arrays, one per camera")
-            masks = check_masks(masks, cameras)
+            masks = validate_masks(masks, cameras)  # > 0 is hand where read: no bool copies
             self.mode = "silhouette"
             factors = tuple(int(f) for f in pyramid)
             if not factors or any(f not in (1, 2, 4, 8) for f in factors) or factors[-1] != 1:

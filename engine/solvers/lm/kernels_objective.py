@@ -59,7 +59,7 @@ PUSH, PULL = 0, 1
 DEG = math.pi / 180.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _vertex_jac(vx, vy, vz, link, chain, nchain, col_kind, col_axis, col_piv, J3):
     """d(vertex)/d(column) for the columns of the vertex's chain -> J3 (3, m)."""
     for j in range(nchain[link]):
@@ -85,7 +85,7 @@ def _vertex_jac(vx, vy, vz, link, chain, nchain, col_kind, col_axis, col_piv, J3
             J3[2, j] = (vz - col_piv[c, 2]) * col_axis[c, 0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _project_jac(R, t, intr, dist, near, inv_f, vx, vy, vz, uv, P):
     """Project a world point to level pixels ``uv`` (2,) and d(uv)/d(world) -> P (2, 3).
 
@@ -119,7 +119,7 @@ def _project_jac(R, t, intr, dist, near, inv_f, vx, vy, vz, uv, P):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sample_field(field, off, h, w, x, y, grad):
     """Bilinear sample of a (h, w) float32 field stored flat at ``off``; outside the field the
     point is clamped and its distance to the clamp added (the field is a distance in px)."""
@@ -153,28 +153,48 @@ def _sample_field(field, off, h, w, x, y, grad):
 CELL = 6.0
 
 
-@njit(cache=True)
-def _scan_cell(px, py, puv, oidx, head, nxt, cell, best, bv, bm):
-    """Best (d2, vertex, slot) after the outline vertices bucketed in one cell."""
-    m = head[cell]
-    while m >= 0:
-        v = oidx[m]
-        dx = puv[v, 0] - px
-        dy = puv[v, 1] - py
+@njit(cache=True, inline="always")
+def _scan_cell(px, py, su, sv, sm, sidx, start, cell, best, bv, bm):
+    """Best (d2, vertex, slot) after the outline vertices bucketed in one cell (stored
+    contiguously, :func:`_project_model`'s grid)."""
+    for p in range(start[cell], start[cell + 1]):
+        dx = su[p] - px
+        dy = sv[p] - py
         d2 = dx * dx + dy * dy
-        if d2 < best or (d2 == best and m < bm):
+        if d2 < best or (d2 == best and sm[p] < bm):
             best = d2
-            bv = v
-            bm = m
-        m = nxt[m]
+            bv = sidx[p]
+            bm = sm[p]
     return best, bv, bm
 
 
+@njit(cache=True, inline="always")
+def _cell_gap2(px, py, ix, iy, gx0, gy0, gw, gh):
+    """A lower bound of the squared distance from (px, py) to any vertex bucketed in cell (ix, iy):
+    to the cell's square, a border cell reaching to infinity outwards (it holds the vertices
+    clamped into it), less a margin for the rounding of the bucketing's division."""
+    lo = gx0 + ix * CELL
+    dx = 0.0
+    if ix > 0 and px < lo:
+        dx = lo - px
+    elif ix < gw - 1 and px > lo + CELL:
+        dx = px - (lo + CELL)
+    lo = gy0 + iy * CELL
+    dy = 0.0
+    if iy > 0 and py < lo:
+        dy = lo - py
+    elif iy < gh - 1 and py > lo + CELL:
+        dy = py - (lo + CELL)
+    return (dx * dx + dy * dy) * (1.0 - 1e-9) - 1e-7
+
+
 @njit(cache=True)
-def _nearest_in_grid(px, py, puv, oidx, head, nxt, gx0, gy0, gw, gh):
+def _nearest_in_grid(px, py, su, sv, sm, sidx, start, gx0, gy0, gw, gh):
     """Nearest bucketed outline vertex to (px, py): square rings of cells outwards (only the
     ring's border cells, so a far query costs O(rings^2), not O(rings^3)) until the ring is
-    farther than the best found (exact nearest; ties go to the lower slot); -1 when there is none."""
+    farther than the best found, skipping a cell that cannot hold a vertex as near as the best
+    (exact nearest; ties go to the lower slot, whatever the order of the scan); -1 when there is
+    none."""
     cx = min(max(int((px - gx0) / CELL), 0), gw - 1)
     cy = min(max(int((py - gy0) / CELL), 0), gh - 1)
     best = np.inf
@@ -187,20 +207,24 @@ def _nearest_in_grid(px, py, puv, oidx, head, nxt, gx0, gy0, gw, gh):
             if reach > 0 and reach * reach > best:
                 break
         if ring == 0:
-            best, bv, bm = _scan_cell(px, py, puv, oidx, head, nxt, cy * gw + cx, best, bv, bm)
+            best, bv, bm = _scan_cell(px, py, su, sv, sm, sidx, start, cy * gw + cx, best, bv, bm)
             continue
         x0 = max(cx - ring, 0)
         x1 = min(cx + ring, gw - 1)
         for iy in (cy - ring, cy + ring):  # top and bottom rows of the ring
             if 0 <= iy < gh:
                 for ix in range(x0, x1 + 1):
-                    best, bv, bm = _scan_cell(px, py, puv, oidx, head, nxt, iy * gw + ix, best, bv, bm)
+                    if bv >= 0 and _cell_gap2(px, py, ix, iy, gx0, gy0, gw, gh) > best:
+                        continue
+                    best, bv, bm = _scan_cell(px, py, su, sv, sm, sidx, start, iy * gw + ix, best, bv, bm)
         y0 = max(cy - ring + 1, 0)
         y1 = min(cy + ring - 1, gh - 1)
         for ix in (cx - ring, cx + ring):  # left and right columns, corners excluded
             if 0 <= ix < gw:
                 for iy in range(y0, y1 + 1):
-                    best, bv, bm = _scan_cell(px, py, puv, oidx, head, nxt, iy * gw + ix, best, bv, bm)
+                    if bv >= 0 and _cell_gap2(px, py, ix, iy, gx0, gy0, gw, gh) > best:
+                        continue
+                    best, bv, bm = _scan_cell(px, py, su, sv, sm, sidx, start, iy * gw + ix, best, bv, bm)
     return bv
 
 
@@ -227,7 +251,8 @@ def _project_model(
     """Camera ``c``'s view of the model: project the push vertices (every ``vstride``-th) and the
     outline vertices into ``puv`` (``ok`` marks the projected ones), list the outline vertices in
     ``oidx`` and bucket them on a grid of CELL px over the field's crop (+ a border).
-    Returns (number of outline vertices, head, next, grid x0, y0, width, height)."""
+    Returns (number of outline vertices, the grid (cell starts and the cell-sorted outline vertices'
+    pixels, slots and vertices), grid x0, y0, width, height)."""
     nv = verts.shape[0]
     oc2 = outline_cos * outline_cos
     # the camera's numbers in locals: the loop writes puv / ok / oidx, which numba cannot prove
@@ -241,7 +266,9 @@ def _project_model(
     k1, k2, p1, p2, k3 = dist[c, 0], dist[c, 1], dist[c, 2], dist[c, 3], dist[c, 4]
     pinhole = k1 == 0.0 and k2 == 0.0 and p1 == 0.0 and p2 == 0.0 and k3 == 0.0
     no = 0
+    k = vstride - 1  # v % vstride, counted (an integer division a vertex cost as much as the test)
     for v in range(nv):
+        k = 0 if k == vstride - 1 else k + 1
         ok[v] = False
         X0 = verts[v, 0]
         X1 = verts[v, 1]
@@ -251,7 +278,7 @@ def _project_model(
         ez = X2 - e2
         d = normals[v, 0] * ex + normals[v, 1] * ey + normals[v, 2] * ez
         outline = d * d < oc2 * (ex * ex + ey * ey + ez * ez)
-        if not outline and (v % vstride != 0 or d > 0.0):  # push: front-facing vertices only
+        if not outline and (k != 0 or d > 0.0):  # push: front-facing vertices only
             continue
         # world_to_pixel term by term (bit-identical; no distortion is the identity exactly)
         z = r20 * X0 + r21 * X1 + r22 * X2 + t2
@@ -273,18 +300,35 @@ def _project_model(
     gy0 = f_org[c, 1] - 4.0 * CELL
     gw = int((f_size[c, 1] + 8.0 * CELL) / CELL) + 1
     gh = int((f_size[c, 0] + 8.0 * CELL) / CELL) + 1
-    head = np.full(gw * gh, -1, np.int64)
-    nxt = np.full(max(no, 1), -1, np.int64)
-    for m in range(no - 1, -1, -1):
+    # the outline vertices sorted by cell (a counting sort): cell k's are start[k]..start[k+1]-1,
+    # their pixels, slots (oidx order) and vertices side by side in su, sv, sm, sidx
+    start = np.zeros(gw * gh + 1, np.int64)
+    cell = np.empty(max(no, 1), np.int64)
+    for m in range(no):
         v = oidx[m]
         ix = min(max(int((puv[v, 0] - gx0) / CELL), 0), gw - 1)
         iy = min(max(int((puv[v, 1] - gy0) / CELL), 0), gh - 1)
-        nxt[m] = head[iy * gw + ix]
-        head[iy * gw + ix] = m
-    return no, head, nxt, gx0, gy0, gw, gh
+        cell[m] = iy * gw + ix
+        start[cell[m] + 1] += 1
+    for k in range(gw * gh):
+        start[k + 1] += start[k]
+    fill = start[:-1].copy()
+    su = np.empty(max(no, 1))
+    sv = np.empty(max(no, 1))
+    sm = np.empty(max(no, 1), np.int64)
+    sidx = np.empty(max(no, 1), np.int64)
+    for m in range(no):
+        p = fill[cell[m]]
+        fill[cell[m]] = p + 1
+        v = oidx[m]
+        su[p] = puv[v, 0]
+        sv[p] = puv[v, 1]
+        sm[p] = m
+        sidx[p] = v
+    return no, (start, su, sv, sm, sidx), gx0, gy0, gw, gh
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rho(r, c2):
     """(cost, IRLS weight) of a residual: Cauchy ``c^2 / 2 log(1 + r^2 / c^2)`` with ``c2 = c^2``,
     or plain ``r^2 / 2`` when ``c2 <= 0``."""
@@ -294,7 +338,7 @@ def _rho(r, c2):
     return 0.5 * c2 * math.log1p(u), 1.0 / (1.0 + u)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _put_jac(cols, jrow, L, g0, g1, g2, J3, chain, nchain):
     """One row's columns and derivatives: ``(g0, g1, g2) . d(vertex)/d(column)`` for the columns of
     link ``L``'s chain (``J3`` from :func:`_vertex_jac`), padded with -1 / 0 to the row's width."""
@@ -309,6 +353,157 @@ def _put_jac(cols, jrow, L, g0, g1, g2, J3, chain, nchain):
 
 # ---------------------------------------------------------------------------------------------
 # rows and their reduction
+
+
+@njit(cache=True, inline="always")
+def _zero_near(field, off, h, w, x, y):
+    """Is the field below 1/4 px at the four pixels :func:`_sample_field` blends at (x, y) inside
+    the crop? Then the sample is too (a convex blend): no push row, and the sample is skipped."""
+    if x < 0.0 or y < 0.0 or x > w - 1.0 or y > h - 1.0 or w < 2 or h < 2:
+        return False
+    x0 = min(int(x), w - 2)
+    y0 = min(int(y), h - 2)
+    k = off + y0 * w + x0
+    return field[k] < 0.25 and field[k + 1] < 0.25 and field[k + w] < 0.25 and field[k + w + 1] < 0.25
+
+
+@njit(cache=True)
+def _view_rows(
+    verts,
+    normals,
+    vlink,
+    vstride,
+    chain,
+    nchain,
+    col_kind,
+    col_axis,
+    col_piv,
+    Rc,
+    tc,
+    intr,
+    dist,
+    near,
+    centre,
+    inv_f,
+    mm_per_px,
+    img_size,
+    fields,
+    f_off,
+    f_size,
+    f_org,
+    cpts,
+    cnrm,
+    c_off,
+    outline_cos,
+    c,
+    store,
+    jacobian,
+    w_push,
+    w_pull,
+    c2,
+    c2p,
+    puv,
+    ok,
+    oidx,
+    r_out,
+    k_out,
+    cols_out,
+    J_out,
+    id_out,
+):
+    """Camera ``c``'s residual rows (:func:`silhouette_rows`): with ``store`` written to
+    ``*_out[c]`` (their columns if ``jacobian``), returns (row count, 0); else only their cost
+    ``sum w rho(r)`` (:func:`normal_equations`' kernel and weights; ``c2``, ``c2p``: the pull's
+    and the push's squared Cauchy scales), returns (0, cost). ``puv``, ``ok``, ``oidx``: scratch
+    of :func:`_project_model`."""
+    nv = verts.shape[0]
+    mcol = cols_out.shape[2]
+    J3 = np.zeros((3, mcol))
+    P = np.zeros((2, 3))
+    uv = np.zeros(2)
+    grad = np.zeros(2)
+    s = mm_per_px[c]
+    h = f_size[c, 0]
+    w = f_size[c, 1]
+    ox = f_org[c, 0]
+    oy = f_org[c, 1]
+    off = f_off[c]
+    Rcc = Rc[c]
+    tcc = tc[c]
+    icc = intr[c]
+    dcc = dist[c]
+    n = 0
+    acc = 0.0
+    no, grid, gx0, gy0, gw, gh = _project_model(
+        verts, normals, vstride, Rc, tc, intr, dist, near, centre, inv_f, f_size, f_org, outline_cos, c, puv,
+        ok, oidx,
+    )  # fmt: skip
+    start, su, sv, sm, sidx = grid
+    # push: distance of each vertex outside the mask
+    wi = img_size[c, 1] - 0.5
+    hi = img_size[c, 0] - 0.5
+    for v in range(0, nv, vstride):
+        if not ok[v] or puv[v, 0] < -0.5 or puv[v, 1] < -0.5 or puv[v, 0] > wi or puv[v, 1] > hi:
+            continue
+        x = puv[v, 0] - ox
+        y = puv[v, 1] - oy
+        if _zero_near(fields, off, h, w, x, y):
+            continue
+        val = _sample_field(fields, off, h, w, x, y, grad)
+        if val <= 0.5:
+            continue
+        if not store:
+            acc += w_push * _rho(s * (val - 0.5), c2p)[0]
+            continue
+        r_out[c, n] = s * (val - 0.5)
+        k_out[c, n] = 0
+        id_out[c, n] = v
+        if not jacobian:
+            cols_out[c, n, 0] = -1
+            n += 1
+            continue
+        L = vlink[v]
+        _project_jac(Rcc, tcc, icc, dcc, near, inv_f, verts[v, 0], verts[v, 1], verts[v, 2], uv, P)
+        _vertex_jac(verts[v, 0], verts[v, 1], verts[v, 2], L, chain, nchain, col_kind, col_axis, col_piv, J3)
+        g0 = s * (grad[0] * P[0, 0] + grad[1] * P[1, 0])
+        g1 = s * (grad[0] * P[0, 1] + grad[1] * P[1, 1])
+        g2 = s * (grad[0] * P[0, 2] + grad[1] * P[1, 2])
+        _put_jac(cols_out[c, n], J_out[c, n], L, g0, g1, g2, J3, chain, nchain)
+        n += 1
+    # pull: every observed contour point to the nearest model outline vertex, point-to-line
+    for i in range(c_off[c], c_off[c + 1]):
+        px = cpts[i, 0]
+        py = cpts[i, 1]
+        bv = _nearest_in_grid(px, py, su, sv, sm, sidx, start, gx0, gy0, gw, gh)
+        if bv < 0:
+            continue
+        nx = cnrm[i, 0]
+        ny = cnrm[i, 1]
+        if not jacobian:  # the projection of _project_model: puv[bv] is bit-identical to uv
+            r = s * (nx * (puv[bv, 0] - px) + ny * (puv[bv, 1] - py))
+            if not store:
+                acc += w_pull * _rho(r, c2)[0]
+                continue
+            r_out[c, n] = r
+            k_out[c, n] = 1
+            id_out[c, n] = nv * (1 + i - c_off[c]) + bv
+            cols_out[c, n, 0] = -1
+            n += 1
+            continue
+        L = vlink[bv]
+        _project_jac(Rcc, tcc, icc, dcc, near, inv_f, verts[bv, 0], verts[bv, 1], verts[bv, 2], uv, P)
+        _vertex_jac(
+            verts[bv, 0], verts[bv, 1], verts[bv, 2], L, chain, nchain, col_kind, col_axis, col_piv, J3
+        )
+        r_out[c, n] = s * (nx * (uv[0] - px) + ny * (uv[1] - py))
+        k_out[c, n] = 1
+        id_out[c, n] = nv * (1 + i - c_off[c]) + bv
+        g0 = s * (nx * P[0, 0] + ny * P[1, 0])
+        g1 = s * (nx * P[0, 1] + ny * P[1, 1])
+        g2 = s * (nx * P[0, 2] + ny * P[1, 2])
+        _put_jac(cols_out[c, n], J_out[c, n], L, g0, g1, g2, J3, chain, nchain)
+        n += 1
+    return n, acc
 
 
 @njit(cache=True, parallel=True, nogil=True)  # the tracker's read-ahead thread runs beside it
@@ -386,100 +581,16 @@ def silhouette_rows(
     """
     nc = Rc.shape[0]
     nv = verts.shape[0]
-    mcol = cols_out.shape[2]
     for c in prange(nc):  # cameras in parallel: each has its own scratch and its own output slot
-        J3 = np.zeros((3, mcol))
-        P = np.zeros((2, 3))
-        uv = np.zeros(2)
-        grad = np.zeros(2)
         puv = np.empty((nv, 2))
         ok = np.zeros(nv, np.bool_)
         oidx = np.empty(nv, np.int64)
-        s = mm_per_px[c]
-        h = f_size[c, 0]
-        w = f_size[c, 1]
-        Rcc = Rc[c]
-        tcc = tc[c]
-        icc = intr[c]
-        dcc = dist[c]
-        n = 0
-        no, head, nxt, gx0, gy0, gw, gh = _project_model(
-            verts,
-            normals,
-            vstride,
-            Rc,
-            tc,
-            intr,
-            dist,
-            near,
-            centre,
-            inv_f,
-            f_size,
-            f_org,
-            outline_cos,
-            c,
-            puv,
-            ok,
-            oidx,
-        )
-        # push: distance of each vertex outside the mask
-        wi = img_size[c, 1] - 0.5
-        hi = img_size[c, 0] - 0.5
-        for v in range(0, nv, vstride):
-            if not ok[v] or puv[v, 0] < -0.5 or puv[v, 1] < -0.5 or puv[v, 0] > wi or puv[v, 1] > hi:
-                continue
-            val = _sample_field(
-                fields, f_off[c], h, w, puv[v, 0] - f_org[c, 0], puv[v, 1] - f_org[c, 1], grad
-            )
-            if val <= 0.5:
-                continue
-            r_out[c, n] = s * (val - 0.5)
-            k_out[c, n] = 0
-            id_out[c, n] = v
-            if not jacobian:
-                cols_out[c, n, 0] = -1
-                n += 1
-                continue
-            L = vlink[v]
-            _project_jac(Rcc, tcc, icc, dcc, near, inv_f, verts[v, 0], verts[v, 1], verts[v, 2], uv, P)
-            _vertex_jac(
-                verts[v, 0], verts[v, 1], verts[v, 2], L, chain, nchain, col_kind, col_axis, col_piv, J3
-            )
-            g0 = s * (grad[0] * P[0, 0] + grad[1] * P[1, 0])
-            g1 = s * (grad[0] * P[0, 1] + grad[1] * P[1, 1])
-            g2 = s * (grad[0] * P[0, 2] + grad[1] * P[1, 2])
-            _put_jac(cols_out[c, n], J_out[c, n], L, g0, g1, g2, J3, chain, nchain)
-            n += 1
-        # pull: every observed contour point to the nearest model outline vertex, point-to-line
-        for i in range(c_off[c], c_off[c + 1]):
-            px = cpts[i, 0]
-            py = cpts[i, 1]
-            bv = _nearest_in_grid(px, py, puv, oidx, head, nxt, gx0, gy0, gw, gh)
-            if bv < 0:
-                continue
-            nx = cnrm[i, 0]
-            ny = cnrm[i, 1]
-            if not jacobian:  # the projection of _project_model: puv[bv] is bit-identical to uv
-                r_out[c, n] = s * (nx * (puv[bv, 0] - px) + ny * (puv[bv, 1] - py))
-                k_out[c, n] = 1
-                id_out[c, n] = nv * (1 + i - c_off[c]) + bv
-                cols_out[c, n, 0] = -1
-                n += 1
-                continue
-            L = vlink[bv]
-            _project_jac(Rcc, tcc, icc, dcc, near, inv_f, verts[bv, 0], verts[bv, 1], verts[bv, 2], uv, P)
-            _vertex_jac(
-                verts[bv, 0], verts[bv, 1], verts[bv, 2], L, chain, nchain, col_kind, col_axis, col_piv, J3
-            )
-            r_out[c, n] = s * (nx * (uv[0] - px) + ny * (uv[1] - py))
-            k_out[c, n] = 1
-            id_out[c, n] = nv * (1 + i - c_off[c]) + bv
-            g0 = s * (nx * P[0, 0] + ny * P[1, 0])
-            g1 = s * (nx * P[0, 1] + ny * P[1, 1])
-            g2 = s * (nx * P[0, 2] + ny * P[1, 2])
-            _put_jac(cols_out[c, n], J_out[c, n], L, g0, g1, g2, J3, chain, nchain)
-            n += 1
-        n_out[c] = n
+        n_out[c] = _view_rows(
+            verts, normals, vlink, vstride, chain, nchain, col_kind, col_axis, col_piv, Rc, tc, intr,
+            dist, near, centre, inv_f, mm_per_px, img_size, fields, f_off, f_size, f_org, cpts, cnrm,
+            c_off, outline_cos, c, True, jacobian, 1.0, 1.0, 0.0, 0.0, puv, ok, oidx, r_out, k_out,
+            cols_out, J_out, id_out,
+        )[0]  # fmt: skip
 
 
 @njit(cache=True)
@@ -654,54 +765,22 @@ def silhouette_cost(
     order)."""
     nc = Rc.shape[0]
     nv = verts.shape[0]
-    grad = np.zeros(2)
     puv = np.empty((nv, 2))
     ok = np.zeros(nv, np.bool_)
     oidx = np.empty(nv, np.int64)
+    # no rows stored, no columns: the row arguments are placeholders of their types
+    i1, i2 = np.zeros(1, np.int64), np.zeros((1, 1), np.int64)
+    f2 = np.zeros((1, 1))
+    k2, i3, f3 = np.zeros((1, 1), np.int8), np.zeros((1, 1, 1), np.int64), np.zeros((1, 1, 1))
     c2 = c_pull * c_pull
     c2p = c_push * c_push
     total = 0.0
     for c in range(nc):
-        s = mm_per_px[c]
-        h = f_size[c, 0]
-        w = f_size[c, 1]
-        acc = 0.0
-        no, head, nxt, gx0, gy0, gw, gh = _project_model(
-            verts,
-            normals,
-            vstride,
-            Rc,
-            tc,
-            intr,
-            dist,
-            near,
-            centre,
-            inv_f,
-            f_size,
-            f_org,
-            outline_cos,
-            c,
-            puv,
-            ok,
-            oidx,
-        )
-        wi = img_size[c, 1] - 0.5
-        hi = img_size[c, 0] - 0.5
-        for v in range(0, nv, vstride):
-            if not ok[v] or puv[v, 0] < -0.5 or puv[v, 1] < -0.5 or puv[v, 0] > wi or puv[v, 1] > hi:
-                continue
-            val = _sample_field(
-                fields, f_off[c], h, w, puv[v, 0] - f_org[c, 0], puv[v, 1] - f_org[c, 1], grad
-            )
-            if val > 0.5:
-                acc += w_push * _rho(s * (val - 0.5), c2p)[0]
-        for i in range(c_off[c], c_off[c + 1]):
-            bv = _nearest_in_grid(cpts[i, 0], cpts[i, 1], puv, oidx, head, nxt, gx0, gy0, gw, gh)
-            if bv < 0:
-                continue
-            r = s * (cnrm[i, 0] * (puv[bv, 0] - cpts[i, 0]) + cnrm[i, 1] * (puv[bv, 1] - cpts[i, 1]))
-            acc += w_pull * _rho(r, c2)[0]
-        total += acc
+        total += _view_rows(
+            verts, normals, i1, vstride, i2, i1, i1, f2, f2, Rc, tc, intr, dist, near, centre, inv_f,
+            mm_per_px, img_size, fields, f_off, f_size, f_org, cpts, cnrm, c_off, outline_cos, c, False,
+            False, w_push, w_pull, c2, c2p, puv, ok, oidx, f2, k2, i3, f3, i2,
+        )[1]  # fmt: skip
     return total
 
 

@@ -199,8 +199,15 @@ def prepare_silhouettes(masks, cameras, centre_mm, factors=C.PYRAMID, cache=None
                 gxp, gyp = p[:, 0] + x0, p[:, 1] + y0
                 p = p[(gxp > 0) & (gyp > 0) & (gxp < fg_shape[1] - 1) & (gyp < fg_shape[0] - 1)]
             if len(p):
-                keep = np.unique(np.linspace(0, len(p) - 1, min(n_keep, len(p))).astype(np.int64))
-                p = p[keep]
+                if len(p) > n_keep > 1:  # n_keep evenly spaced: np.linspace's own arithmetic, whose
+                    keep = np.arange(n_keep, dtype=np.float64)  # steps exceed 1 (no repeat to drop)
+                    keep *= (len(p) - 1.0) / (n_keep - 1)
+                    keep[-1] = len(p) - 1
+                    p = p[keep.astype(np.int64)]
+                elif n_keep < 1:
+                    p = p[:0]
+                elif n_keep == 1:
+                    p = p[:1]
                 n = -_smoothed_gradient(crop, p[:, 0].astype(np.int64), p[:, 1].astype(np.int64))
                 nn = np.sqrt(n[:, 0] * n[:, 0] + n[:, 1] * n[:, 1])
                 good = nn > 1e-6
