@@ -10,8 +10,8 @@ import sys
 
 import pytest
 
-from tests.helpers import ROOT
 from tests.engine.test_runtime import INHERITED
+from tests.helpers import ROOT
 
 CODE = """
 import hashlib, sys

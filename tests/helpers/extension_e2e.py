@@ -18,7 +18,8 @@ ZIP = sys.argv[1]
 START = json.loads(sys.argv[2])
 MOD = "bl_ext.user_default.handhull"
 out = {}
-out["preinstalled"] = [m for m in ("numba", "llvmlite", "cv2", "threadpoolctl") if importlib.util.find_spec(m) is not None]
+BUNDLED = ("numba", "llvmlite", "cv2", "threadpoolctl")
+out["preinstalled"] = [m for m in BUNDLED if importlib.util.find_spec(m) is not None]
 
 import bpy  # noqa: E402
 
