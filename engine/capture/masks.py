@@ -37,13 +37,16 @@ def read_mask(path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise MaskError(f"mask {path} not found")
-    if path.suffix.lower() == ".png":  # the engine's one-bit masks: decoded here, the rule's 0/255
+    if path.suffix.lower() == ".png":  # read once: one-bit masks decoded here, the rest by OpenCV
         try:
-            out = decode_bilevel(path.read_bytes())
+            data = path.read_bytes()
         except OSError:
-            out = None  # unreadable now: OpenCV's reading says so as before
+            data = b""  # unreadable now: reported as an unreadable image
+        out = decode_bilevel(data) if data else None
         if out is not None:
             return out
+        buf = np.frombuffer(data, np.uint8)
+        return _as_mask(cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None, path)
     return _as_mask(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), path)
 
 

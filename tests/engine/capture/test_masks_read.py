@@ -57,6 +57,24 @@ def test_decode_refusals(tmp_path):
         M.decode_mask(cv2.imencode(".png", flat)[1], "flat")
 
 
+def test_a_png_file_is_read_once_and_an_empty_one_refused(tmp_path, monkeypatch):
+    """A PNG that is not the engine's one-bit kind (8-bit gray here) is decoded from the one read
+    of its bytes, never opened again by OpenCV; an empty file is an unreadable image."""
+    img = _images(np.random.default_rng(5))["gray"]
+    path = tmp_path / "gray.png"
+    assert cv2.imwrite(str(path), img)
+    want = _plain(cv2.imread(str(path), cv2.IMREAD_UNCHANGED))
+
+    def no_second_open(*a, **k):
+        raise AssertionError("cv2.imread opened the file again")
+
+    monkeypatch.setattr(M.cv2, "imread", no_second_open)
+    np.testing.assert_array_equal(M.read_mask(path), want)
+    (tmp_path / "empty.png").write_bytes(b"")
+    with pytest.raises(MaskError, match="empty.png is not a readable image"):
+        M.read_mask(tmp_path / "empty.png")
+
+
 @pytest.mark.parametrize("threads", [1, 4])
 def test_read_masks_keeps_order_and_the_first_error(threads, tmp_path, monkeypatch):
     monkeypatch.setattr(M, "READ_THREADS", threads)
