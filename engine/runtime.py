@@ -98,8 +98,9 @@ def limit_blas() -> list:
         return []
     import threadpoolctl
 
-    threadpoolctl.threadpool_limits(limits=int(BLAS_THREADS), user_api="blas")
-    return [lib["num_threads"] for lib in threadpoolctl.threadpool_info() if lib["user_api"] == "blas"]
+    blas = threadpoolctl.ThreadpoolController().select(user_api="blas")  # the loaded libraries, found once
+    blas.limit(limits=int(BLAS_THREADS))
+    return [lib.num_threads for lib in blas.lib_controllers]  # read back from each library
 
 
 configure()
