@@ -10,9 +10,9 @@ Subject kinds (:data:`SUBJECT_KINDS`; pose j of every kind but ``rig`` uses the 
 hand, so rows of one seed differ only by what the kind adds):
 
 * ``rig``: the rig's own capsule hand (189 mm, no forearm), the reference row;
-* ``proportions``: ``random_subject(SUBJECT_SEED_STRIDE * seed + j)``: hand length 160-210 mm,
-  segments x U(0.90, 1.10), thickness x U(0.85, 1.15), palm width x U(0.92, 1.08); capsules, no
-  forearm;
+* ``proportions``: ``random_subject(SUBJECT_SEED_STRIDE * seed + j)``: the rig scaled to a hand
+  length of 160-210 mm, then segments x U(0.90, 1.10) (measured 157-212 mm), thickness
+  x U(0.85, 1.15), palm width x U(0.92, 1.08); capsules, no forearm;
 * ``forearm``: the same hand with its forearm running out of the picture;
 * ``organic``: the same hand as a blended organic surface (webbing, fleshy joints, palm pad,
   thenar bulge), with its forearm;

@@ -3,9 +3,11 @@
 A fit scored on silhouettes of the very surface it fits says little about a person. A
 :class:`Subject` differs from the rig in three documented ways, each optional:
 
-- **proportions** (:func:`random_subject`): hand length 160-210 mm; every finger segment's
-  length x U(0.90, 1.10); every digit's thickness x U(0.85, 1.15) (one factor per digit, times
-  U(0.97, 1.03) per link); palm width (the x of the metacarpal bases) x U(0.92, 1.08);
+- **proportions** (:func:`random_subject`): the rig scaled to a hand length of 160-210 mm, then
+  every finger segment's length x U(0.90, 1.10) (so the subject's measured length, wrist crease to
+  middle fingertip, moves with its middle finger's: 157-212 mm over seeds 0-59); every digit's
+  thickness x U(0.85, 1.15) (one factor per digit, times U(0.97, 1.03) per link); palm width (the
+  x of the metacarpal bases) x U(0.92, 1.08);
 - **a forearm**: a tapered elliptic tube back along the hand's -Y for 2.2 hand lengths (about
   420 mm: it leaves the picture of the default layouts), half-width/half-thickness 27/17 mm at the
   wrist to 38/32 mm at the far end, turned by a wrist flexion (about the hand's X) and deviation
