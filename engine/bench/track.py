@@ -18,6 +18,7 @@ the frames flagged lost / recovered.
 
 from __future__ import annotations
 
+import hashlib
 import time
 
 import numpy as np
@@ -118,6 +119,8 @@ def run_bench_track(levels=LEVELS, n_frames=N_FRAMES, solver=None, solver_option
                 "residual_max": float(res.residual.max()),
                 "lost": int(res.lost.sum()),
                 "recovered": int(res.recovered.sum()),
+                # the poses' fingerprint: a speed change that claims bit-identical results shows it
+                "poses_sha": hashlib.sha256(np.ascontiguousarray(res.poses, np.float64)).hexdigest()[:12],
             }
         )
     return rows
@@ -132,7 +135,7 @@ def print_table(rows) -> None:
     head = (
         f"{'lvl':>3} {'vox mm':>6} {'fps':>6} {'read ms':>7} {'carve ms':>8} {'wait ms':>7} {'fit ms':>7} "
         f"{'err deg':>7} {'worst':>6} "
-        f"{'kp mm':>6} {'out max':>7} {'res max':>7} {'lost':>4} {'recov':>5}"
+        f"{'kp mm':>6} {'out max':>7} {'res max':>7} {'lost':>4} {'recov':>5} {'poses sha256':>12}"
     )
     print(head)
     print("-" * len(head))
@@ -141,5 +144,6 @@ def print_table(rows) -> None:
             f"{r['level']:>3} {r['voxel_mm']:>6g} {r['fps']:>6.1f} {r['decode_ms']:>7.1f} "
             f"{r['carve_ms']:>8.1f} {r['wait_ms']:>7.1f} "
             f"{r['fit_ms']:>7.1f} {r['err_deg']:>7.2f} {r['worst_deg']:>6.2f} {r['kp_mm']:>6.2f} "
-            f"{100 * r['outside_max']:>6.2f}% {r['residual_max']:>7.3f} {r['lost']:>4} {r['recovered']:>5}"
+            f"{100 * r['outside_max']:>6.2f}% {r['residual_max']:>7.3f} {r['lost']:>4} {r['recovered']:>5} "
+            f"{r['poses_sha']:>12}"
         )

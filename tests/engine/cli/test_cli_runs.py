@@ -227,6 +227,10 @@ def test_bench_track(monkeypatch, capsys):
     assert err <= 0.8 * err0 and err <= 1.5 and worst <= 3.0, row
     assert kp <= 0.25 * kp0 and kp <= 2.0, row
     assert lost == 0 and recovered == 0
+    # the poses' fingerprint: the sha256 of the tracked poses, the same on a second run (determinism)
+    sha = row[14]
+    assert len(sha) == 12 and int(sha, 16) >= 0
+    assert bench_track.run_bench_track()[0]["poses_sha"] == sha
 
 
 def test_bench_accuracy_smallest_run(tmp_path, capsys):
