@@ -201,6 +201,19 @@ HAND_TRY, HAND_ITERS = 3, 8
 #: coarse objective is within TURN_KEEP times the kept fit's (a turn of a right orientation
 #: scores several times worse).
 TURN_KEEP = 1.5
+#: The widened search's flip search (its step 0d, a rig without a forearm; engine/solvers/lm/widen.py
+#: ``_flip_search``): the kept fit, its fingers as they were and as a fist (SEARCH_FIST), turned by
+#: every rotation of the search's fixed set (SEARCH_DIRECTIONS x SEARCH_ROLLS, taken in the hand's
+#: own frame) at least SEARCH_SEPARATION_DEG from it; per finger start the FLIP_SCORED best-scored
+#: get FLIP_GLOBAL_ITERS coarse LM iterations on the global DOFs alone, the FLIP_TRY best distinct
+#: of those SEARCH_ALL_ITERS more on everything, and the best of these the finger search if within
+#: TURN_KEEP of the kept fit. Fists turned over about an oblique axis (training seeds 7 and 11,
+#: the rig's and other hands, natural poses 6 and 15: 87-168 deg off, no candidate of the search
+#: within 46 deg): the pose's score alone ranks the right orientation 1st-82nd of the 140, two
+#: global iterations 2nd-29th. The screening's iterations (at most 2 x FLIP_SCORED x
+#: FLIP_GLOBAL_ITERS + FLIP_TRY x SEARCH_ALL_ITERS, at the coarsest level) are added to the
+#: widening's budget, within ``max_iter``.
+FLIP_SCORED, FLIP_GLOBAL_ITERS, FLIP_TRY = 64, 2, 3
 #: The widened search's further orientations (its step 2) get the finger search only when their
 #: short coarse fit's objective is within ORIENT_KEEP times the kept fit's at the same stage.
 ORIENT_KEEP = 2.0

@@ -238,10 +238,14 @@ class GlobalSearch:
     def _turned(self, q, axis):
         """``q`` with the hand turned 180 deg about its root's ``axis`` through its vertex centroid."""
         frames = forward_nb(self.rig, q, self.base)
+        u = frames[0, :3, axis] / np.linalg.norm(frames[0, :3, axis])
+        return self._rotated(q, 2.0 * np.outer(u, u) - np.eye(3))  # rotation by pi about u
+
+    def _rotated(self, q, A):
+        """``q`` with the hand turned by the world rotation ``A`` (3, 3) about its vertex centroid."""
+        frames = forward_nb(self.rig, q, self.base)
         v = pose_points_nb(frames, self.surface.local, self._vlink)
         c = v[hand_vertices(self.rig, self.surface)].mean(axis=0)  # the hand's, not the arm's
-        u = frames[0, :3, axis] / np.linalg.norm(frames[0, :3, axis])
-        A = 2.0 * np.outer(u, u) - np.eye(3)  # rotation by pi about u
         M = frames[0].copy()
         M[:3, :3] = A @ M[:3, :3]
         M[:3, 3] = A @ (M[:3, 3] - c) + c

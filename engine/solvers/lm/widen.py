@@ -29,6 +29,18 @@ WIDEN_MIN_ITERS, never past the fit's ``max_iter``), tries in order:
    gets the finger search only if its coarse objective is within TURN_KEEP times the kept fit's
    (a right orientation's turns score several times worse, so this costs about 30 coarse LM
    iterations when it finds nothing);
+0d. *the hand turned over about an oblique axis* (a rig without a forearm, and only while the
+   best fit still looks lost after 0b): fists turned over about an axis between the hand's own
+   (training seeds 7 and 11, the rig's and other hands, natural poses 6 and 15: 87-168 deg off,
+   no candidate of the normal search within 46 deg), which no turn of 0b reaches. The kept fit,
+   its fingers as they were and as a fist, is turned by every rotation of the search's fixed set
+   at least SEARCH_SEPARATION_DEG from it (in the hand's own frame, about the hand's centroid);
+   per finger start the FLIP_SCORED best-scored get FLIP_GLOBAL_ITERS coarse iterations on the
+   global DOFs, the FLIP_TRY best distinct the search's short fit on everything, and the best of
+   those the finger search if within TURN_KEEP of the kept fit. The pose's score alone ranks the
+   right orientation anywhere from 1st to 82nd of 140; two global iterations 2nd-29th. Its
+   screening's iterations are added to the budget (within ``max_iter``), so that the later
+   attempts keep theirs;
 0c. *with a forearm and misplaced, the fingers curled alike at the other orientations*: the normal search's
    finger search ran on up to FINGER_CANDIDATES orientations; at each one more than
    SEARCH_SEPARATION_DEG from the kept fit's, the fingers curled alike as in 0a (without the
@@ -88,14 +100,27 @@ import numpy as np
 from ...model.kinematics import forward_nb, pose_points_nb
 from ...model.rig import Rig
 from ...model.rotations import angle_between_deg, set_root
+from ...model.shapes import SEARCH_FIST, apply_shape
 from . import config as C
 from .lost import concentrated, lost_measures, suspect, verdict
+from .search import search_rotations
 
 #: The slides along the forearm (module doc, step 0a): the kept fit moved this far (mm) towards the
 #: fingers along its own forearm's axis, its fingers curled alike (one of HAND_CURLS for every
 #: finger) or left as they were, whichever scores best. Training seed 7, forearm natural poses 4 and
 #: 15 (fists found 38 and 34 mm up the arm): slid 30-45 mm they refine to the hand, 15 mm does not.
 ARM_SLIDES_MM = (25.0, 45.0)
+
+
+_FLIP_ROTATIONS = []
+
+
+def flip_rotations() -> list:
+    """The flip search's rotations (module doc, step 0d): the search's fixed set (SEARCH_DIRECTIONS
+    x SEARCH_ROLLS), built once."""
+    if not _FLIP_ROTATIONS:
+        _FLIP_ROTATIONS.extend(search_rotations(C.SEARCH_DIRECTIONS, C.SEARCH_ROLLS))
+    return _FLIP_ROTATIONS
 
 
 def hand_hypotheses(rig: Rig):
@@ -156,11 +181,12 @@ class Widening:
             return True
         return best[4] and not new[4] and new[0] <= (1.0 + C.ACCEPT_MARGIN) * best[0]
 
-    def _within(self, gen, limit):
+    def _within(self, gen):
         """Generator: drive ``gen`` (yielding as it does) until it returns, -> (True, its value),
-        or until the iteration count reaches ``limit``, -> (False, None)."""
+        or until the iteration count reaches the widening's budget (``_widen_limit``), -> (False,
+        None)."""
         while True:
-            if self.iteration >= limit:
+            if self.iteration >= self._widen_limit:
                 gen.close()
                 return False, None
             try:
@@ -223,6 +249,45 @@ class Widening:
             return None
         _, q3 = yield from self._finger_search(best[1], best[0], stage, s=s, gate=self._gate)
         return q3
+
+    def _flip_search(self, q, stage, s):
+        """Generator: the kept fit ``q`` turned by every rotation of the search's fixed set at
+        least SEARCH_SEPARATION_DEG from it, with its own fingers and with a fist's (module doc,
+        step 0d; FLIP_SCORED, FLIP_GLOBAL_ITERS, FLIP_TRY); the best gets the finger search if its
+        coarse objective is within TURN_KEEP times the kept fit's at ``stage``. Adds its screening's
+        iterations to the widening's budget. Returns the pose it ends at, or None."""
+        n_try = 2 * C.FLIP_SCORED * C.FLIP_GLOBAL_ITERS + C.FLIP_TRY * C.SEARCH_ALL_ITERS
+        self._widen_limit = min(self._widen_limit + n_try, self.max_iter - 1)
+        c_kept = self._normal_equations(q, s, stage)[0]
+        rots = [A for A in flip_rotations() if angle_between_deg(np.eye(3), A) >= C.SEARCH_SEPARATION_DEG]
+        fist = self.rig.clamp(apply_shape(self.rig, q, SEARCH_FIST))
+        screened = []
+        for qf in (q, fist):
+            R0 = forward_nb(self.rig, qf, self.base)[0, :3, :3]
+            scored = []
+            for A in rots:  # A in the hand's own frame: the world turn R0 A R0^T
+                q2 = self._rotated(qf, R0 @ A @ R0.T)
+                scored.append((self._pose_cost(q2, stage, s), len(scored), q2))
+            scored.sort(key=lambda t: (t[0], t[1]))
+            for _, _, q2 in scored[: C.FLIP_SCORED]:
+                c, q3, _ = yield from self._short_fit(q2, stage, held_iters=C.FLIP_GLOBAL_ITERS, iters=0, s=s)
+                screened.append((c, len(screened), q3))
+        screened.sort(key=lambda t: (t[0], t[1]))
+        best, seen = None, []
+        for _, _, q2 in screened:
+            if len(seen) >= C.FLIP_TRY:
+                break
+            R = forward_nb(self.rig, q2, self.base)[0, :3, :3]
+            if any(angle_between_deg(Rk, R) < C.SEARCH_SEPARATION_DEG for Rk in seen):
+                continue
+            seen.append(R)
+            c, q3, _ = yield from self._short_fit(q2, stage, iters=C.SEARCH_ALL_ITERS, s=s)
+            if best is None or c < best[0]:
+                best = (c, q3)
+        if best is None or best[0] > C.TURN_KEEP * c_kept:
+            return None
+        _, q4 = yield from self._finger_search(best[1], best[0], stage, s=s, gate=self._gate)
+        return q4
 
     def _polish(self, k):
         """Generator: the finger search at stage ``k`` from the track's pose, refined from there;
@@ -294,6 +359,8 @@ class Widening:
             for mm in ARM_SLIDES_MM:
                 yield self._slide_start(kept, axis, mm, st, s), k, False
         yield self._turn_search(kept, self._search_stage, s), 0, False
+        if not self.rig.has_forearm and self._widen_best[4]:  # still lost: turned over obliquely
+            yield self._flip_search(kept, self._search_stage, s), 0, False
         if axis is not None:  # ... or turned: the fingers curled alike at every other
             R_kept = forward_nb(self.rig, kept, self.base)[0, :3, :3]  # orientation the normal
             for q in getattr(self, "_search_fingered", []):  # search's finger search ran on
@@ -325,7 +392,7 @@ class Widening:
         """Generator: the widened search (module doc) from the normal path's refined fit, whose
         final objective is ``cost``. Leaves the best fit found on the track."""
         used = self.iteration
-        limit = min(used + max(C.WIDEN_MIN_ITERS, int(C.WIDEN_FACTOR * used)), self.max_iter - 1)
+        self._widen_limit = min(used + max(C.WIDEN_MIN_ITERS, int(C.WIDEN_FACTOR * used)), self.max_iter - 1)
         best = (cost, self._q.copy(), self._s, self.converged, True)  # it looked lost
         self.widened = True
         self._widen_best = best  # what the attempts that start from the best so far read
@@ -333,13 +400,13 @@ class Widening:
         for start, k, further in self._attempts():
             if further and not best[4]:
                 break  # the joint hypotheses ran from a fit that no longer looks lost: found
-            ok, q = yield from self._within(start, limit)
+            ok, q = yield from self._within(start)
             if not ok:
                 break
             if q is None:  # an attempt that found nothing worth refining (no turn came near)
                 continue
             self._begin_track(q, best[2])
-            ok, c = yield from self._within(self._refine(k), limit)
+            ok, c = yield from self._within(self._refine(k))
             if not ok:
                 break
             new = (c, self._q.copy(), self._s, self.converged)
@@ -355,7 +422,7 @@ class Widening:
         if polish:
             k = max(len(self.stages) - 2, 0)
             self._begin_track(best[1], best[2])
-            ok, c = yield from self._within(self._polish(k), limit)
+            ok, c = yield from self._within(self._polish(k))
             if ok and c < best[0]:
                 best = (c, self._q.copy(), self._s, self.converged, False)
         self._begin_track(best[1], best[2])
