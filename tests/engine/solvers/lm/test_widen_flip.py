@@ -1,0 +1,44 @@
+"""The widened search's flip search (engine/solvers/lm/widen.py, step 0d; issue 12, section 3: a
+fit from rest finds the pose or says that it did not), on a pose of the subject rows as ``bench
+accuracy --subjects rig --forearm auto --inits rest --seed 7`` fits it: 8 cameras 640x480, level
+8, 1 px of outline noise, the rig's own hand.
+
+Pose 6 of that run (training seed 7, a natural fist; never the held-out seed): the normal path
+ends with the hand turned over about an oblique axis (167 deg off, finger mean error 20 deg, no
+candidate of the normal search within 46 deg of the truth), and before the flip search the fit was
+returned so (21 deg, flagged lost)."""
+
+import numpy as np
+import pytest
+
+from engine.bench import subjects as B
+from engine.cameras.camera import make_layout
+from engine.model.kinematics import forward_nb
+from engine.model.rotations import angle_between_deg
+from engine.model.surface import build_surface
+from engine.solvers import make_fit, run_to_end
+
+CAMS = make_layout("sphere", 8, 500.0, 640, 480)
+
+
+@pytest.fixture(scope="module")
+def rig_7_6():
+    cls, index = B.pose_plan(7)[6]
+    subject, q, wrist, masks, hull = B.pose_scene("rig", 7, 6, cls, index, CAMS)
+    rig = B._default_model(subject, False)  # the rig's hand has no forearm: auto leaves it off
+    f = make_fit(hull, rig, surface=build_surface(rig), masks=masks, cameras=CAMS)
+    res = run_to_end(f)
+    return rig, q, f, res
+
+
+def test_a_fist_turned_over_about_an_oblique_axis_is_found(rig_7_6):
+    rig, q, f, res = rig_7_6
+    finger = [k for k in range(rig.n_dofs) if rig.dof_link[k] != 0]
+    used, cost0, q0 = f._widen_from
+    R_true = forward_nb(rig, q, f.base)[0, :3, :3]
+    assert angle_between_deg(R_true, forward_nb(rig, q0, f.base)[0, :3, :3]) > 90.0  # turned over
+    assert np.abs(q0[finger] - q[finger]).mean() > 10.0  # the normal path's fit was wrong
+    err = np.abs(res.pose[finger] - q[finger]).mean()
+    assert err < 10.0, err  # 21 deg before the flip search
+    assert angle_between_deg(R_true, forward_nb(rig, res.pose, f.base)[0, :3, :3]) < 15.0
+    assert res.cost < cost0
