@@ -257,6 +257,7 @@ class Widening:
         coarse objective is within TURN_KEEP times the kept fit's at ``stage``. Adds its screening's
         iterations to the widening's budget. Returns the pose it ends at, or None."""
         n_try = 2 * C.FLIP_SCORED * C.FLIP_GLOBAL_ITERS + C.FLIP_TRY * C.SEARCH_ALL_ITERS
+        self._widen_extra += n_try  # the budget's growth (the widening's tests read it)
         self._widen_limit = min(self._widen_limit + n_try, self.max_iter - 1)
         c_kept = self._normal_equations(q, s, stage)[0]
         rots = [A for A in flip_rotations() if angle_between_deg(np.eye(3), A) >= C.SEARCH_SEPARATION_DEG]
@@ -393,6 +394,7 @@ class Widening:
         final objective is ``cost``. Leaves the best fit found on the track."""
         used = self.iteration
         self._widen_limit = min(used + max(C.WIDEN_MIN_ITERS, int(C.WIDEN_FACTOR * used)), self.max_iter - 1)
+        self._widen_extra = 0  # iterations the flip search added to that budget
         best = (cost, self._q.copy(), self._s, self.converged, True)  # it looked lost
         self.widened = True
         self._widen_best = best  # what the attempts that start from the best so far read

@@ -128,14 +128,17 @@ def test_a_generated_hand_with_mask_noise_is_not_flagged(organic, forearm, arm_r
 
 def test_the_widening_keeps_to_its_budget_and_never_returns_worse(fist_scene, monkeypatch):
     # the search cut to its first candidate (every coarse objective passes the gate): the fit
-    # ends lost after a short normal path, and the widening gets WIDEN_FACTOR times that at most
+    # ends lost after a short normal path, and the widening gets WIDEN_FACTOR times that at most,
+    # plus the flip search's screening when it ran (its step 0d: 2 x 64 x 2 + 3 x 8 iterations)
     q, masks, hull = fist_scene
     monkeypatch.setattr(config, "SEARCH_GATE", 1e9)
     job = make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS)
     res = run_to_end(job)
     used, cost, _ = job._widen_from
     assert res.widened
-    budget = max(config.WIDEN_MIN_ITERS, config.WIDEN_FACTOR * used)
+    flip = 2 * config.FLIP_SCORED * config.FLIP_GLOBAL_ITERS + config.FLIP_TRY * config.SEARCH_ALL_ITERS
+    assert job._widen_extra in (0, flip)
+    budget = max(config.WIDEN_MIN_ITERS, config.WIDEN_FACTOR * used) + job._widen_extra
     assert used < res.iterations <= used + budget + slack.SLACK_ITERS_REST  # then the slack's stage
     assert res.cost <= cost
     cut = run_to_end(make_fit(hull, RIG, surface=SURF, masks=masks, cameras=CAMS, max_iter=used + 20))
