@@ -241,6 +241,19 @@ class GlobalSearch:
         u = frames[0, :3, axis] / np.linalg.norm(frames[0, :3, axis])
         return self._rotated(q, 2.0 * np.outer(u, u) - np.eye(3))  # rotation by pi about u
 
+    def _distinct(self, ranked, limit, seen):
+        """Yield (c, q) of ``ranked`` ((c, tie-break, q), best first) whose root orientation is at
+        least SEARCH_SEPARATION_DEG from every one in ``seen`` (a list of (3, 3), appended to),
+        until ``seen`` holds ``limit``."""
+        for c, _, q in ranked:
+            if len(seen) >= limit:
+                return
+            R = forward_nb(self.rig, q, self.base)[0, :3, :3]
+            if any(angle_between_deg(Rk, R) < C.SEARCH_SEPARATION_DEG for Rk in seen):
+                continue
+            seen.append(R)
+            yield c, q
+
     def _rotated(self, q, A):
         """``q`` with the hand turned by the world rotation ``A`` (3, 3) about its vertex centroid."""
         frames = forward_nb(self.rig, q, self.base)
@@ -377,13 +390,8 @@ class GlobalSearch:
             if self._good(c):
                 return q
         if self._gate is not None:  # the orientation may be right and some fingers wrong
-            for c, _, q in sorted(finals, key=lambda t: (t[0], t[1])):
-                if len(tried) >= C.FINGER_CANDIDATES:
-                    break
-                Rq = forward_nb(self.rig, q, self.base)[0, :3, :3]
-                if any(angle_between_deg(Rk, Rq) < C.SEARCH_SEPARATION_DEG for Rk in tried):
-                    continue
-                tried.append(Rq)
+            ranked = sorted(finals, key=lambda t: (t[0], t[1]))
+            for c, q in self._distinct(ranked, C.FINGER_CANDIDATES, tried):
                 c, q = yield from self._finger_search(q, c, stage, gate=self._gate)
                 finals.append((c, len(finals), q))
                 self._search_fingered.append(q)

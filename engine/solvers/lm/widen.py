@@ -274,14 +274,8 @@ class Widening:
                 c, q3, _ = yield from self._short_fit(q2, stage, held_iters=C.FLIP_GLOBAL_ITERS, iters=0, s=s)
                 screened.append((c, len(screened), q3))
         screened.sort(key=lambda t: (t[0], t[1]))
-        best, seen = None, []
-        for _, _, q2 in screened:
-            if len(seen) >= C.FLIP_TRY:
-                break
-            R = forward_nb(self.rig, q2, self.base)[0, :3, :3]
-            if any(angle_between_deg(Rk, R) < C.SEARCH_SEPARATION_DEG for Rk in seen):
-                continue
-            seen.append(R)
+        best = None
+        for _, q2 in self._distinct(screened, C.FLIP_TRY, []):
             c, q3, _ = yield from self._short_fit(q2, stage, iters=C.SEARCH_ALL_ITERS, s=s)
             if best is None or c < best[0]:
                 best = (c, q3)
