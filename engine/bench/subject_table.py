@@ -171,7 +171,10 @@ def shape_errors(subject, rig, default_rig) -> dict:
         return 100.0 * np.abs(a.reshape(len(names), -1)[:, 0] / b.reshape(len(names), -1)[:, 0] - 1.0)
 
     le, th = rel(rig, "lengths"), rel(rig, "radius")
+    signed_le = np.array([rig.lengths[rig.link_index(n)] / t.lengths[t.link_index(n)] - 1.0 for n in names])
+    signed_th = np.array([rig.radius[rig.link_index(n), 0] / t.radius[t.link_index(n), 0] - 1.0 for n in names])
     return {
+        "links": {n: (100.0 * a, 100.0 * b) for n, a, b in zip(names, signed_le, signed_th)},
         "length_median_pct": float(np.median(le)),
         "length_max_pct": float(le.max()),
         "length_within_3pct": int((le <= 3.0).sum()),
@@ -207,9 +210,28 @@ def format_shape_table(shapes) -> str:
     for kind in dict.fromkeys(r["kind"] for r in shapes):
         rr = [r for r in shapes if r["kind"] == kind]
         if len(rr) > 1:
-            keys = [k for k in rr[0] if k not in ("kind", "subject", "forearm")]
+            keys = [k for k in rr[0] if k not in ("kind", "subject", "forearm", "links")]
             med = {k: float(np.median([r[k] for r in rr])) for k in keys}
             lines.append(line(kind, f"median of {len(rr)}", "", med))
+    return "\n".join(lines)
+
+
+def format_link_table(shapes) -> str:
+    """Per kind and link of the digits: the signed length error over the shape fits (mean and
+    median |error|, %) and the signed thickness error (mean, %): a bias shows as a mean of the
+    same sign on every subject."""
+    kinds = list(dict.fromkeys(r["kind"] for r in shapes if "links" in r))
+    lines = []
+    for kind in kinds:
+        rr = [r for r in shapes if r["kind"] == kind and "links" in r]
+        lines.append(f"shape links  {kind} ({len(rr)} fits): length % signed per fit | mean | med |err| | thickness % mean")
+        for n in rr[0]["links"]:
+            le = np.array([r["links"][n][0] for r in rr])
+            th = np.array([r["links"][n][1] for r in rr])
+            cells = " ".join(f"{v:+5.1f}" for v in le)
+            lines.append(
+                f"  {n:<12} {cells} | {le.mean():+5.1f} | {np.median(np.abs(le)):4.1f} | {th.mean():+5.1f}"
+            )
     return "\n".join(lines)
 
 
@@ -264,6 +286,13 @@ def write_outputs(rows, per_fit, out: Path, shapes=()) -> None:
     """``subjects.csv`` (the rows, :data:`COLUMNS`), ``subject_fits.csv`` (one line per fit) and,
     with shape fits, ``shapes.csv`` (:data:`SHAPE_COLUMNS`)."""
     out.mkdir(parents=True, exist_ok=True)
+    if any("links" in r for r in shapes):
+        with open(out / "shape_links.csv", "w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow(["kind", "subject", "forearm", "link", "length_pct", "thickness_pct"])
+            for r in shapes:
+                for n, (a, b) in r.get("links", {}).items():
+                    w.writerow([r["kind"], r["subject"], r["forearm"], n, round(a, 3), round(b, 3)])
     if shapes:
         with open(out / "shapes.csv", "w", newline="", encoding="utf-8") as fh:
             w = csv.DictWriter(fh, fieldnames=SHAPE_COLUMNS, extrasaction="ignore")

@@ -69,6 +69,7 @@ from .subject_table import (
     WRONG_DEG,
     fit_line,
     format_by_class,
+    format_link_table,
     format_shape_table,
     format_table,
     make_rows,
@@ -406,5 +407,6 @@ def run_subjects(
         print(format_by_class(per_fit))
         if shapes:
             print(format_shape_table(shapes))
+            print(format_link_table(shapes))
         print(f"total {time.perf_counter() - t_start:.0f} s (seed {seed})")
     return rows, per_fit

@@ -152,6 +152,35 @@ def test_shape_errors_are_against_the_subjects_own_capsules():
     assert len(text.splitlines()) == 4 and "median of 2" in text
 
 
+def test_the_shape_table_gives_each_links_signed_error(tmp_path):
+    """The per-link table of the shape fits (a bias shows as the same sign on every subject): a
+    shape whose middle phalanx of the middle finger is 5 % longer and whose little finger is 4 %
+    thicker than the subject's reads +5 and +4 there, 0 elsewhere, and lands in shape_links.csv."""
+    from engine.bench.subject_table import format_link_table, shape_errors, write_outputs
+    from engine.shape import HandShape
+
+    subject = B.make_subject_for("proportions", 0, 2)
+    seg = {k: v for k, v in subject.segment_scale.items() if k.split(".")[0] in S.DIGITS}
+    seg["middle.mid"] *= 1.05
+    th = {k: v for k, v in subject.thickness_scale.items() if k.split(".")[0] in S.DIGITS}
+    th["little"] = 1.04
+    e = shape_errors(
+        subject, HandShape(subject.rig.hand_length_mm, seg, th, subject.palm_width).rig(), subject.rig
+    )
+    links = e["links"]
+    assert len(links) == 19
+    for n, (le, te) in links.items():
+        assert le == pytest.approx(5.0 if n == "middle.mid" else 0.0, abs=1e-9), n
+        assert te == pytest.approx(4.0 if n.startswith("little.") else 0.0, abs=1e-9), n
+    rows = [{"kind": "proportions", "subject": subject.name, "forearm": False, "fit_s": 1.0, **e}] * 2
+    text = format_link_table(rows)
+    line = next(x for x in text.splitlines() if x.split()[0] == "middle.mid")
+    assert line.split("|")[1].strip() == "+5.0"
+    write_outputs([], [], tmp_path, rows)
+    csv_rows = (tmp_path / "shape_links.csv").read_text().splitlines()
+    assert len(csv_rows) == 1 + 2 * 19 and any(",middle.mid,5.0," in r for r in csv_rows)
+
+
 def test_a_forearm_fit_is_scored_on_the_hand_alone():
     sub = B.make_subject_for("forearm", 0, 0)
     q = make_pose(sub.rig, "open", 0, surface=build_surface(sub.rig))
