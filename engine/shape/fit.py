@@ -72,6 +72,15 @@ POSE_ITERS = 6
 #: fingertip is a pixel or two across and the coarse objective shortens it (the distal factors went
 #: to their lower bound, 15-17 % short, on training subjects); the finer levels set them.
 COARSE_HELD = (4,)
+#: Damping of a rejected shape step: the damping grows by LAMBDA_UP, at most STEP_TRIES steps per
+#: iteration, and never falls below LAMBDA_MIN. The objective along the lengths is nearly flat and
+#: its Gauss-Newton model poor (the poses refitted after a step, the rows kinked): after a run of
+#: accepted steps the damping was at its old floor (1e-7) and four tries growing it by 4 ended at
+#: 2.6e-5, still the undamped step, so the fit stopped where the first rejection came (on a
+#: training organic subject 0.3 % above the objective of its true lengths, 4-8 % off on 6 links).
+STEP_TRIES = 6
+LAMBDA_UP = 10.0
+LAMBDA_MIN = 1e-5
 #: Stop when an accepted step lowers the objective by less than this fraction.
 STOP_REL = 1e-4
 
@@ -446,15 +455,15 @@ def fit_shape(
             parts = _jacobian(shape, frames, x, factor)
             it += 1
             rel = 0.0
-            for _ in range(4):
+            for _ in range(STEP_TRIES):
                 x2 = _schur_step(shape, frames, parts, x, lam, prior, held)
                 q2, c2 = total(x2, factor)
                 if c2 < cost:
                     rel = (cost - c2) / max(cost, 1e-12)
                     x, frames.q, cost = x2, q2, c2
-                    lam = max(lam / 3.0, 1e-7)
+                    lam = max(lam / 3.0, LAMBDA_MIN)
                     break
-                lam *= 4.0
+                lam *= LAMBDA_UP
             if progress is not None:
                 progress(it, cost)
             if rel < STOP_REL:
