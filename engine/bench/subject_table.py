@@ -172,7 +172,9 @@ def shape_errors(subject, rig, default_rig) -> dict:
 
     le, th = rel(rig, "lengths"), rel(rig, "radius")
     signed_le = np.array([rig.lengths[rig.link_index(n)] / t.lengths[t.link_index(n)] - 1.0 for n in names])
-    signed_th = np.array([rig.radius[rig.link_index(n), 0] / t.radius[t.link_index(n), 0] - 1.0 for n in names])
+    signed_th = np.array(
+        [rig.radius[rig.link_index(n), 0] / t.radius[t.link_index(n), 0] - 1.0 for n in names]
+    )
     return {
         "links": {n: (100.0 * a, 100.0 * b) for n, a, b in zip(names, signed_le, signed_th)},
         "length_median_pct": float(np.median(le)),
@@ -224,7 +226,10 @@ def format_link_table(shapes) -> str:
     lines = []
     for kind in kinds:
         rr = [r for r in shapes if r["kind"] == kind and "links" in r]
-        lines.append(f"shape links  {kind} ({len(rr)} fits): length % signed per fit | mean | med |err| | thickness % mean")
+        lines.append(
+            f"shape links  {kind} ({len(rr)} fits): length % signed per fit | mean | med |err| "
+            "| thickness % mean"
+        )
         for n in rr[0]["links"]:
             le = np.array([r["links"][n][0] for r in rr])
             th = np.array([r["links"][n][1] for r in rr])
