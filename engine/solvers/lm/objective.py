@@ -480,7 +480,15 @@ class Objective:
         self.rig, self.surface = rig, surface
         self._nloc, self._chain, self._nchain = model_arrays(rig, surface, self.estimate_scale)
         self.__dict__.pop("_armcut", None)
-        self._cur = self._rows_key = self._rows_spare = None  # rows of the old model
+        self._cur = self._rows_key = None  # rows of the old model
+        self._free_spare_rows()
+
+    def _free_spare_rows(self):
+        """Forget the second row set's rows but keep its buffers (a 1-tuple: a free set). Dropping
+        the set leaked it: a set is lent until its fit is collected (``setup.row_buffers``), so the
+        shape fit, which changes the model of its frames' fits some 600 times, took 10-14 GB."""
+        spare = getattr(self, "_rows_spare", None)
+        self._rows_spare = None if spare is None else (spare[0],)
 
     def refine_from(self, q, factors=(1,), iters=6):
         """LM iterations from pose ``q`` at each prepared pyramid factor in turn (at most ``iters``

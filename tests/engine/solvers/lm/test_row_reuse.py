@@ -124,3 +124,26 @@ def test_row_buffers_of_ended_fits_are_reused_and_their_contents_never_read(scen
     job2, res2, measures2, _ = _fit(scene, **kw)
     assert {id(job2._rows["r"]), id(job2._rows_spare[0]["r"])} == ids  # taken again
     assert np.array_equal(res.pose, res2.pose) and res.cost == res2.cost and measures == measures2
+
+
+def test_a_reshaped_model_keeps_the_fits_two_row_sets(scene):
+    """``use_model`` (the shape fit changes its frames' model hundreds of times) forgets the rows
+    but keeps both buffer sets: before, every change lent a new set until the fit was collected
+    (10-14 GB over one shape fit). The refits after each change are those of a fit that never held
+    other rows: a fresh fit of the same model from the same pose."""
+    from engine.shape import HandShape, reshaped_surface
+
+    rig, surface, cams, masks, hull, q = scene
+    kw = {"search": "never", "history": False, "pyramid": (4, 2, 1), "tracking_iters": {4: 1, 2: 1, 1: 1}}
+    job = LMFit(hull, rig, init=q, surface=surface, masks=masks, cameras=cams, **kw)
+    job.refine_from(q, (1,), 2)
+    sets = {id(job._rows["r"]), id(job._rows_spare[0]["r"])}
+    for f in (1.03, 0.97, 1.05):
+        new = HandShape(rig.hand_length_mm, {"index.prox": f}).rig()
+        job.use_model(new, reshaped_surface(rig, surface, new))
+        p1, c1 = job.refine_from(q, (1,), 2)
+        assert {id(job._rows["r"]), id(job._rows_spare[0]["r"])} == sets  # no set taken anew
+        fresh = LMFit(hull, rig, init=q, surface=surface, masks=masks, cameras=cams, **kw)
+        fresh.use_model(new, reshaped_surface(rig, surface, new))
+        p2, c2 = fresh.refine_from(q, (1,), 2)
+        assert np.array_equal(p1, p2) and c1 == c2
