@@ -471,24 +471,16 @@ class Objective:
         links, other lengths and radii), keeping the prepared observations."""
         from .prepare import model_arrays
 
-        if (
-            rig.dof_names != self.rig.dof_names
-            or surface.n_vertices != self.surface.n_vertices
-            or not np.array_equal(surface.link, self.surface.link)
-        ):
+        same = rig.dof_names == self.rig.dof_names and surface.n_vertices == self.surface.n_vertices
+        if not (same and np.array_equal(surface.link, self.surface.link)):
             raise ValueError("use_model: the model must have the same DOFs and vertex links")
         self.rig, self.surface = rig, surface
         self._nloc, self._chain, self._nchain = model_arrays(rig, surface, self.estimate_scale)
         self.__dict__.pop("_armcut", None)
-        self._cur = self._rows_key = None  # rows of the old model
-        self._free_spare_rows()
-
-    def _free_spare_rows(self):
-        """Forget the second row set's rows but keep its buffers (a 1-tuple: a free set). Dropping
-        the set leaked it: a set is lent until its fit is collected (``setup.row_buffers``), so the
-        shape fit, which changes the model of its frames' fits some 600 times, took 10-14 GB."""
-        spare = getattr(self, "_rows_spare", None)
-        self._rows_spare = None if spare is None else (spare[0],)
+        # the old model's rows forgotten, the second set's buffers kept (a 1-tuple: a free set; a set
+        # is lent till its fit is collected: dropping it took 10-14 GB over one shape fit)
+        self._cur = self._rows_key = None
+        self._rows_spare = (s := getattr(self, "_rows_spare", None)) and (s[0],)
 
     def refine_from(self, q, factors=(1,), iters=6):
         """LM iterations from pose ``q`` at each prepared pyramid factor in turn (at most ``iters``

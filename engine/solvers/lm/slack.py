@@ -228,8 +228,6 @@ class SlackStage:
         super().use_model(rig, surface)
         self.__dict__.pop("_slack_m", None)
         self._theta = None
-        self._rows_key = None  # the buffers hold the old model's rows
-        self._free_spare_rows()
 
     def _vertices(self, q, s):
         if self._theta is None:
