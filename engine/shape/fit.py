@@ -78,6 +78,9 @@ COARSE_HELD = (4,)
 #: accepted steps the damping was at its old floor (1e-7) and four tries growing it by 4 ended at
 #: 2.6e-5, still the undamped step, so the fit stopped where the first rejection came (on a
 #: training organic subject 0.3 % above the objective of its true lengths, 4-8 % off on 6 links).
+#: Measured against that rule (session 12, training seeds 5, 7, 11): the organic fits end a little
+#: lower (4 of 6, e.g. 1.658 -> 1.656 mm^2), the capsule fits where they did; lengths and poses
+#: about the same (organic: 55 against 56 of 114 links beyond 3 %).
 STEP_TRIES = 6
 LAMBDA_UP = 10.0
 LAMBDA_MIN = 1e-5
