@@ -327,6 +327,7 @@ def carve(
     chunk: int = CHUNK_PARENTS,
     parallel_min: int = PARALLEL_MIN_PARENTS,
     affine_max_px: float = DEFAULT_AFFINE_MAX_PX,
+    certify: bool = True,
 ) -> Hull:
     """Carve the visual hull of silhouettes with an octree.
 
@@ -376,6 +377,8 @@ def carve(
         or not 0.0 <= affine_max_px <= 1.0
     ):
         raise HullError(f"affine_max_px must be a number from 0 to 1 px, got {affine_max_px!r}")
+    if not isinstance(certify, (bool, np.bool_)):
+        raise HullError(f"certify must be True or False, got {certify!r}")
     level = int(level)
     root_edge_mm = float(root_edge_mm)
     if not isinstance(masks, (list, tuple)):
@@ -404,6 +407,7 @@ def carve(
             max(float(pad_px), FULL_PAD_PX),
             NEAR_MM,
             float(affine_max_px),
+            bool(certify),
             level,
             int(chunk),
             int(parallel_min),

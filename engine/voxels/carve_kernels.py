@@ -235,6 +235,10 @@ FAST_MIN_ALIVE = 4
 #: finest two levels are affine and those of the coarse ones (a few thousand nodes) exact
 #: (1/8 px left most of level 7 exact, and the finest level of a level-7 carve slower than exact).
 AFFINE_MAX_PX = 0.25
+#: Largest bound (px) on the third-order rest for which :func:`_second_order_lattice`'s boxes
+#: are certified (:func:`_certified_state`) instead of projecting the corners: about 2e-4 px for
+#: 2 mm children at 500 mm, 8 times more per coarser level.
+SECOND_ORDER_MAX_PX = 0.02
 #: Added to the affine bound (px): covers the rounding of the affine arithmetic in float64
 #: (about 1e-12 px at these magnitudes) many times over.
 AFFINE_SLACK_PX = 1e-7
@@ -262,6 +266,17 @@ def _pinhole_lattice(x0, y0, z0, e00, e01, e02, e10, e11, e12, e20, e21, e22, fx
                 yn = (y0 + lx * e01 + ly * e11 + lz * e21) * iz
                 us[n] = fx * xn + cx
                 vs[n] = fy * yn + cy
+    _child_boxes(scratch)
+    return zmin
+
+
+@njit(cache=True, inline="always")
+def _child_boxes(scratch):
+    """The pixel boxes of a parent's 8 children from its 27 lattice points (u in scratch row 2,
+    v in row 3, n = lx + 3 ly + 9 lz): umin, umax, vmin, vmax of child k into rows 10, 11, 4, 5
+    at column k (rows 0, 1, 6 to 9 are work space)."""
+    us = scratch[2]
+    vs = scratch[3]
     # the boxes of the 8 children as separable min / max: along x (27 -> 18 points), y (-> 12),
     # z (-> 8); a min or max is exact, so the order does not change the result
     for lz in range(3):
@@ -287,7 +302,62 @@ def _pinhole_lattice(x0, y0, z0, e00, e01, e02, e10, e11, e12, e20, e21, e22, fx
         scratch[11, k] = max(scratch[1, k], scratch[1, k + 4])
         scratch[4, k] = min(scratch[8, k], scratch[8, k + 4])
         scratch[5, k] = max(scratch[9, k], scratch[9, k + 4])
-    return zmin
+
+
+@njit(cache=True, inline="always")
+def _second_order_lattice(E, base, intr, c, fi, fj, fk, near, scratch):
+    """A parent's children's boxes in pinhole view c from the second-order expansion of the
+    projection about the parent's centre M (its lowest lattice point (fi, fj, fk) in child edges
+    plus one child edge along each axis), without a division per point.
+
+    With the notation of :func:`_affine_frame` (t = d_z / Z_M, delta = (d_x - x_m d_z) / Z_M),
+    exactly x = x_m + delta / (1 + t) = x_m + delta (1 - t) + delta t^2 / (1 + t), so lattice
+    point n's pixel is u_m + du_n (1 - t_n) to within ``sum_a |du_a| T^2 / (1 - T)`` (T = zs /
+    Z_M; about 2e-4 px for 2 mm children at 500 mm, a hundred times less than the first-order
+    bound). The children's boxes of these points go into scratch rows 10, 11, 4, 5
+    (:func:`_child_boxes`); returns that bound plus AFFINE_SLACK_PX (the float64 rounding),
+    by which each box must be grown to hold the exact one, or -1 when some lattice point may lie
+    at or before the near plane."""
+    e00, e01, e02, e10, e11, e12, e20, e21, e22 = _edges(E, c)
+    xm = base[c, 0] + (fi + 1.0) * e00 + (fj + 1.0) * e10 + (fk + 1.0) * e20
+    ym = base[c, 1] + (fi + 1.0) * e01 + (fj + 1.0) * e11 + (fk + 1.0) * e21
+    zm = base[c, 2] + (fi + 1.0) * e02 + (fj + 1.0) * e12 + (fk + 1.0) * e22
+    zs = abs(e02) + abs(e12) + abs(e22)
+    if zm - zs <= near:
+        return -1.0
+    fx = intr[c, 0]
+    fy = intr[c, 1]
+    iz = 1.0 / zm
+    xn = xm * iz
+    yn = ym * iz
+    du0 = fx * (e00 - xn * e02) * iz
+    du1 = fx * (e10 - xn * e12) * iz
+    du2 = fx * (e20 - xn * e22) * iz
+    dv0 = fy * (e01 - yn * e02) * iz
+    dv1 = fy * (e11 - yn * e12) * iz
+    dv2 = fy * (e21 - yn * e22) * iz
+    t0 = e02 * iz
+    t1 = e12 * iz
+    t2 = e22 * iz
+    g = zs * iz
+    g = g * g / (1.0 - g)
+    rem = max(abs(du0) + abs(du1) + abs(du2), abs(dv0) + abs(dv1) + abs(dv2)) * g
+    um = fx * xn + intr[c, 2]
+    vm = fy * yn + intr[c, 3]
+    us = scratch[2]
+    vs = scratch[3]
+    for lz in range(3):
+        sz = lz - 1.0
+        for ly in range(3):
+            sy = ly - 1.0
+            for lx in range(3):
+                sx = lx - 1.0
+                n = lx + 3 * ly + 9 * lz
+                w = 1.0 - (sx * t0 + sy * t1 + sz * t2)
+                us[n] = um + (sx * du0 + sy * du1 + sz * du2) * w
+                vs[n] = vm + (sx * dv0 + sy * dv1 + sz * dv2) * w
+    _child_boxes(scratch)
+    return rem + AFFINE_SLACK_PX
 
 
 @njit(cache=True, inline="always")
@@ -383,6 +453,84 @@ def _affine_child(k, ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2):
     return ulo + su, uhi + su, vlo + sv, vhi + sv
 
 
+@njit(cache=True, inline="always")
+def _exact_child_box(k, x0, y0, z0, e00, e01, e02, e10, e11, e12, e20, e21, e22, fx, fy, cx, cy):
+    """(umin, umax, vmin, vmax) px of child k's 8 projected corners in a camera without
+    distortion, every corner in front (the caller knows): lattice point n = lx + 3 ly + 9 lz of
+    the parent whose lowest lattice point is (x0, y0, z0) in the camera's frame, with the
+    arithmetic of :func:`_pinhole_lattice` and :func:`_classify_block`'s general loop, so the
+    exact box bit for bit."""
+    umin = np.inf
+    umax = -np.inf
+    vmin = np.inf
+    vmax = -np.inf
+    n0 = CHILD_BASE[k]
+    for j in range(8):
+        n = n0 + CORNER_STEP[j]
+        lx = n % 3
+        ly = (n // 3) % 3
+        lz = n // 9
+        z = z0 + lx * e02 + ly * e12 + lz * e22
+        iz = 1.0 / z
+        xn = (x0 + lx * e00 + ly * e10 + lz * e20) * iz
+        yn = (y0 + lx * e01 + ly * e11 + lz * e21) * iz
+        u = fx * xn + cx
+        v = fy * yn + cy
+        umin = min(umin, u)
+        umax = max(umax, u)
+        vmin = min(vmin, v)
+        vmax = max(vmax, v)
+    return umin, umax, vmin, vmax
+
+
+@njit(cache=True, inline="always")
+def _certified_state(
+    r, k, umin, umax, vmin, vmax, shrink, E, base, intr, c, fi, fj, fk, sizes, sats, pad, pad_full
+):
+    """The exact corner box's state in pinhole view c of child k, given r, the state of its
+    affine box grown by the bound (umin..vmax, holding the exact box B), and ``shrink``, twice
+    the grown margin (the affine box shrunk by the bound, S, lies inside B).
+
+    The state of a box is monotone in the box: a larger box's EMPTY or FULL holds for every box
+    inside it (fewer pixels, all background or all foreground; still inside the image), and a
+    smaller box's PARTIAL for every box holding it (both kinds of pixel, or foreground and the
+    image border). So r EMPTY or FULL is B's state, and so is S's PARTIAL; only otherwise are
+    the 8 corners projected exactly (:func:`_exact_child_box`). Bit for bit the exact carve."""
+    if r != PARTIAL:
+        return r
+    if (
+        _rect_state(
+            umin + shrink, umax - shrink, vmin + shrink, vmax - shrink, pad, c, sizes, sats, pad, pad_full
+        )
+        == PARTIAL
+    ):
+        return PARTIAL
+    e00, e01, e02, e10, e11, e12, e20, e21, e22 = _edges(E, c)
+    x0 = base[c, 0] + fi * e00 + fj * e10 + fk * e20
+    y0 = base[c, 1] + fi * e01 + fj * e11 + fk * e21
+    z0 = base[c, 2] + fi * e02 + fj * e12 + fk * e22
+    bu0, bu1, bv0, bv1 = _exact_child_box(
+        k,
+        x0,
+        y0,
+        z0,
+        e00,
+        e01,
+        e02,
+        e10,
+        e11,
+        e12,
+        e20,
+        e21,
+        e22,
+        intr[c, 0],
+        intr[c, 1],
+        intr[c, 2],
+        intr[c, 3],
+    )
+    return _rect_state(bu0, bu1, bv0, bv1, pad, c, sizes, sats, pad, pad_full)
+
+
 @njit(cache=True)
 def _classify_block(
     p_lo,
@@ -400,6 +548,7 @@ def _classify_block(
     pad_full,
     near,
     affine_max,
+    certify,
     scratch,
     state,
     views_out,
@@ -456,6 +605,27 @@ def _classify_block(
                             k, ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2
                         )
                         r = _rect_state(umin, umax, vmin, vmax, pad, c, sizes, sats, pad, pad_full)
+                        if certify:
+                            r = _certified_state(
+                                r,
+                                k,
+                                umin,
+                                umax,
+                                vmin,
+                                vmax,
+                                2.0 * (bound + AFFINE_SLACK_PX),
+                                E,
+                                base,
+                                intr,
+                                c,
+                                fi,
+                                fj,
+                                fk,
+                                sizes,
+                                sats,
+                                pad,
+                                pad_full,
+                            )
                         if r == EMPTY:
                             state[q] = EMPTY
                             views_out[q] = 0
@@ -585,6 +755,7 @@ def _classify_leaves(
     pad_full,
     near,
     affine_max,
+    certify,
     scratch,
     state,
     views_out,
@@ -608,19 +779,65 @@ def _classify_leaves(
         for c in range(base.shape[0]):
             if ((pv >> c) & 1) == 0:
                 continue
-            bound, ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2 = _parent_affine(
-                E, base, intr, c, fi, fj, fk, near
-            )
-            if not 0.0 <= bound <= affine_max:
-                alive = -1
-                break
+            bound = -1.0
+            second = False  # boxes from _second_order_lattice, grown by ``grow``
+            grow = 0.0
+            if certify and affine_max > 0.0:
+                grow = _second_order_lattice(E, base, intr, c, fi, fj, fk, near, scratch)
+                second = 0.0 <= grow <= SECOND_ORDER_MAX_PX
+            elif affine_max > 0.0:
+                bound, ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2 = _parent_affine(
+                    E, base, intr, c, fi, fj, fk, near
+                )
+            affine = 0.0 <= bound <= affine_max
+            if not affine and not second:  # the exact boxes of the 27 projected lattice points
+                e00, e01, e02, e10, e11, e12, e20, e21, e22 = _edges(E, c)
+                zmin = _pinhole_lattice(
+                    base[c, 0] + fi * e00 + fj * e10 + fk * e20,
+                    base[c, 1] + fi * e01 + fj * e11 + fk * e21,
+                    base[c, 2] + fi * e02 + fj * e12 + fk * e22,
+                    e00,
+                    e01,
+                    e02,
+                    e10,
+                    e11,
+                    e12,
+                    e20,
+                    e21,
+                    e22,
+                    intr[c, 0],
+                    intr[c, 1],
+                    intr[c, 2],
+                    intr[c, 3],
+                    scratch,
+                )
+                if not zmin > near:  # a lattice point near the plane: _classify_block's rules
+                    alive = -1
+                    break
             h = sizes[c, 0]
             w = sizes[c, 1]
+            shrink = 2.0 * (bound + AFFINE_SLACK_PX)  # grown affine box -> shrunk one
+            if second:
+                shrink = 2.0 * grow
+            cert = certify and (affine or second)
             for k in range(8):
                 if ((alive >> k) & 1) == 0:
                     continue
                 nt += 1
-                umin, umax, vmin, vmax = _affine_child(k, ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2)
+                if affine:
+                    umin, umax, vmin, vmax = _affine_child(
+                        k, ulo, uhi, vlo, vhi, du0, du1, du2, dv0, dv1, dv2
+                    )
+                elif second:
+                    umin = scratch[10, k] - grow
+                    umax = scratch[11, k] + grow
+                    vmin = scratch[4, k] - grow
+                    vmax = scratch[5, k] + grow
+                else:
+                    umin = scratch[10, k]
+                    umax = scratch[11, k]
+                    vmin = scratch[4, k]
+                    vmax = scratch[5, k]
                 lo_x = umin - pad
                 hi_x = umax + pad
                 lo_y = vmin - pad
@@ -635,10 +852,64 @@ def _classify_leaves(
                     count = _count(c, r0, r1, c0, c1, sizes, sats)
                     none = count == 0
                     partial = not none and count != (c1 - c0 + 1) * (r1 - r0 + 1)
+                    if (
+                        cert
+                        and partial
+                        and (
+                            int(math.ceil(lo_x + shrink)) != c0
+                            or int(math.floor(hi_x - shrink)) != c1
+                            or int(math.ceil(lo_y + shrink)) != r0
+                            or int(math.floor(hi_y - shrink)) != r1
+                        )
+                    ):
+                        # the shrunk box's rectangle is another one: B's state may not be partial
+                        r = _certified_state(
+                            PARTIAL,
+                            k,
+                            umin,
+                            umax,
+                            vmin,
+                            vmax,
+                            shrink,
+                            E,
+                            base,
+                            intr,
+                            c,
+                            fi,
+                            fj,
+                            fk,
+                            sizes,
+                            sats,
+                            pad,
+                            pad_full,
+                        )
+                        none = r == EMPTY
+                        partial = r == PARTIAL
                     alive &= ~(int(none) << k)
                     part |= int(partial) << k
                     continue
                 r = _rect_state(umin, umax, vmin, vmax, pad, c, sizes, sats, pad, pad_full)
+                if cert:
+                    r = _certified_state(
+                        r,
+                        k,
+                        umin,
+                        umax,
+                        vmin,
+                        vmax,
+                        shrink,
+                        E,
+                        base,
+                        intr,
+                        c,
+                        fi,
+                        fj,
+                        fk,
+                        sizes,
+                        sats,
+                        pad,
+                        pad_full,
+                    )
                 if r == EMPTY:
                     alive &= ~(1 << k)
                 elif r == PARTIAL:
@@ -662,6 +933,7 @@ def _classify_leaves(
                 pad_full,
                 near,
                 affine_max,
+                certify,
                 scratch,
                 state,
                 views_out,
@@ -705,6 +977,7 @@ def _classify_children(
     pad_full,
     near,
     affine_max,
+    certify,
     leaves,
     chunk,
     state,
@@ -743,6 +1016,7 @@ def _classify_children(
                 pad_full,
                 near,
                 affine_max,
+                certify,
                 scratch,
                 state,
                 views_out,
@@ -765,6 +1039,7 @@ def _classify_children(
             pad_full,
             near,
             affine_max,
+            certify,
             scratch,
             state,
             views_out,
@@ -785,6 +1060,7 @@ def carve_octree(
     pad_full,
     near,
     affine_max,
+    certify,
     level,
     chunk,
     parallel_min,
@@ -835,7 +1111,7 @@ def carve_octree(
         views = np.empty(n, np.int64)
         ntests = np.empty(n, np.int32)
         E = E_all[lev]
-        leaves = lev == level and pinhole and affine_max > 0.0 and pad_full == pad
+        leaves = lev == level and pinhole and pad_full == pad
         if parents.shape[0] >= parallel_min:
             _classify_children(
                 parents,
@@ -851,6 +1127,7 @@ def carve_octree(
                 pad_full,
                 near,
                 affine_max,
+                certify,
                 leaves,
                 chunk,
                 state,
@@ -874,6 +1151,7 @@ def carve_octree(
                 pad_full,
                 near,
                 affine_max,
+                certify,
                 scratch,
                 state,
                 views,
@@ -896,6 +1174,7 @@ def carve_octree(
                 pad_full,
                 near,
                 affine_max,
+                certify,
                 scratch,
                 state,
                 views,

@@ -182,6 +182,58 @@ def test_affine_boxes_hold_the_exact_corner_boxes():
     )
 
 
+def test_second_order_boxes_bracket_the_exact_corner_boxes():
+    """_second_order_lattice's boxes grown by its bound hold the box of every child's 8 projected
+    corners and, shrunk by it, lie inside it (what _certified_state relies on); the bound is
+    tight to within a factor (the rest is third order: far below the first-order bound)."""
+    rng = np.random.default_rng(12)
+    scratch = np.empty((12, 27))
+    worst = 0.0
+    for _ in range(400):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        e = q * rng.uniform(0.05, 20.0)  # rows: child edges in the camera frame
+        zs = np.abs(e[:, 2]).sum()
+        m = np.array([rng.uniform(-300, 300), rng.uniform(-300, 300), rng.uniform(zs + 2.0, 900.0)])
+        intr = np.array([[rng.uniform(100, 2000), rng.uniform(100, 2000), 320.0, 240.0]])
+        p0 = m - e.sum(axis=0)  # the parent's min corner = lattice point (0, 0, 0): base, ijk 0
+        grow = carve_kernels._second_order_lattice(e[None], p0[None], intr, 0, 0.0, 0.0, 0.0, 1.0, scratch)
+        assert grow > 0.0
+        first = carve_kernels._affine_frame(*m, *e.ravel(), *intr[0], zs, 1.0)[0]
+        assert grow <= first + 1e-7
+        fx, fy, cx, cy = intr[0]
+        for k in range(8):
+            kk = np.array([k & 1, (k >> 1) & 1, (k >> 2) & 1])
+            corners = np.array([p0 + (kk + OFFSETS[j]) @ e for j in range(8)])
+            u = fx * corners[:, 0] / corners[:, 2] + cx
+            v = fy * corners[:, 1] / corners[:, 2] + cy
+            umin, umax, vmin, vmax = scratch[10, k], scratch[11, k], scratch[4, k], scratch[5, k]
+            assert umin - grow <= u.min() <= umin + grow and umax - grow <= u.max() <= umax + grow
+            assert vmin - grow <= v.min() <= vmin + grow and vmax - grow <= v.max() <= vmax + grow
+            worst = max(worst, abs(u.min() - umin) / grow, abs(v.max() - vmax) / grow)
+    assert 0.01 < worst <= 1.0
+    # a lattice point at or before the near plane: no boxes
+    e = np.eye(3) * 5.0
+    base = np.array([[-5.0, -5.0, 9.0]])  # centre at depth 14, lattice down to 9
+    assert carve_kernels._second_order_lattice(e[None], base, intr, 0, 0.0, 0.0, 0.0, 10.0, scratch) == -1.0
+
+
+@pytest.mark.parametrize("level", [6, 8])
+@pytest.mark.parametrize("partial", ["keep", "drop"])
+@pytest.mark.parametrize("pad", [0.5, 1.0, 2.0])
+def test_certified_carve_is_the_exact_one(hand, level, partial, pad):
+    """certify=True (the default): every answer of the fast boxes that the exact box might not
+    give is re-decided, so the carve is the exact one bit for bit, with the first-order affine
+    boxes (affine_max_px) as with the default second-order ones."""
+    cams, masks, _ = hand
+    exact = carve(masks, cams, level=level, partial=partial, pad_px=pad, affine_max_px=0.0)
+    for amax in (carve_kernels.AFFINE_MAX_PX, 1.0):
+        fast = carve(masks, cams, level=level, partial=partial, pad_px=pad, affine_max_px=amax)
+        assert np.array_equal(fast.node_ijk, exact.node_ijk)
+        assert np.array_equal(fast.node_state, exact.node_state)
+        assert np.array_equal(fast.ijk, exact.ijk)
+        assert fast.stats["camera_tests"] == exact.stats["camera_tests"]
+
+
 @pytest.mark.parametrize("level", [6, 8])
 @pytest.mark.parametrize("partial", ["keep", "drop"])
 def test_affine_hull_is_a_tight_superset_of_the_exact_one(hand, level, partial):
@@ -190,7 +242,9 @@ def test_affine_hull_is_a_tight_superset_of_the_exact_one(hand, level, partial):
     differ, by well under 1 %."""
     cams, masks, verts = hand
     exact = carve(masks, cams, level=level, partial=partial)
-    affine = carve(masks, cams, level=level, partial=partial, affine_max_px=carve_kernels.AFFINE_MAX_PX)
+    affine = carve(
+        masks, cams, level=level, partial=partial, affine_max_px=carve_kernels.AFFINE_MAX_PX, certify=False
+    )
     a, b = voxel_set(exact), voxel_set(affine)
     assert a <= b if partial == "keep" else b <= a
     assert len(a ^ b) <= 0.01 * len(a)

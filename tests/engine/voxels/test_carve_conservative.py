@@ -75,3 +75,16 @@ def test_the_half_pixel_empty_test_loses_outline_vertices(scenes):
     old_set = set(map(tuple, old.ijk.tolist()))
     assert old_set <= set(map(tuple, new.ijk.tolist()))
     assert 1.0 < new.volume_mm3 / old.volume_mm3 < 1.10
+
+
+@pytest.mark.parametrize("level", [7, 8])
+def test_certified_boxes_give_the_exact_hull(scenes, level):
+    """The default (second-order boxes, certified) is the exact corner projection's carve bit
+    for bit on every scene: the same nodes, states, voxels and test counts."""
+    for name, cams, masks, _ in scenes[:4]:
+        fast = carve(masks, cams, level=level)
+        exact = carve(masks, cams, level=level, affine_max_px=0.0)
+        assert np.array_equal(fast.ijk, exact.ijk), name
+        assert np.array_equal(fast.node_ijk, exact.node_ijk), name
+        assert np.array_equal(fast.node_state, exact.node_state), name
+        assert fast.stats["camera_tests"] == exact.stats["camera_tests"], name
