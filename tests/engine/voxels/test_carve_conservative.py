@@ -9,7 +9,7 @@ import engine
 from engine.cameras.camera import make_camera, make_layout
 from engine.model.pose import load_pose
 from engine.synth.poses import pose_set
-from engine.voxels.carve import carve
+from engine.voxels.carve import AFFINE_MAX_PX, carve
 from tests.helpers import ROOT
 
 
@@ -79,11 +79,12 @@ def test_the_half_pixel_empty_test_loses_outline_vertices(scenes):
 
 @pytest.mark.parametrize("level", [7, 8])
 def test_certified_boxes_give_the_exact_hull(scenes, level):
-    """The default (second-order boxes, certified) is the exact corner projection's carve bit
-    for bit on every scene: the same nodes, states, voxels and test counts."""
+    """The second-order boxes, certified (``affine_max_px`` > 0, ``certify=True``), give the exact
+    corner projection's carve (the default) bit for bit on every scene, plain and distorted: the
+    same nodes, states, voxels and test counts."""
     for name, cams, masks, _ in scenes[:4]:
-        fast = carve(masks, cams, level=level)
-        exact = carve(masks, cams, level=level, affine_max_px=0.0)
+        fast = carve(masks, cams, level=level, affine_max_px=AFFINE_MAX_PX, certify=True)
+        exact = carve(masks, cams, level=level)
         assert np.array_equal(fast.ijk, exact.ijk), name
         assert np.array_equal(fast.node_ijk, exact.node_ijk), name
         assert np.array_equal(fast.node_state, exact.node_state), name
