@@ -92,8 +92,10 @@ view instead of 27 (the default stays exact: ``DEFAULT_AFFINE_MAX_PX`` says why)
 The grown box holds the exact box of the corners, so every EMPTY or FULL answer is one the
 exact projection gives too: the hull is a superset of the exact one (every exact voxel kept;
 ``partial="drop"`` a subset), larger by 0.8 % of the voxels at level 7, 0.3 % at 8 and 0.1 %
-at 9 on the benchmark hand (``affine_max_px=0`` gives the exact hull, bit for bit the naive twin's). The
-finest level, when no camera has distortion and the default pads, then runs parent by parent
+at 9 on the benchmark hand (``affine_max_px=0`` gives the exact hull, bit for bit the naive twin's);
+``certify=True`` (the default when ``affine_max_px`` > 0) re-decides exactly each child whose fast
+box might answer otherwise, so that the hull is the exact one. The finest level, when no camera
+has distortion and the default pads, runs parent by parent, exact boxes included
 (:func:`engine.voxels.carve_kernels._classify_leaves`): the children's states stay in two bit
 masks over the parent's views, and the count's outcome updates them without a data-dependent
 branch. Measured in one process alternating the exact kernels, the affine ones and ``cv2.integral``
@@ -109,12 +111,21 @@ tried: float32 (the affine boxes already removed the divisions it would have spe
 fewer than ``PARALLEL_MIN_PARENTS`` partial parents run on one thread, so coarse levels never
 pay a parallel launch; the larger ones schedule one block of ``CHUNK_PARENTS`` parents per
 chunk, so a thread that loses its core holds the others up by one block.
+
+Session 12 (same measure, load average 4-8): the exact boxes parent by parent at the finest level
+took a level-8 carve from 9.5x to 8.7x ``cv2.integral`` and a level-9 one from 39x to 36x; the
+certified second-order boxes are no faster than the exact ones (9.3x at level 8). The camera
+preparation (the default origin, the packed per-camera arrays, the edge vectors: a fifth of
+``cv2.integral`` at every level) is kept for the last ``RIG_CACHE_SIZE`` rigs of read-only cameras
+(:func:`_prepared_rig`); what a level-1 carve still costs (0.7x) is mostly the tables (0.4x).
 """
 
 from __future__ import annotations
 
 import math
+import threading
 import time
+from collections import OrderedDict
 
 import numba
 import numpy as np
@@ -155,6 +166,8 @@ PARALLEL_MIN_PARENTS = 1024
 #: ``parallel_min`` that runs every level on the calling thread (a carve beside other work, e.g.
 #: the tracker's read-ahead thread: no parallel launch competes with the caller's own kernels).
 SERIAL_PARENTS = 1 << 62
+#: Rigs whose prepared per-camera arrays are kept (:func:`_prepared_rig`).
+RIG_CACHE_SIZE = 8
 #: Views are tracked as bits of an int64: at most 64 cameras (as make_layout).
 MAX_CAMERAS = 64
 #: Growth of the sampled undistorted image box (relative), covering the border between samples.
@@ -270,6 +283,48 @@ def _edge_vectors(R: np.ndarray, level: int, root_edge_mm: float) -> np.ndarray:
 # public API
 
 
+def _frozen(cam: Camera) -> bool:
+    """The camera cannot change: its arrays are read-only (as every make_camera one's)."""
+    arrays = (cam.K, cam.R, cam.t, cam.dist) + (() if cam.fisheye_dist is None else (cam.fisheye_dist,))
+    return not any(a.flags.writeable for a in arrays)
+
+
+def _prepare_rig(cameras, origin, level: int, root_edge_mm: float, pad_px: float):
+    """(origin (3,), the kernels' per-camera arrays (:func:`_pack_cameras`), the edge vectors
+    (:func:`_edge_vectors`)) of a rig; ``origin`` None places the default."""
+    if origin is None:
+        origin = default_origin(cameras, root_edge_mm)
+    origin.setflags(write=False)  # shared by the hulls of a cached rig (the arrays below stay
+    # private, writeable: numba compiles read-only arrays as other types)
+    cams = _pack_cameras(cameras, origin, pad_px)
+    return origin, cams, _edge_vectors(cams["R"], level, root_edge_mm)
+
+
+_rig_cache: OrderedDict = OrderedDict()
+_rig_lock = threading.Lock()
+
+
+def _prepared_rig(cameras, origin, level: int, root_edge_mm: float, pad_px: float):
+    """:func:`_prepare_rig`, kept for the last ``RIG_CACHE_SIZE`` rigs of read-only cameras (a
+    tracker carves every frame with one rig: the preparation was a tenth of ``cv2.integral``
+    over the masks). Cameras are frozen dataclasses whose arrays make_camera sets read-only, so
+    the same objects give the same arrays; a camera with writeable arrays is prepared anew."""
+    if not all(_frozen(c) for c in cameras):
+        return _prepare_rig(cameras, origin, level, root_edge_mm, pad_px)
+    key = (tuple(cameras), level, root_edge_mm, pad_px, None if origin is None else origin.tobytes())
+    with _rig_lock:
+        hit = _rig_cache.get(key)
+        if hit is not None:
+            _rig_cache.move_to_end(key)
+            return hit
+    hit = _prepare_rig(cameras, origin, level, root_edge_mm, pad_px)
+    with _rig_lock:
+        _rig_cache[key] = hit
+        while len(_rig_cache) > RIG_CACHE_SIZE:
+            _rig_cache.popitem(last=False)
+    return hit
+
+
 def _check_args(cameras, level, partial, root_edge_mm, origin_mm, pad_px):
     if not isinstance(cameras, (list, tuple)) or not cameras:
         raise CameraError("no cameras given: pass the list from engine.load_cameras(path)")
@@ -303,7 +358,7 @@ def _check_args(cameras, level, partial, root_edge_mm, origin_mm, pad_px):
     if isinstance(pad_px, bool) or not isinstance(pad_px, (int, float)) or not 0.5 <= pad_px <= 64:
         raise HullError(f"pad_px must be a number from 0.5 to 64 px, got {pad_px!r}")
     if origin_mm is None:
-        return default_origin(cameras, float(root_edge_mm))
+        return None  # the default, placed by _prepared_rig
     try:
         origin = np.array(origin_mm, dtype=np.float64)
     except (TypeError, ValueError):
@@ -356,6 +411,11 @@ def carve(
         box is the affine one grown by the bound (see the module doc; ``AFFINE_MAX_PX`` = 1/4 is
         the measured choice); 0 (default) projects every corner exactly. The affine hull holds
         the exact one and exceeds it by a fraction of a percent.
+    certify : bool
+        With ``affine_max_px`` > 0: re-decide exactly every child whose fast box (second-order at
+        the finest level, affine above) might answer otherwise than its projected corners, so the
+        hull is the exact one bit for bit (True, default); False keeps the affine superset.
+        Without effect at ``affine_max_px=0``.
 
     Returns
     -------
@@ -367,7 +427,7 @@ def carve(
     MaskError, CameraError, HullError
         Wrong mask count, size or dtype, unusable cameras, bad level/policy/root/origin.
     """
-    origin = _check_args(cameras, level, partial, root_edge_mm, origin_mm, pad_px)
+    origin = _check_args(cameras, level, partial, root_edge_mm, origin_mm, pad_px)  # None: the default
     for name, v in (("chunk", chunk), ("parallel_min", parallel_min)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise HullError(f"{name} must be a positive integer, got {v!r}")
@@ -384,10 +444,10 @@ def carve(
     if not isinstance(masks, (list, tuple)):
         raise MaskError("masks must be a list of (height, width) arrays, one per camera")
     t_start = time.perf_counter()
+    origin, cams, E = _prepared_rig(cameras, origin, level, root_edge_mm, float(pad_px))
     masks = validate_masks(masks, cameras)
     t_sat = time.perf_counter()
     sats, boxes = cropped_tables(masks)
-    cams = _pack_cameras(cameras, origin, float(pad_px))
     sizes = np.ascontiguousarray(np.concatenate([cams["sizes"], boxes], axis=1))
     t_levels = time.perf_counter()
     # one work item (``chunk`` parents) per scheduling chunk: a thread that loses its core holds
@@ -397,7 +457,7 @@ def carve(
     try:
         node_ijk, node_state, node_child, level_start, voxels, counts = carve_octree(
             cams["base"],
-            _edge_vectors(cams["R"], level, root_edge_mm),
+            E,
             cams["intr"],
             cams["dist"],
             cams["dinfo"],

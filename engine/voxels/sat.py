@@ -122,6 +122,9 @@ def _foreground_box(m, words):
     return r0, r1, c0, c1
 
 
+_NO_WORDS = np.empty((0, 0), np.uint64)  # _foreground_box's "read the bytes" (a width not a multiple of 8)
+
+
 def cropped_tables(masks):
     """Summed-area tables of the masks' foreground boxes (the carving's tables).
 
@@ -144,31 +147,32 @@ def cropped_tables(masks):
         with no foreground).
     """
     bins = []  # (0 / 1 or 0 / non-zero uint8 array, whether its values still need binarising)
-    boxes = np.zeros((len(masks), 4), np.int64)
-    for k, m in enumerate(masks):
+    spans = []  # (first row, first column, height, width) as Python ints
+    for m in masks:
         m = np.asarray(m)
         raw = m.dtype == np.uint8  # non-zero is > 0: binarised in the box only
         if m.dtype == np.bool_ or raw:
             u8 = np.ascontiguousarray(m).view(np.uint8)
         else:
             u8 = np.ascontiguousarray(m > 0).view(np.uint8)
-        words = u8.view(np.uint64) if u8.shape[1] % 8 == 0 else np.empty((0, 0), np.uint64)
+        words = u8.view(np.uint64) if u8.shape[1] % 8 == 0 else _NO_WORDS
         r0, r1, c0, c1 = _foreground_box(u8, words) if u8.size else (0, 0, 0, 0)
-        boxes[k] = (r0, c0, r1 - r0, c1 - c0)
+        spans.append((r0, c0, r1 - r0, c1 - c0))
         bins.append((u8, raw))
-    hb = int(boxes[:, 2].max(initial=0))
-    wb = int(boxes[:, 3].max(initial=0))
+    hb = max((sp[2] for sp in spans), default=0)
+    wb = max((sp[3] for sp in spans), default=0)
     out = np.empty((len(masks), hb + 1, wb + 1), np.int32)
     scratch = np.empty((hb, wb), np.uint8)
-    for k, (u8, raw) in enumerate(bins):
-        r0, c0, h, w = (int(v) for v in boxes[k])
+    for k, ((u8, raw), (r0, c0, h, w)) in enumerate(zip(bins, spans)):
         if h == 0:
             out[k, 0, 0] = 0
             continue
         crop = u8[r0 : r0 + h, c0 : c0 + w]
         if raw:
             crop = np.greater(crop, 0, out=scratch[:h, :w].view(np.bool_)).view(np.uint8)
-        res = cv2.integral(crop, out[k, : h + 1, : w + 1], cv2.CV_32S)
+        dst = out[k, : h + 1, : w + 1]
+        res = cv2.integral(crop, dst, cv2.CV_32S)
         if not np.shares_memory(res, out):  # OpenCV reallocated: copy (never seen)
-            out[k, : h + 1, : w + 1] = res
+            dst[...] = res
+    boxes = np.array(spans, np.int64).reshape(len(masks), 4)
     return out, boxes

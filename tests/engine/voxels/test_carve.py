@@ -581,6 +581,8 @@ def test_bad_arguments_are_refused(blob_scene):
         carve(masks, cams, origin_mm=(1, 2))
     with pytest.raises(HullError, match="origin_mm"):
         carve(masks, cams, origin_mm=(1, np.nan, 2))
+    with pytest.raises(HullError, match="certify must be True or False"):
+        carve(masks, cams, certify="yes")
     with pytest.raises(CameraError, match="no cameras"):
         carve([], [])
     with pytest.raises(CameraError, match="optical axes"):
@@ -710,3 +712,38 @@ def test_engine_stays_free_of_bpy_and_compiles_from_cache():
         cwd=ROOT,
     ).stdout.split()
     assert out[1] == "False"
+
+
+def test_prepared_rigs_are_reused_only_for_read_only_cameras(hand):
+    """carve keeps the prepared per-camera arrays of recent rigs (engine.voxels.carve._prepared_rig):
+    a cached carve is the fresh one bit for bit, a camera whose arrays can change is prepared
+    anew (moving it in place moves the hull), and the cache stays bounded."""
+    from dataclasses import replace
+
+    from engine.voxels import carve as carve_mod
+
+    cams, masks, _ = hand
+    carve_mod._rig_cache.clear()
+    first = carve(masks, cams, level=6)
+    assert len(carve_mod._rig_cache) == 1
+    again = carve(masks, cams, level=6)  # from the cache
+    assert len(carve_mod._rig_cache) == 1
+    loose = [replace(c, R=c.R.copy(), t=c.t.copy()) for c in cams]  # writeable arrays: never cached
+    fresh = carve(masks, loose, level=6)
+    assert len(carve_mod._rig_cache) == 1
+    for h in (again, fresh):
+        assert np.array_equal(h.node_ijk, first.node_ijk) and np.array_equal(h.node_state, first.node_state)
+        assert np.array_equal(h.ijk, first.ijk) and np.array_equal(h.origin_mm, first.origin_mm)
+    # move one writeable camera in place by 40 mm along its image x: the hull follows the masks' new
+    # meaning, as for a fresh camera at that place
+    origin = first.origin_mm
+    loose[0].t[0] += 40.0
+    moved = carve(masks, loose, level=6, origin_mm=origin)
+    shifted = [make_camera(c.name, c.width, c.height, c.K, c.R, c.t.copy()) for c in loose]
+    expect = carve(masks, shifted, level=6, origin_mm=origin)
+    assert np.array_equal(moved.ijk, expect.ijk)
+    assert voxel_set(moved) != voxel_set(first)
+    # bounded: one entry per (rig, level, root, pad, origin)
+    for level in range(1, carve_mod.RIG_CACHE_SIZE + 4):
+        carve(masks, cams, level=min(level, 6), pad_px=1.0 + level / 16)
+    assert len(carve_mod._rig_cache) == carve_mod.RIG_CACHE_SIZE
