@@ -9,9 +9,10 @@ distortion kernel and the near plane, passed in as ``near``); summed-area tables
 Per-camera arrays (c cameras): base (c, 3) camera-frame position of the root min corner;
 E (c, 3, 3) with E[c, a] the camera-frame vector of one node edge along world axis a at the
 level being tested; intr (c, 4) fx, fy, cx, cy; dist (c, 5) k1, k2, p1, p2, k3; dinfo (c, 6)
-has_dist, undistorted image box x0, x1, y0, y1 (normalised), r_max^2; sizes (c, 6) int64
-(h, w, then the foreground box's first row and column, height and width); sats (c, H + 1,
-W + 1) int32, the tables of the foreground boxes (:func:`engine.voxels.sat.cropped_tables`).
+has_dist, undistorted image box x0, x1, y0, y1 (normalised), r_max^2; sizes (c, 7) int64
+(h, w, then the foreground box's first row and column, height and width, and the table's unit:
+what one foreground pixel adds, 1 or 255); sats (c, H + 1, W + 1) int32, the tables of the
+foreground boxes (:func:`engine.voxels.sat.cropped_tables`).
 Arrays are indexed, never sliced, inside the loops (a slice costs two reference-count updates).
 Views still to test are bits of an int64.
 """
@@ -31,9 +32,10 @@ EMPTY, FULL, PARTIAL = 0, 1, 2  # as engine.hull (kept literal here: numba globa
 
 @njit(cache=True, inline="always")
 def _count(c, r0, r1, c0, c1, sizes, sats):
-    """Foreground pixels of view c in rows r0..r1, columns c0..c1 (inclusive, inside the image)
-    from its table of the foreground box (engine.voxels.sat.cropped_tables): the rectangle is
-    clipped to the box, outside which there is no foreground."""
+    """Foreground pixels of view c in rows r0..r1, columns c0..c1 (inclusive, inside the image),
+    times the table's unit ``sizes[c, 6]``, from its table of the foreground box
+    (engine.voxels.sat.cropped_tables): the rectangle is clipped to the box, outside which there
+    is no foreground."""
     a0 = max(r0 - sizes[c, 2], 0)
     a1 = min(r1 - sizes[c, 2], sizes[c, 4] - 1)
     b0 = max(c0 - sizes[c, 3], 0)
@@ -61,7 +63,7 @@ def _rect_state(umin, umax, vmin, vmax, padt, c, sizes, sats, pad, pad_full):
         r0 = int(math.ceil(lo_y))
         r1 = int(math.floor(hi_y)) + 1
         count = _count(c, r0, r1 - 1, c0, c1 - 1, sizes, sats)
-        if count == (c1 - c0) * (r1 - r0):
+        if count == (c1 - c0) * (r1 - r0) * sizes[c, 6]:
             return FULL
         if count == 0:
             return EMPTY  # the cell rectangle lies inside the lattice rectangle
@@ -816,6 +818,7 @@ def _classify_leaves(
                     break
             h = sizes[c, 0]
             w = sizes[c, 1]
+            unit = sizes[c, 6]
             shrink = 2.0 * (bound + AFFINE_SLACK_PX)  # grown affine box -> shrunk one
             if second:
                 shrink = 2.0 * grow
@@ -851,7 +854,7 @@ def _classify_leaves(
                     r1 = int(math.floor(hi_y))
                     count = _count(c, r0, r1, c0, c1, sizes, sats)
                     none = count == 0
-                    partial = not none and count != (c1 - c0 + 1) * (r1 - r0 + 1)
+                    partial = not none and count != (c1 - c0 + 1) * (r1 - r0 + 1) * unit
                     if (
                         cert
                         and partial

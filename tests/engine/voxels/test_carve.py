@@ -499,13 +499,14 @@ def test_cropped_tables_count_as_the_full_tables(width):
     masks = [blob, blob > 0, corner, np.zeros((48, width), np.uint8), blob.astype(np.float32) - 1.0]
     tables, boxes = cropped_tables(masks)
     full = summed_area_tables(masks)
-    assert tables.dtype == np.int32 and boxes.shape == (5, 4)
-    assert boxes[0].tolist() == boxes[1].tolist() and boxes[3, 2:].tolist() == [0, 0]
-    assert boxes[2].tolist() == [29, 19, 1, 1]
+    assert tables.dtype == np.int32 and boxes.shape == (5, 5)
+    assert boxes[0, :4].tolist() == boxes[1, :4].tolist() and boxes[3, 2:4].tolist() == [0, 0]
+    assert boxes[2].tolist() == [29, 19, 1, 1, 1]
+    assert boxes[:, 4].tolist() == [1, 1, 1, 1, 1]  # blob's values 1..255: binarised
     sizes = np.concatenate([[m.shape for m in masks], boxes], axis=1).astype(np.int64)
     for k, m in enumerate(masks):
         h, w = m.shape
-        r0, c0, bh, bw = (int(v) for v in boxes[k])
+        r0, c0, bh, bw, _ = (int(v) for v in boxes[k])
         fg = np.argwhere(m > 0)
         if fg.size:  # the box is the foreground's bounding box
             assert [r0, c0, r0 + bh, c0 + bw] == [*fg.min(0), *(fg.max(0) + 1)]
@@ -514,6 +515,42 @@ def test_cropped_tables_count_as_the_full_tables(width):
             ca, cb = np.sort(rng.integers(0, w, 2))
             got = carve_kernels._count(k, ra, rb, ca, cb, sizes, tables)  # the kernels' count
             assert got == rect_count(full[k], ra, rb, ca, cb)
+
+
+@pytest.mark.parametrize("width", [64, 61])  # rows as uint64 words, and byte by byte
+def test_two_level_masks_are_summed_as_they_are(width):
+    """A uint8 mask of 0 and 255 only counts 255 a pixel (no binarising pass), one of 0 and 1 counts
+    1; a single other value anywhere (inside the box or out of it) makes it binarised. Every
+    count divided by its unit is the full table's."""
+    rng = np.random.default_rng(8)
+    fg = np.zeros((40, width), bool)
+    fg[5:33, 11:50] = rng.random((28, 39)) > 0.5
+    m255 = np.where(fg, 255, 0).astype(np.uint8)
+    m01 = fg.astype(np.uint8)
+    odd_in = m255.copy()
+    odd_in[20, 30] = 128 if fg[20, 30] else 0
+    odd_in[6, 12] = 254  # foreground, not 255
+    odd_out = m255.copy()
+    odd_out[0, width - 1] = 7  # outside the box
+    masks = [m255, m01, odd_in, odd_out, np.zeros((40, width), np.uint8)]
+    tables, boxes = cropped_tables(masks)
+    assert boxes[:, 4].tolist() == [255, 1, 1, 1, 1]
+    full = summed_area_tables(masks)
+    sizes = np.concatenate([[m.shape for m in masks], boxes], axis=1).astype(np.int64)
+    for k in range(len(masks)):
+        unit = int(boxes[k, 4])
+        for _ in range(300):
+            ra, rb = np.sort(rng.integers(0, 40, 2))
+            ca, cb = np.sort(rng.integers(0, width, 2))
+            got = carve_kernels._count(k, ra, rb, ca, cb, sizes, tables)
+            assert got == unit * rect_count(full[k], ra, rb, ca, cb)
+    # the carve of 0 / 255 masks is that of the same masks as bool (unit 1)
+    cams = make_layout("sphere", 4, 300, 160, 120)
+    rng = np.random.default_rng(2)
+    u8 = blob_masks(rng, cams)
+    a = carve(u8, cams, level=5)
+    b = carve([m > 0 for m in u8], cams, level=5)
+    assert np.array_equal(a.node_state, b.node_state) and np.array_equal(a.ijk, b.ijk)
 
 
 def test_points_are_validated():
