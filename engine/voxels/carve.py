@@ -117,15 +117,17 @@ took a level-8 carve from 9.5x to 8.7x ``cv2.integral`` and a level-9 one from 3
 certified second-order boxes are no faster than the exact ones (9.3x at level 8). The camera
 preparation (the default origin, the packed per-camera arrays, the edge vectors: a fifth of
 ``cv2.integral`` at every level) is kept for the last ``RIG_CACHE_SIZE`` rigs of read-only cameras
-(:func:`_prepared_rig`); what a level-1 carve still costs (0.7x) is mostly the tables (0.4x).
+(:func:`engine.voxels.carve_rig._prepared_rig`), and masks of 0 and 255 are summed as they are
+(:mod:`engine.voxels.sat`): a level-1 carve went from 1.0-1.5x to 0.5-0.7x ``cv2.integral``,
+mostly the tables (0.33x, from 0.41x). The whole carve, 8 views, medians of 3 such runs: level 6
+2.5x -> 1.9x, 7 4.9x -> 4.0x, 8 13.3x -> 12.1x, 9 41x -> 39.5x (the load made the ratios at
+level 8 higher than a quieter run's 9.5x).
 """
 
 from __future__ import annotations
 
 import math
-import threading
 import time
-from collections import OrderedDict
 
 import numba
 import numpy as np
@@ -135,13 +137,17 @@ from ..cameras.projection import NEAR_MM
 from ..capture.masks import validate_masks
 from ..errors import CameraError, MaskError
 from .carve_kernels import AFFINE_MAX_PX, carve_octree  # noqa: F401 (AFFINE_MAX_PX: the opt-in value)
+from .carve_rig import (  # noqa: F401 (default_origin, _distortion_info: the carve's API, the tests' twin)
+    DEFAULT_ROOT_EDGE_MM,
+    _distortion_info,
+    _prepared_rig,
+    default_origin,
+)
 from .hull import Hull, HullError
 from .sat import cropped_tables
 
 #: Finest levels accepted by :func:`carve`: 1 (256 mm) to 10 (0.5 mm for a 512 mm root).
 MIN_LEVEL, MAX_LEVEL = 1, 10
-#: Root cube edge, mm: the paper's levels (6 = 8 mm ... 9 = 1 mm) imply 512 mm.
-DEFAULT_ROOT_EDGE_MM = 512.0
 #: Root cube edges accepted, mm: 10^-3 mm (a 1 um cube, for tests at the near plane) to 10^5 mm
 #: (a 100 m room), and its min corner within 10^6 mm of the world origin (the cameras' bound).
 ROOT_EDGE_RANGE_MM, MAX_ORIGIN_MM = (1.0e-3, 1.0e5), 1.0e6
@@ -166,163 +172,14 @@ PARALLEL_MIN_PARENTS = 1024
 #: ``parallel_min`` that runs every level on the calling thread (a carve beside other work, e.g.
 #: the tracker's read-ahead thread: no parallel launch competes with the caller's own kernels).
 SERIAL_PARENTS = 1 << 62
-#: Rigs whose prepared per-camera arrays are kept (:func:`_prepared_rig`).
-RIG_CACHE_SIZE = 8
 #: Views are tracked as bits of an int64: at most 64 cameras (as make_layout).
 MAX_CAMERAS = 64
-#: Growth of the sampled undistorted image box (relative), covering the border between samples.
-UNDISTORT_BOX_GROWTH = 0.02
 #: ``affine_max_px`` by default: 0, every corner projected (the exact hull). The affine boxes
 #: (``affine_max_px=AFFINE_MAX_PX``, 1/4 px) carve in 0.75x / 0.62x the time at levels 8 / 9,
 #: but their 0.3 % larger hull turned one fit from rest of ``bench accuracy --subjects rig
 #: --poses 8 --seed 3`` (pose 7) from 7.4 to 21 deg worst finger error (mean over the 8 poses
 #: 1.31 -> 1.46 deg, median 0.99 -> 0.91; tracking rows within 0.01), so they are opt-in.
 DEFAULT_AFFINE_MAX_PX = 0.0
-
-# ---------------------------------------------------------------------------------------------
-# camera preparation (wrapper side)
-
-
-def _radial_limit(dist: np.ndarray, r_cap: float) -> float:
-    """Largest normalised radius <= r_cap up to which the radial distortion keeps increasing."""
-    k1, k2, _, _, k3 = dist
-    r = np.linspace(0.0, r_cap, 4097)
-    r2 = r * r
-    slope = 1.0 + 3.0 * k1 * r2 + 5.0 * k2 * r2 * r2 + 7.0 * k3 * r2 * r2 * r2
-    bad = np.flatnonzero(slope <= 0.05)
-    return r_cap if bad.size == 0 else 0.99 * float(r[bad[0]])
-
-
-def _distortion_info(cam: Camera, pad_px: float) -> np.ndarray:
-    """dinfo row (6,) float64: has_dist, undistorted image box (x0, x1, y0, y1), r_max^2."""
-    if not cam.has_distortion:
-        return np.zeros(6)
-    import cv2
-
-    w, h = cam.width, cam.height
-    s = np.linspace(0.0, 1.0, 65)[:-1]
-    x0, x1, y0, y1 = -pad_px, w - 1 + pad_px, -pad_px, h - 1 + pad_px
-    border = np.concatenate(
-        [
-            np.column_stack([x0 + s * (x1 - x0), np.full_like(s, y0)]),
-            np.column_stack([np.full_like(s, x1), y0 + s * (y1 - y0)]),
-            np.column_stack([x1 - s * (x1 - x0), np.full_like(s, y1)]),
-            np.column_stack([np.full_like(s, x0), y1 - s * (y1 - y0)]),
-        ]
-    )
-    und = cv2.undistortPointsIter(
-        border.reshape(-1, 1, 2),
-        cam.K,
-        cam.dist,
-        None,
-        None,
-        (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12),
-    ).reshape(-1, 2)
-    if not np.isfinite(und).all():
-        raise CameraError(
-            f"camera {cam.name!r}: its distortion cannot be inverted over the image; "
-            "check dist in the calibration"
-        )
-    lo, hi = und.min(axis=0), und.max(axis=0)
-    grow = UNDISTORT_BOX_GROWTH * (hi - lo)
-    lo, hi = lo - grow, hi + grow
-    r_img = float(np.hypot(np.maximum(abs(lo), abs(hi))[0], np.maximum(abs(lo), abs(hi))[1]))
-    r_max = _radial_limit(cam.dist, 4.0 * r_img)
-    if r_max <= float(np.hypot(*np.abs(und).max(axis=0))):
-        raise CameraError(
-            f"camera {cam.name!r}: its radial distortion folds back inside the image (at normalised "
-            f"radius {r_max:.3g}); the calibration's k1, k2, k3 are not usable, recalibrate"
-        )
-    return np.array([1.0, lo[0], hi[0], lo[1], hi[1], r_max * r_max])
-
-
-def _pack_cameras(cameras, origin: np.ndarray, pad_px: float) -> dict:
-    """Contiguous per-camera arrays for the kernels (see :mod:`engine.carve_kernels`)."""
-    R = np.ascontiguousarray([c.R for c in cameras], dtype=np.float64)
-    t = np.ascontiguousarray([c.t for c in cameras], dtype=np.float64)
-    return {
-        "R": R,
-        "base": np.ascontiguousarray(R @ origin + t),
-        "intr": np.ascontiguousarray([[c.K[0, 0], c.K[1, 1], c.K[0, 2], c.K[1, 2]] for c in cameras]),
-        "dist": np.ascontiguousarray([c.dist for c in cameras], dtype=np.float64),
-        "dinfo": np.ascontiguousarray([_distortion_info(c, pad_px) for c in cameras], dtype=np.float64),
-        "sizes": np.ascontiguousarray([[c.height, c.width] for c in cameras], dtype=np.int64),
-    }
-
-
-def default_origin(cameras, root_edge_mm: float = DEFAULT_ROOT_EDGE_MM) -> np.ndarray:
-    """Root min corner (3,) mm centring the root cube on the cameras' common view.
-
-    The centre is the least-squares point nearest to every camera's optical axis (the ray through
-    its principal point), the point the rig is aimed at. Needs two or more non-parallel axes.
-    """
-    A = np.zeros((3, 3))
-    b = np.zeros(3)
-    for cam in cameras:
-        d = cam.R[2]  # optical axis in the world (third row of R)
-        P = np.eye(3) - np.outer(d, d)
-        A += P
-        b += P @ cam.center
-    ev = np.linalg.eigvalsh(A)
-    if ev[0] < 1e-3 * len(cameras):
-        raise CameraError(
-            "cannot place the root cube from the cameras' common view: their optical axes do not "
-            "meet (one camera, or all parallel); give the root cube's min corner (origin_mm / --origin)"
-        )
-    return np.linalg.solve(A, b) - 0.5 * root_edge_mm
-
-
-def _edge_vectors(R: np.ndarray, level: int, root_edge_mm: float) -> np.ndarray:
-    """(level + 1, c, 3, 3) float64: ``E[l, c, a]`` = world axis a's node edge (``root_edge /
-    2^l``) in camera c's frame, i.e. column a of R_c times the edge."""
-    scale = root_edge_mm / np.left_shift(1, np.arange(level + 1)).astype(np.float64)
-    return np.ascontiguousarray(R.transpose(0, 2, 1)[None] * scale[:, None, None, None])
-
-
-# ---------------------------------------------------------------------------------------------
-# public API
-
-
-def _frozen(cam: Camera) -> bool:
-    """The camera cannot change: its arrays are read-only (as every make_camera one's)."""
-    arrays = (cam.K, cam.R, cam.t, cam.dist) + (() if cam.fisheye_dist is None else (cam.fisheye_dist,))
-    return not any(a.flags.writeable for a in arrays)
-
-
-def _prepare_rig(cameras, origin, level: int, root_edge_mm: float, pad_px: float):
-    """(origin (3,), the kernels' per-camera arrays (:func:`_pack_cameras`), the edge vectors
-    (:func:`_edge_vectors`)) of a rig; ``origin`` None places the default."""
-    if origin is None:
-        origin = default_origin(cameras, root_edge_mm)
-    origin.setflags(write=False)  # shared by the hulls of a cached rig (the arrays below stay
-    # private, writeable: numba compiles read-only arrays as other types)
-    cams = _pack_cameras(cameras, origin, pad_px)
-    return origin, cams, _edge_vectors(cams["R"], level, root_edge_mm)
-
-
-_rig_cache: OrderedDict = OrderedDict()
-_rig_lock = threading.Lock()
-
-
-def _prepared_rig(cameras, origin, level: int, root_edge_mm: float, pad_px: float):
-    """:func:`_prepare_rig`, kept for the last ``RIG_CACHE_SIZE`` rigs of read-only cameras (a
-    tracker carves every frame with one rig: the preparation was a tenth of ``cv2.integral``
-    over the masks). Cameras are frozen dataclasses whose arrays make_camera sets read-only, so
-    the same objects give the same arrays; a camera with writeable arrays is prepared anew."""
-    if not all(_frozen(c) for c in cameras):
-        return _prepare_rig(cameras, origin, level, root_edge_mm, pad_px)
-    key = (tuple(cameras), level, root_edge_mm, pad_px, None if origin is None else origin.tobytes())
-    with _rig_lock:
-        hit = _rig_cache.get(key)
-        if hit is not None:
-            _rig_cache.move_to_end(key)
-            return hit
-    hit = _prepare_rig(cameras, origin, level, root_edge_mm, pad_px)
-    with _rig_lock:
-        _rig_cache[key] = hit
-        while len(_rig_cache) > RIG_CACHE_SIZE:
-            _rig_cache.popitem(last=False)
-    return hit
 
 
 def _check_args(cameras, level, partial, root_edge_mm, origin_mm, pad_px):

@@ -757,7 +757,7 @@ def test_prepared_rigs_are_reused_only_for_read_only_cameras(hand):
     anew (moving it in place moves the hull), and the cache stays bounded."""
     from dataclasses import replace
 
-    from engine.voxels import carve as carve_mod
+    from engine.voxels import carve_rig as carve_mod
 
     cams, masks, _ = hand
     carve_mod._rig_cache.clear()
