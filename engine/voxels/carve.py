@@ -92,8 +92,10 @@ view instead of 27 (the default stays exact: ``DEFAULT_AFFINE_MAX_PX`` says why)
 The grown box holds the exact box of the corners, so every EMPTY or FULL answer is one the
 exact projection gives too: the hull is a superset of the exact one (every exact voxel kept;
 ``partial="drop"`` a subset), larger by 0.8 % of the voxels at level 7, 0.3 % at 8 and 0.1 %
-at 9 on the benchmark hand (``affine_max_px=0`` gives the exact hull, bit for bit the naive twin's). The
-finest level, when no camera has distortion and the default pads, then runs parent by parent
+at 9 on the benchmark hand (``affine_max_px=0`` gives the exact hull, bit for bit the naive twin's);
+``certify=True`` (the default when ``affine_max_px`` > 0) re-decides exactly each child whose fast
+box might answer otherwise, so that the hull is the exact one. The finest level, when no camera
+has distortion and the default pads, runs parent by parent, exact boxes included
 (:func:`engine.voxels.carve_kernels._classify_leaves`): the children's states stay in two bit
 masks over the parent's views, and the count's outcome updates them without a data-dependent
 branch. Measured in one process alternating the exact kernels, the affine ones and ``cv2.integral``
@@ -109,6 +111,17 @@ tried: float32 (the affine boxes already removed the divisions it would have spe
 fewer than ``PARALLEL_MIN_PARENTS`` partial parents run on one thread, so coarse levels never
 pay a parallel launch; the larger ones schedule one block of ``CHUNK_PARENTS`` parents per
 chunk, so a thread that loses its core holds the others up by one block.
+
+Session 12 (same measure, load average 4-8): the exact boxes parent by parent at the finest level
+took a level-8 carve from 9.5x to 8.7x ``cv2.integral`` and a level-9 one from 39x to 36x; the
+certified second-order boxes are no faster than the exact ones (9.3x at level 8). The camera
+preparation (the default origin, the packed per-camera arrays, the edge vectors: a fifth of
+``cv2.integral`` at every level) is kept for the last ``RIG_CACHE_SIZE`` rigs of read-only cameras
+(:func:`engine.voxels.carve_rig._prepared_rig`), and masks of 0 and 255 are summed as they are
+(:mod:`engine.voxels.sat`): a level-1 carve went from 1.0-1.5x to 0.5-0.7x ``cv2.integral``,
+mostly the tables (0.33x, from 0.41x). The whole carve, 8 views, medians of 3 such runs: level 6
+2.5x -> 1.9x, 7 4.9x -> 4.0x, 8 13.3x -> 12.1x, 9 41x -> 39.5x (the load made the ratios at
+level 8 higher than a quieter run's 9.5x).
 """
 
 from __future__ import annotations
@@ -124,13 +137,17 @@ from ..cameras.projection import NEAR_MM
 from ..capture.masks import validate_masks
 from ..errors import CameraError, MaskError
 from .carve_kernels import AFFINE_MAX_PX, carve_octree  # noqa: F401 (AFFINE_MAX_PX: the opt-in value)
+from .carve_rig import (  # noqa: F401 (default_origin, _distortion_info: the carve's API, the tests' twin)
+    DEFAULT_ROOT_EDGE_MM,
+    _distortion_info,
+    _prepared_rig,
+    default_origin,
+)
 from .hull import Hull, HullError
 from .sat import cropped_tables
 
 #: Finest levels accepted by :func:`carve`: 1 (256 mm) to 10 (0.5 mm for a 512 mm root).
 MIN_LEVEL, MAX_LEVEL = 1, 10
-#: Root cube edge, mm: the paper's levels (6 = 8 mm ... 9 = 1 mm) imply 512 mm.
-DEFAULT_ROOT_EDGE_MM = 512.0
 #: Root cube edges accepted, mm: 10^-3 mm (a 1 um cube, for tests at the near plane) to 10^5 mm
 #: (a 100 m room), and its min corner within 10^6 mm of the world origin (the cameras' bound).
 ROOT_EDGE_RANGE_MM, MAX_ORIGIN_MM = (1.0e-3, 1.0e5), 1.0e6
@@ -157,117 +174,12 @@ PARALLEL_MIN_PARENTS = 1024
 SERIAL_PARENTS = 1 << 62
 #: Views are tracked as bits of an int64: at most 64 cameras (as make_layout).
 MAX_CAMERAS = 64
-#: Growth of the sampled undistorted image box (relative), covering the border between samples.
-UNDISTORT_BOX_GROWTH = 0.02
 #: ``affine_max_px`` by default: 0, every corner projected (the exact hull). The affine boxes
 #: (``affine_max_px=AFFINE_MAX_PX``, 1/4 px) carve in 0.75x / 0.62x the time at levels 8 / 9,
 #: but their 0.3 % larger hull turned one fit from rest of ``bench accuracy --subjects rig
 #: --poses 8 --seed 3`` (pose 7) from 7.4 to 21 deg worst finger error (mean over the 8 poses
 #: 1.31 -> 1.46 deg, median 0.99 -> 0.91; tracking rows within 0.01), so they are opt-in.
 DEFAULT_AFFINE_MAX_PX = 0.0
-
-# ---------------------------------------------------------------------------------------------
-# camera preparation (wrapper side)
-
-
-def _radial_limit(dist: np.ndarray, r_cap: float) -> float:
-    """Largest normalised radius <= r_cap up to which the radial distortion keeps increasing."""
-    k1, k2, _, _, k3 = dist
-    r = np.linspace(0.0, r_cap, 4097)
-    r2 = r * r
-    slope = 1.0 + 3.0 * k1 * r2 + 5.0 * k2 * r2 * r2 + 7.0 * k3 * r2 * r2 * r2
-    bad = np.flatnonzero(slope <= 0.05)
-    return r_cap if bad.size == 0 else 0.99 * float(r[bad[0]])
-
-
-def _distortion_info(cam: Camera, pad_px: float) -> np.ndarray:
-    """dinfo row (6,) float64: has_dist, undistorted image box (x0, x1, y0, y1), r_max^2."""
-    if not cam.has_distortion:
-        return np.zeros(6)
-    import cv2
-
-    w, h = cam.width, cam.height
-    s = np.linspace(0.0, 1.0, 65)[:-1]
-    x0, x1, y0, y1 = -pad_px, w - 1 + pad_px, -pad_px, h - 1 + pad_px
-    border = np.concatenate(
-        [
-            np.column_stack([x0 + s * (x1 - x0), np.full_like(s, y0)]),
-            np.column_stack([np.full_like(s, x1), y0 + s * (y1 - y0)]),
-            np.column_stack([x1 - s * (x1 - x0), np.full_like(s, y1)]),
-            np.column_stack([np.full_like(s, x0), y1 - s * (y1 - y0)]),
-        ]
-    )
-    und = cv2.undistortPointsIter(
-        border.reshape(-1, 1, 2),
-        cam.K,
-        cam.dist,
-        None,
-        None,
-        (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12),
-    ).reshape(-1, 2)
-    if not np.isfinite(und).all():
-        raise CameraError(
-            f"camera {cam.name!r}: its distortion cannot be inverted over the image; "
-            "check dist in the calibration"
-        )
-    lo, hi = und.min(axis=0), und.max(axis=0)
-    grow = UNDISTORT_BOX_GROWTH * (hi - lo)
-    lo, hi = lo - grow, hi + grow
-    r_img = float(np.hypot(np.maximum(abs(lo), abs(hi))[0], np.maximum(abs(lo), abs(hi))[1]))
-    r_max = _radial_limit(cam.dist, 4.0 * r_img)
-    if r_max <= float(np.hypot(*np.abs(und).max(axis=0))):
-        raise CameraError(
-            f"camera {cam.name!r}: its radial distortion folds back inside the image (at normalised "
-            f"radius {r_max:.3g}); the calibration's k1, k2, k3 are not usable, recalibrate"
-        )
-    return np.array([1.0, lo[0], hi[0], lo[1], hi[1], r_max * r_max])
-
-
-def _pack_cameras(cameras, origin: np.ndarray, pad_px: float) -> dict:
-    """Contiguous per-camera arrays for the kernels (see :mod:`engine.carve_kernels`)."""
-    R = np.ascontiguousarray([c.R for c in cameras], dtype=np.float64)
-    t = np.ascontiguousarray([c.t for c in cameras], dtype=np.float64)
-    return {
-        "R": R,
-        "base": np.ascontiguousarray(R @ origin + t),
-        "intr": np.ascontiguousarray([[c.K[0, 0], c.K[1, 1], c.K[0, 2], c.K[1, 2]] for c in cameras]),
-        "dist": np.ascontiguousarray([c.dist for c in cameras], dtype=np.float64),
-        "dinfo": np.ascontiguousarray([_distortion_info(c, pad_px) for c in cameras], dtype=np.float64),
-        "sizes": np.ascontiguousarray([[c.height, c.width] for c in cameras], dtype=np.int64),
-    }
-
-
-def default_origin(cameras, root_edge_mm: float = DEFAULT_ROOT_EDGE_MM) -> np.ndarray:
-    """Root min corner (3,) mm centring the root cube on the cameras' common view.
-
-    The centre is the least-squares point nearest to every camera's optical axis (the ray through
-    its principal point), the point the rig is aimed at. Needs two or more non-parallel axes.
-    """
-    A = np.zeros((3, 3))
-    b = np.zeros(3)
-    for cam in cameras:
-        d = cam.R[2]  # optical axis in the world (third row of R)
-        P = np.eye(3) - np.outer(d, d)
-        A += P
-        b += P @ cam.center
-    ev = np.linalg.eigvalsh(A)
-    if ev[0] < 1e-3 * len(cameras):
-        raise CameraError(
-            "cannot place the root cube from the cameras' common view: their optical axes do not "
-            "meet (one camera, or all parallel); give the root cube's min corner (origin_mm / --origin)"
-        )
-    return np.linalg.solve(A, b) - 0.5 * root_edge_mm
-
-
-def _edge_vectors(R: np.ndarray, level: int, root_edge_mm: float) -> np.ndarray:
-    """(level + 1, c, 3, 3) float64: ``E[l, c, a]`` = world axis a's node edge (``root_edge /
-    2^l``) in camera c's frame, i.e. column a of R_c times the edge."""
-    scale = root_edge_mm / np.left_shift(1, np.arange(level + 1)).astype(np.float64)
-    return np.ascontiguousarray(R.transpose(0, 2, 1)[None] * scale[:, None, None, None])
-
-
-# ---------------------------------------------------------------------------------------------
-# public API
 
 
 def _check_args(cameras, level, partial, root_edge_mm, origin_mm, pad_px):
@@ -303,7 +215,7 @@ def _check_args(cameras, level, partial, root_edge_mm, origin_mm, pad_px):
     if isinstance(pad_px, bool) or not isinstance(pad_px, (int, float)) or not 0.5 <= pad_px <= 64:
         raise HullError(f"pad_px must be a number from 0.5 to 64 px, got {pad_px!r}")
     if origin_mm is None:
-        return default_origin(cameras, float(root_edge_mm))
+        return None  # the default, placed by _prepared_rig
     try:
         origin = np.array(origin_mm, dtype=np.float64)
     except (TypeError, ValueError):
@@ -327,6 +239,7 @@ def carve(
     chunk: int = CHUNK_PARENTS,
     parallel_min: int = PARALLEL_MIN_PARENTS,
     affine_max_px: float = DEFAULT_AFFINE_MAX_PX,
+    certify: bool = True,
 ) -> Hull:
     """Carve the visual hull of silhouettes with an octree.
 
@@ -355,6 +268,11 @@ def carve(
         box is the affine one grown by the bound (see the module doc; ``AFFINE_MAX_PX`` = 1/4 is
         the measured choice); 0 (default) projects every corner exactly. The affine hull holds
         the exact one and exceeds it by a fraction of a percent.
+    certify : bool
+        With ``affine_max_px`` > 0: re-decide exactly every child whose fast box (second-order at
+        the finest level, affine above) might answer otherwise than its projected corners, so the
+        hull is the exact one bit for bit (True, default); False keeps the affine superset.
+        Without effect at ``affine_max_px=0``.
 
     Returns
     -------
@@ -366,7 +284,7 @@ def carve(
     MaskError, CameraError, HullError
         Wrong mask count, size or dtype, unusable cameras, bad level/policy/root/origin.
     """
-    origin = _check_args(cameras, level, partial, root_edge_mm, origin_mm, pad_px)
+    origin = _check_args(cameras, level, partial, root_edge_mm, origin_mm, pad_px)  # None: the default
     for name, v in (("chunk", chunk), ("parallel_min", parallel_min)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise HullError(f"{name} must be a positive integer, got {v!r}")
@@ -376,15 +294,17 @@ def carve(
         or not 0.0 <= affine_max_px <= 1.0
     ):
         raise HullError(f"affine_max_px must be a number from 0 to 1 px, got {affine_max_px!r}")
+    if not isinstance(certify, (bool, np.bool_)):
+        raise HullError(f"certify must be True or False, got {certify!r}")
     level = int(level)
     root_edge_mm = float(root_edge_mm)
     if not isinstance(masks, (list, tuple)):
         raise MaskError("masks must be a list of (height, width) arrays, one per camera")
     t_start = time.perf_counter()
+    origin, cams, E = _prepared_rig(cameras, origin, level, root_edge_mm, float(pad_px))
     masks = validate_masks(masks, cameras)
     t_sat = time.perf_counter()
     sats, boxes = cropped_tables(masks)
-    cams = _pack_cameras(cameras, origin, float(pad_px))
     sizes = np.ascontiguousarray(np.concatenate([cams["sizes"], boxes], axis=1))
     t_levels = time.perf_counter()
     # one work item (``chunk`` parents) per scheduling chunk: a thread that loses its core holds
@@ -394,7 +314,7 @@ def carve(
     try:
         node_ijk, node_state, node_child, level_start, voxels, counts = carve_octree(
             cams["base"],
-            _edge_vectors(cams["R"], level, root_edge_mm),
+            E,
             cams["intr"],
             cams["dist"],
             cams["dinfo"],
@@ -404,6 +324,7 @@ def carve(
             max(float(pad_px), FULL_PAD_PX),
             NEAR_MM,
             float(affine_max_px),
+            bool(certify),
             level,
             int(chunk),
             int(parallel_min),

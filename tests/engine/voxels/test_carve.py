@@ -182,6 +182,58 @@ def test_affine_boxes_hold_the_exact_corner_boxes():
     )
 
 
+def test_second_order_boxes_bracket_the_exact_corner_boxes():
+    """_second_order_lattice's boxes grown by its bound hold the box of every child's 8 projected
+    corners and, shrunk by it, lie inside it (what _certified_state relies on); the bound is
+    tight to within a factor (the rest is third order: far below the first-order bound)."""
+    rng = np.random.default_rng(12)
+    scratch = np.empty((12, 27))
+    worst = 0.0
+    for _ in range(400):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        e = q * rng.uniform(0.05, 20.0)  # rows: child edges in the camera frame
+        zs = np.abs(e[:, 2]).sum()
+        m = np.array([rng.uniform(-300, 300), rng.uniform(-300, 300), rng.uniform(zs + 2.0, 900.0)])
+        intr = np.array([[rng.uniform(100, 2000), rng.uniform(100, 2000), 320.0, 240.0]])
+        p0 = m - e.sum(axis=0)  # the parent's min corner = lattice point (0, 0, 0): base, ijk 0
+        grow = carve_kernels._second_order_lattice(e[None], p0[None], intr, 0, 0.0, 0.0, 0.0, 1.0, scratch)
+        assert grow > 0.0
+        first = carve_kernels._affine_frame(*m, *e.ravel(), *intr[0], zs, 1.0)[0]
+        assert grow <= first + 1e-7
+        fx, fy, cx, cy = intr[0]
+        for k in range(8):
+            kk = np.array([k & 1, (k >> 1) & 1, (k >> 2) & 1])
+            corners = np.array([p0 + (kk + OFFSETS[j]) @ e for j in range(8)])
+            u = fx * corners[:, 0] / corners[:, 2] + cx
+            v = fy * corners[:, 1] / corners[:, 2] + cy
+            umin, umax, vmin, vmax = scratch[10, k], scratch[11, k], scratch[4, k], scratch[5, k]
+            assert umin - grow <= u.min() <= umin + grow and umax - grow <= u.max() <= umax + grow
+            assert vmin - grow <= v.min() <= vmin + grow and vmax - grow <= v.max() <= vmax + grow
+            worst = max(worst, abs(u.min() - umin) / grow, abs(v.max() - vmax) / grow)
+    assert 0.01 < worst <= 1.0
+    # a lattice point at or before the near plane: no boxes
+    e = np.eye(3) * 5.0
+    base = np.array([[-5.0, -5.0, 9.0]])  # centre at depth 14, lattice down to 9
+    assert carve_kernels._second_order_lattice(e[None], base, intr, 0, 0.0, 0.0, 0.0, 10.0, scratch) == -1.0
+
+
+@pytest.mark.parametrize("level", [6, 8])
+@pytest.mark.parametrize("partial", ["keep", "drop"])
+@pytest.mark.parametrize("pad", [0.5, 1.0, 2.0])
+def test_certified_carve_is_the_exact_one(hand, level, partial, pad):
+    """certify=True (the default): every answer of the fast boxes that the exact box might not
+    give is re-decided, so the carve is the exact one bit for bit, with the first-order affine
+    boxes (affine_max_px) as with the default second-order ones."""
+    cams, masks, _ = hand
+    exact = carve(masks, cams, level=level, partial=partial, pad_px=pad, affine_max_px=0.0)
+    for amax in (carve_kernels.AFFINE_MAX_PX, 1.0):
+        fast = carve(masks, cams, level=level, partial=partial, pad_px=pad, affine_max_px=amax)
+        assert np.array_equal(fast.node_ijk, exact.node_ijk)
+        assert np.array_equal(fast.node_state, exact.node_state)
+        assert np.array_equal(fast.ijk, exact.ijk)
+        assert fast.stats["camera_tests"] == exact.stats["camera_tests"]
+
+
 @pytest.mark.parametrize("level", [6, 8])
 @pytest.mark.parametrize("partial", ["keep", "drop"])
 def test_affine_hull_is_a_tight_superset_of_the_exact_one(hand, level, partial):
@@ -190,7 +242,9 @@ def test_affine_hull_is_a_tight_superset_of_the_exact_one(hand, level, partial):
     differ, by well under 1 %."""
     cams, masks, verts = hand
     exact = carve(masks, cams, level=level, partial=partial)
-    affine = carve(masks, cams, level=level, partial=partial, affine_max_px=carve_kernels.AFFINE_MAX_PX)
+    affine = carve(
+        masks, cams, level=level, partial=partial, affine_max_px=carve_kernels.AFFINE_MAX_PX, certify=False
+    )
     a, b = voxel_set(exact), voxel_set(affine)
     assert a <= b if partial == "keep" else b <= a
     assert len(a ^ b) <= 0.01 * len(a)
@@ -445,13 +499,14 @@ def test_cropped_tables_count_as_the_full_tables(width):
     masks = [blob, blob > 0, corner, np.zeros((48, width), np.uint8), blob.astype(np.float32) - 1.0]
     tables, boxes = cropped_tables(masks)
     full = summed_area_tables(masks)
-    assert tables.dtype == np.int32 and boxes.shape == (5, 4)
-    assert boxes[0].tolist() == boxes[1].tolist() and boxes[3, 2:].tolist() == [0, 0]
-    assert boxes[2].tolist() == [29, 19, 1, 1]
+    assert tables.dtype == np.int32 and boxes.shape == (5, 5)
+    assert boxes[0, :4].tolist() == boxes[1, :4].tolist() and boxes[3, 2:4].tolist() == [0, 0]
+    assert boxes[2].tolist() == [29, 19, 1, 1, 1]
+    assert boxes[:, 4].tolist() == [1, 1, 1, 1, 1]  # blob's values 1..255: binarised
     sizes = np.concatenate([[m.shape for m in masks], boxes], axis=1).astype(np.int64)
     for k, m in enumerate(masks):
         h, w = m.shape
-        r0, c0, bh, bw = (int(v) for v in boxes[k])
+        r0, c0, bh, bw, _ = (int(v) for v in boxes[k])
         fg = np.argwhere(m > 0)
         if fg.size:  # the box is the foreground's bounding box
             assert [r0, c0, r0 + bh, c0 + bw] == [*fg.min(0), *(fg.max(0) + 1)]
@@ -460,6 +515,42 @@ def test_cropped_tables_count_as_the_full_tables(width):
             ca, cb = np.sort(rng.integers(0, w, 2))
             got = carve_kernels._count(k, ra, rb, ca, cb, sizes, tables)  # the kernels' count
             assert got == rect_count(full[k], ra, rb, ca, cb)
+
+
+@pytest.mark.parametrize("width", [64, 61])  # rows as uint64 words, and byte by byte
+def test_two_level_masks_are_summed_as_they_are(width):
+    """A uint8 mask of 0 and 255 only counts 255 a pixel (no binarising pass), one of 0 and 1 counts
+    1; a single other value anywhere (inside the box or out of it) makes it binarised. Every
+    count divided by its unit is the full table's."""
+    rng = np.random.default_rng(8)
+    fg = np.zeros((40, width), bool)
+    fg[5:33, 11:50] = rng.random((28, 39)) > 0.5
+    m255 = np.where(fg, 255, 0).astype(np.uint8)
+    m01 = fg.astype(np.uint8)
+    odd_in = m255.copy()
+    odd_in[20, 30] = 128 if fg[20, 30] else 0
+    odd_in[6, 12] = 254  # foreground, not 255
+    odd_out = m255.copy()
+    odd_out[0, width - 1] = 7  # outside the box
+    masks = [m255, m01, odd_in, odd_out, np.zeros((40, width), np.uint8)]
+    tables, boxes = cropped_tables(masks)
+    assert boxes[:, 4].tolist() == [255, 1, 1, 1, 1]
+    full = summed_area_tables(masks)
+    sizes = np.concatenate([[m.shape for m in masks], boxes], axis=1).astype(np.int64)
+    for k in range(len(masks)):
+        unit = int(boxes[k, 4])
+        for _ in range(300):
+            ra, rb = np.sort(rng.integers(0, 40, 2))
+            ca, cb = np.sort(rng.integers(0, width, 2))
+            got = carve_kernels._count(k, ra, rb, ca, cb, sizes, tables)
+            assert got == unit * rect_count(full[k], ra, rb, ca, cb)
+    # the carve of 0 / 255 masks is that of the same masks as bool (unit 1)
+    cams = make_layout("sphere", 4, 300, 160, 120)
+    rng = np.random.default_rng(2)
+    u8 = blob_masks(rng, cams)
+    a = carve(u8, cams, level=5)
+    b = carve([m > 0 for m in u8], cams, level=5)
+    assert np.array_equal(a.node_state, b.node_state) and np.array_equal(a.ijk, b.ijk)
 
 
 def test_points_are_validated():
@@ -527,6 +618,8 @@ def test_bad_arguments_are_refused(blob_scene):
         carve(masks, cams, origin_mm=(1, 2))
     with pytest.raises(HullError, match="origin_mm"):
         carve(masks, cams, origin_mm=(1, np.nan, 2))
+    with pytest.raises(HullError, match="certify must be True or False"):
+        carve(masks, cams, certify="yes")
     with pytest.raises(CameraError, match="no cameras"):
         carve([], [])
     with pytest.raises(CameraError, match="optical axes"):
@@ -656,3 +749,38 @@ def test_engine_stays_free_of_bpy_and_compiles_from_cache():
         cwd=ROOT,
     ).stdout.split()
     assert out[1] == "False"
+
+
+def test_prepared_rigs_are_reused_only_for_read_only_cameras(hand):
+    """carve keeps the prepared per-camera arrays of recent rigs (engine.voxels.carve._prepared_rig):
+    a cached carve is the fresh one bit for bit, a camera whose arrays can change is prepared
+    anew (moving it in place moves the hull), and the cache stays bounded."""
+    from dataclasses import replace
+
+    from engine.voxels import carve_rig as carve_mod
+
+    cams, masks, _ = hand
+    carve_mod._rig_cache.clear()
+    first = carve(masks, cams, level=6)
+    assert len(carve_mod._rig_cache) == 1
+    again = carve(masks, cams, level=6)  # from the cache
+    assert len(carve_mod._rig_cache) == 1
+    loose = [replace(c, R=c.R.copy(), t=c.t.copy()) for c in cams]  # writeable arrays: never cached
+    fresh = carve(masks, loose, level=6)
+    assert len(carve_mod._rig_cache) == 1
+    for h in (again, fresh):
+        assert np.array_equal(h.node_ijk, first.node_ijk) and np.array_equal(h.node_state, first.node_state)
+        assert np.array_equal(h.ijk, first.ijk) and np.array_equal(h.origin_mm, first.origin_mm)
+    # move one writeable camera in place by 40 mm along its image x: the hull follows the masks' new
+    # meaning, as for a fresh camera at that place
+    origin = first.origin_mm
+    loose[0].t[0] += 40.0
+    moved = carve(masks, loose, level=6, origin_mm=origin)
+    shifted = [make_camera(c.name, c.width, c.height, c.K, c.R, c.t.copy()) for c in loose]
+    expect = carve(masks, shifted, level=6, origin_mm=origin)
+    assert np.array_equal(moved.ijk, expect.ijk)
+    assert voxel_set(moved) != voxel_set(first)
+    # bounded: one entry per (rig, level, root, pad, origin)
+    for level in range(1, carve_mod.RIG_CACHE_SIZE + 4):
+        carve(masks, cams, level=min(level, 6), pad_px=1.0 + level / 16)
+    assert len(carve_mod._rig_cache) == carve_mod.RIG_CACHE_SIZE
