@@ -214,6 +214,9 @@ TURN_KEEP = 1.5
 #: FLIP_GLOBAL_ITERS + FLIP_TRY x SEARCH_ALL_ITERS, at the coarsest level) are added to the
 #: widening's budget, within ``max_iter``.
 FLIP_SCORED, FLIP_GLOBAL_ITERS, FLIP_TRY = 64, 2, 3
+#: The flip search's tries (within TURN_KEEP, best first) that get the finger search and the whole
+#: refinement, each a widening attempt of its own, the later ones only while the fit looks lost.
+FLIP_REFINE = 2
 #: The widened search's further orientations (its step 2) get the finger search only when their
 #: short coarse fit's objective is within ORIENT_KEEP times the kept fit's at the same stage.
 ORIENT_KEEP = 2.0

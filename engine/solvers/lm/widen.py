@@ -274,14 +274,24 @@ class Widening:
                 c, q3, _ = yield from self._short_fit(q2, stage, held_iters=C.FLIP_GLOBAL_ITERS, iters=0, s=s)
                 screened.append((c, len(screened), q3))
         screened.sort(key=lambda t: (t[0], t[1]))
-        best = None
+        tries = []
         for _, q2 in self._distinct(screened, C.FLIP_TRY, []):
             c, q3, _ = yield from self._short_fit(q2, stage, iters=C.SEARCH_ALL_ITERS, s=s)
-            if best is None or c < best[0]:
-                best = (c, q3)
-        if best is None or best[0] > C.TURN_KEEP * c_kept:
+            tries.append((c, len(tries), q3))
+        tries.sort(key=lambda t: (t[0], t[1]))
+        self._flip_pool = [(c, q3) for c, _, q3 in tries if c <= C.TURN_KEEP * c_kept]
+        return (yield from self._flip_next(0, stage, s))
+
+    def _flip_next(self, i, stage, s):
+        """Generator: the finger search from the flip search's ``i``-th best try (FLIP_REFINE: the
+        refined objective ranks turned hands that the coarse one cannot; training seed 5, the
+        organic hand without its arm, pose 15: the try 18 deg from the truth scored 4 % above one
+        119 deg off); returns the pose it ends at, or None (no such try, or the fit no longer looks
+        lost)."""
+        pool = getattr(self, "_flip_pool", [])
+        if i >= len(pool) or (i and not self._widen_best[4]):
             return None
-        _, q4 = yield from self._finger_search(best[1], best[0], stage, s=s, gate=self._gate)
+        _, q4 = yield from self._finger_search(pool[i][1], pool[i][0], stage, s=s, gate=self._gate)
         return q4
 
     def _polish(self, k):
@@ -356,6 +366,8 @@ class Widening:
         yield self._turn_search(kept, self._search_stage, s), 0, False
         if not self.rig.has_forearm and self._widen_best[4]:  # still lost: turned over obliquely
             yield self._flip_search(kept, self._search_stage, s), 0, False
+            for i in range(1, C.FLIP_REFINE):  # the next tries, while the fit still looks lost
+                yield self._flip_next(i, self._search_stage, s), 0, False
         if axis is not None:  # ... or turned: the fingers curled alike at every other
             R_kept = forward_nb(self.rig, kept, self.base)[0, :3, :3]  # orientation the normal
             for q in getattr(self, "_search_fingered", []):  # search's finger search ran on
