@@ -43,3 +43,17 @@ def test_a_fist_turned_over_about_an_oblique_axis_is_found(rig_11_15):
     assert angle_between_deg(R_true, forward_nb(rig, res.pose, f.base)[0, :3, :3]) < 15.0
     assert res.cost < cost0
     assert not res.lost
+
+
+def test_the_second_try_is_refined_when_the_first_leaves_the_fit_lost():
+    """Training seed 5, the organic hand without its arm (``organic_cut``), pose 15: turned over
+    169 deg by the normal path; the flip search's best try by the coarse objective is 119 deg off
+    and its second 18 deg. With only the first refined (FLIP_REFINE = 1) the fit came out 20.0 deg
+    off and lost; with the second refined too, 5.2 deg and not lost."""
+    cls, index = B.pose_plan(16)[15]
+    subject, q, wrist, masks, hull = B.pose_scene("organic_cut", 5, 15, cls, index, CAMS)
+    rig = B._default_model(subject, False)
+    res = run_to_end(make_fit(hull, rig, surface=build_surface(rig), masks=masks, cameras=CAMS))
+    finger = [k for k in range(rig.n_dofs) if rig.dof_link[k] != 0]
+    err = np.abs(res.pose[finger] - q[finger]).mean()
+    assert res.widened and err < 8.0 and not res.lost, (err, res.lost_reason)
