@@ -29,8 +29,9 @@ WIDEN_MIN_ITERS, never past the fit's ``max_iter``), tries in order:
    gets the finger search only if its coarse objective is within TURN_KEEP times the kept fit's
    (a right orientation's turns score several times worse, so this costs about 30 coarse LM
    iterations when it finds nothing);
-0d. *the hand turned over about an oblique axis* (a rig without a forearm, and only while the
-   best fit still looks lost after 0b): fists turned over about an axis between the hand's own
+0d. *the hand turned over about an oblique axis* (a rig without a forearm, the fit misplaced as
+   for 0a, and only while the best fit still looks lost after 0b): fists turned over about an
+   axis between the hand's own
    (training seeds 7 and 11, the rig's and other hands, natural poses 6 and 15: 87-168 deg off,
    no candidate of the normal search within 46 deg), which no turn of 0b reaches. The kept fit,
    its fingers as they were and as a fist, is turned by every rotation of the search's fixed set
@@ -364,7 +365,9 @@ class Widening:
             for mm in ARM_SLIDES_MM:
                 yield self._slide_start(kept, axis, mm, st, s), k, False
         yield self._turn_search(kept, self._search_stage, s), 0, False
-        if not self.rig.has_forearm and self._widen_best[4]:  # still lost: turned over obliquely
+        # still lost and misplaced, without a forearm: turned over obliquely (a fit lost only for
+        # its fingers' anatomy, the demo's among them, skips it: 280 iterations that found nothing)
+        if not self.rig.has_forearm and misplaced and self._widen_best[4]:
             yield self._flip_search(kept, self._search_stage, s), 0, False
             for i in range(1, C.FLIP_REFINE):  # the next tries, while the fit still looks lost
                 yield self._flip_next(i, self._search_stage, s), 0, False
