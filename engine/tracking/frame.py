@@ -141,16 +141,16 @@ class ReadAhead:
 
     def get(self, frame):
         t0 = time.perf_counter()
-        pending, self._pending = self._pending, None
-        if pending is not None and pending[0] == frame:
+        pending = self._pending  # dropped only once joined: a Ctrl-C in the join leaves it to close()
+        if pending is not None:
             pending[1].join()
+            self._pending = None
+        if pending is not None and pending[0] == frame:
             box = pending[2]
             if "error" in box:
                 raise box["error"]
             masks = box["masks"]
         else:
-            if pending is not None:
-                pending[1].join()
             masks = self.read(frame)
         self.wait_s = time.perf_counter() - t0
         return masks
@@ -177,9 +177,10 @@ class ReadAhead:
         return None if self._pending is None else self._pending[0]
 
     def close(self):
-        pending, self._pending = self._pending, None
+        pending = self._pending
         if pending is not None:
             pending[1].join()
+            self._pending = None
 
 
 class SlackCarry:

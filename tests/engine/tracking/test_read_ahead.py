@@ -134,3 +134,32 @@ def test_read_ahead_helper_waits_and_skips():
     assert order == [1, 2, 3, 5] and not _alive()
     ra.ahead(None)
     ra.close()
+
+
+def test_a_ctrl_c_in_the_wait_leaves_the_read_for_close(monkeypatch):
+    """A KeyboardInterrupt while ``get`` waits for the read in flight (the tracker's Ctrl-C) keeps
+    that read pending, so that ``close()`` (the job's ``finish``) still joins its thread; before,
+    ``get`` had dropped it first and the thread outlived the job (CI: the interpreter aborted at
+    exit, "exception not rethrown", with the read still in OpenCV)."""
+    import threading
+
+    release = threading.Event()
+    ra = ReadAhead(lambda k: release.wait(10) and k)
+    ra.ahead(2)
+    real_join = threading.Thread.join
+    calls = []
+
+    def interrupted_once(self, timeout=None):
+        calls.append(self.name)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        return real_join(self, timeout)
+
+    monkeypatch.setattr(threading.Thread, "join", interrupted_once)
+    with pytest.raises(KeyboardInterrupt):
+        ra.get(2)
+    assert ra.pending == 2  # still there for close()
+    release.set()
+    ra.close()
+    assert calls == ["handhull-read-ahead", "handhull-read-ahead"] and ra.pending is None
+    assert not _alive()
